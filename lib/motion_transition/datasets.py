@@ -1,0 +1,292 @@
+"""Motion data sets: LaFAN1, Bandai-Namco-2 and the project's synthetic set.
+
+Each data set is built once from its BVH files into a cached tensor file (``build/cache``)
+that carries a manifest (source files and sizes, code version); the cache is rebuilt when the
+sources or the code that reads them change. Splits and windows follow the spec (section 5):
+
+* ``lafan1`` (and ``synthetic``, which has the LaFAN1 file layout): subjects 1-4 train,
+  subject 5 test.
+* ``bandai-namco-2``: the clips whose three-digit take number is divisible by 10 are the test
+  split, all others train; ``joint_Root`` is folded into ``Hips`` (21 joints).
+
+Windows use the LaFAN1 reference rule: a window starts at every multiple of ``offset`` while
+``start + window < clip length`` (strictly less).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import bvh as bvh_io
+from . import rotations as rot
+from .skeleton import Skeleton, SkeletonError
+
+DATASETS = ("lafan1", "bandai-namco-2", "synthetic")
+LAFAN1_URL = "https://github.com/ubisoft/ubisoft-laforge-animation-dataset"
+CACHE_FORMAT = 1
+# Offsets of a data set's files must agree to this many cm, else the hierarchy "differs".
+OFFSET_TOLERANCE_CM = 0.1
+
+
+class DataError(ValueError):
+    """A data set that cannot be built; the message names the file or folder."""
+
+
+@dataclass
+class MotionData:
+    """All clips of a data set, concatenated along frames.
+
+    local_quats    : (N, J, 4) float32 parent-relative rotations, w-first, sign-continuous.
+    root_positions : (N, 3) float32 hip positions in cm.
+    clip_starts    : (C + 1,) int64, clip ``c`` spans frames ``clip_starts[c]:clip_starts[c+1]``.
+    clips          : per clip a dict: name, split ("train"/"test"), content, style, subject, take.
+    """
+
+    name: str
+    skeleton: Skeleton
+    local_quats: torch.Tensor
+    root_positions: torch.Tensor
+    clip_starts: np.ndarray
+    clips: list[dict]
+    manifest: dict = field(default_factory=dict)
+
+    @property
+    def num_clips(self) -> int:
+        return len(self.clips)
+
+    def clip_length(self, c: int) -> int:
+        return int(self.clip_starts[c + 1] - self.clip_starts[c])
+
+    def clip_frames(self, c: int) -> tuple[torch.Tensor, torch.Tensor]:
+        s, e = self.clip_starts[c], self.clip_starts[c + 1]
+        return self.local_quats[s:e], self.root_positions[s:e]
+
+    def clip_indices(self, split: str | None = None) -> list[int]:
+        return [c for c, info in enumerate(self.clips) if split is None or info["split"] == split]
+
+    def window_starts(self, split: str, window: int, offset: int) -> list[tuple[int, int]]:
+        """(clip, start frame) of every window of the split (LaFAN1 reference rule)."""
+        starts = []
+        for c in self.clip_indices(split):
+            start = 0
+            while start + window < self.clip_length(c):
+                starts.append((c, start))
+                start += offset
+        return starts
+
+    def windows(self, split: str, window: int, offset: int):
+        """Stacked windows: (local_quats (W, window, J, 4), root_positions (W, window, 3),
+        clip index per window (W,))."""
+        starts = self.window_starts(split, window, offset)
+        if not starts:
+            return (torch.zeros(0, window, self.skeleton.num_joints, 4), torch.zeros(0, window, 3), np.zeros(0, np.int64))
+        index = torch.as_tensor([self.clip_starts[c] + s for c, s in starts])[:, None] + torch.arange(window)
+        clip_of = np.asarray([c for c, _ in starts], dtype=np.int64)
+        return self.local_quats[index], self.root_positions[index], clip_of
+
+    def summary(self) -> dict:
+        lengths = np.diff(self.clip_starts)
+        out = {"dataset": self.name, "clips": self.num_clips, "frames": int(lengths.sum()), "joints": self.skeleton.num_joints}
+        for split in ("train", "test"):
+            idx = self.clip_indices(split)
+            out[f"{split}_clips"] = len(idx)
+            out[f"{split}_frames"] = int(lengths[idx].sum()) if idx else 0
+        return out
+
+
+# --- reading one file ------------------------------------------------------------------------
+
+
+def _clip_from_bvh(bvh: bvh_io.BVH, fold_root: str | None):
+    """Skeleton, local quats (F, J, 4) and root positions (F, 3) of one parsed file."""
+    quats, translations = bvh_io.local_transforms(bvh)
+    names, parents, offsets = list(bvh.names), np.asarray(bvh.parents), np.asarray(bvh.offsets, dtype=np.float64)
+    end_sites = dict(bvh.end_sites)
+    if fold_root is not None and names[0] == fold_root:
+        if len(names) < 2 or parents[1] != 0 or (parents[2:] == 0).any():
+            raise DataError(f"{bvh.source}: {fold_root} must have exactly one child (the hip) to be folded into it")
+        # The hip's world transform is the composition of joint_Root's and its own.
+        hip_q = rot.quat_mul(quats[:, 0], quats[:, 1])
+        hip_p = translations[:, 0] + rot.quat_rotate(quats[:, 0], translations[:, 1])
+        quats = np.concatenate((hip_q[:, None], quats[:, 2:]), axis=1)
+        translations = np.concatenate((hip_p[:, None], translations[:, 2:]), axis=1)
+        names, offsets = names[1:], offsets[1:].copy()
+        parents = np.concatenate(([-1], parents[2:] - 1))
+        end_sites = {j - 1: v for j, v in end_sites.items() if j >= 1}
+    try:
+        skeleton = Skeleton(names=names, parents=parents, offsets=offsets, end_sites=end_sites)
+    except SkeletonError as err:
+        raise DataError(f"{bvh.source}: {err}") from None
+    quats = rot.quat_fix_sign(rot.quat_normalize(quats), 0)
+    return skeleton, quats.astype(np.float32), translations[:, 0].astype(np.float32)
+
+
+_LAFAN1_NAME = re.compile(r"^(?P<content>[A-Za-z]+?)(?P<take>\d*)_subject(?P<subject>\d+)\.bvh$", re.IGNORECASE)
+_BANDAI_NAME = re.compile(r"^dataset-2_(?P<content>[a-z-]+)_(?P<style>[a-z]+)_(?P<take>\d{3})\.bvh$")
+
+
+def _lafan1_info(name: str) -> dict:
+    m = _LAFAN1_NAME.match(name)
+    if not m:
+        raise DataError(f"{name}: not a LaFAN1 file name (expected <action><take>_subject<N>.bvh)")
+    subject = int(m["subject"])
+    return {"content": m["content"].lower(), "style": "", "subject": subject, "take": int(m["take"] or 0),
+            "split": "test" if subject == 5 else "train"}
+
+
+def _bandai_info(name: str, labels: dict | None) -> dict:
+    m = _BANDAI_NAME.match(name)
+    if not m:
+        raise DataError(f"{name}: not a Bandai-Namco-2 file name (expected dataset-2_<content>_<style>_<NNN>.bvh)")
+    take = int(m["take"])
+    info = {"content": m["content"], "style": m["style"], "subject": 0, "take": take,
+            "split": "test" if take % 10 == 0 else "train"}
+    if labels:
+        info["content_id"] = labels.get("content")
+        info["style_id"] = labels.get("style")
+    return info
+
+
+# --- building and caching --------------------------------------------------------------------
+
+
+def _code_version() -> str:
+    here = Path(__file__).parent
+    digest = hashlib.sha256()
+    for module in ("bvh.py", "datasets.py", "skeleton.py", "rotations.py"):
+        digest.update((here / module).read_bytes())
+    digest.update(str(CACHE_FORMAT).encode())
+    return digest.hexdigest()[:16]
+
+
+def _source_listing(sources) -> list[list]:
+    return [[s.name, int(s.size)] for s in sources]
+
+
+def _list_sources(dataset: str, data_path: Path):
+    if not data_path.exists():
+        hint = f" Download lafan1.zip from {LAFAN1_URL} and pass its path." if dataset == "lafan1" else ""
+        raise DataError(f"no data set at {data_path}: the path does not exist.{hint}")
+    try:
+        return bvh_io.list_bvh_sources(data_path)
+    except bvh_io.BVHError as err:
+        raise DataError(str(err)) from None
+
+
+def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None) -> MotionData:
+    """Read every BVH file of ``data_path`` (a folder or a zip) into one :class:`MotionData`."""
+    if dataset not in DATASETS:
+        raise DataError(f"unknown data set {dataset!r}; choose one of {', '.join(DATASETS)}")
+    data_path = Path(data_path)
+    sources = _list_sources(dataset, data_path)
+    fold_root = "joint_Root" if dataset == "bandai-namco-2" else None
+    skeleton, all_quats, all_roots, clips, starts = None, [], [], [], [0]
+    for k, src in enumerate(sources):
+        if progress:
+            progress(k, len(sources), src.name)
+        if dataset == "bandai-namco-2":
+            info = _bandai_info(src.name, src.open_json_sibling())
+        else:
+            info = _lafan1_info(src.name)
+        parsed = bvh_io.read_bvh_source(src)
+        clip_skeleton, quats, roots = _clip_from_bvh(parsed, fold_root)
+        if skeleton is None:
+            skeleton = clip_skeleton
+        elif not skeleton.same_hierarchy(clip_skeleton):
+            raise DataError(
+                f"{src.name}: its hierarchy differs from the rest of the data set "
+                f"({len(clip_skeleton.names)} joints vs {len(skeleton.names)} in {sources[0].name})"
+            )
+        elif np.abs(skeleton.offsets[1:] - clip_skeleton.offsets[1:]).max() > OFFSET_TOLERANCE_CM:
+            worst = int(np.abs(skeleton.offsets[1:] - clip_skeleton.offsets[1:]).max(-1).argmax()) + 1
+            raise DataError(f"{src.name}: the offset of joint {skeleton.names[worst]} differs from {sources[0].name}'s")
+        if len(quats) < 2:
+            raise DataError(f"{src.name}: a clip needs at least 2 frames, it has {len(quats)}")
+        all_quats.append(quats)
+        all_roots.append(roots)
+        clips.append({"name": src.name, **info})
+        starts.append(starts[-1] + len(quats))
+    return MotionData(
+        name=dataset,
+        skeleton=skeleton,
+        local_quats=torch.from_numpy(np.concatenate(all_quats)),
+        root_positions=torch.from_numpy(np.concatenate(all_roots)),
+        clip_starts=np.asarray(starts, dtype=np.int64),
+        clips=clips,
+        manifest={"dataset": dataset, "source": str(data_path.resolve()), "files": _source_listing(sources),
+                  "code_version": _code_version()},
+    )
+
+
+def _atomic_torch_save(obj, path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def cache_path(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache") -> Path:
+    key = hashlib.sha256(str(Path(data_path).resolve()).encode()).hexdigest()[:10]
+    return Path(cache_dir) / f"{dataset}-{key}.pt"
+
+
+def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache",
+                     rebuild: bool = False, verbose: bool = False) -> MotionData:
+    """The data set from its cache, (re)built from the sources when missing or stale.
+
+    ``synthetic`` is generated into ``data_path`` first when that folder does not exist.
+    """
+    data_path = Path(data_path)
+    if dataset == "synthetic" and not data_path.exists():
+        from .synthetic import generate_synthetic
+
+        generate_synthetic(data_path)
+    cache = cache_path(dataset, data_path, cache_dir)
+    sources = _list_sources(dataset, data_path)
+    expected = {"files": _source_listing(sources), "code_version": _code_version()}
+    if cache.exists() and not rebuild:
+        stored = torch.load(cache, weights_only=False)
+        manifest = stored["manifest"]
+        if manifest.get("files") == expected["files"] and manifest.get("code_version") == expected["code_version"]:
+            return _from_stored(stored)
+        if verbose:
+            print(f"cache {cache} is stale; rebuilding")
+    t0 = time.perf_counter()
+    data = build_motion_data(dataset, data_path)
+    data.manifest["build_seconds"] = round(time.perf_counter() - t0, 2)
+    data.manifest["built_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    _atomic_torch_save(_to_stored(data), cache)
+    manifest_file = cache.with_suffix(".manifest.json")
+    tmp = manifest_file.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({**data.manifest, "summary": data.summary()}, indent=1))
+    os.replace(tmp, manifest_file)
+    if verbose:
+        print(f"built {dataset} from {data_path} in {data.manifest['build_seconds']} s -> {cache}")
+    return data
+
+
+def _to_stored(data: MotionData) -> dict:
+    return {"name": data.name, "skeleton": data.skeleton.to_dict(), "local_quats": data.local_quats,
+            "root_positions": data.root_positions, "clip_starts": data.clip_starts, "clips": data.clips,
+            "manifest": data.manifest}
+
+
+def _from_stored(d: dict) -> MotionData:
+    return MotionData(name=d["name"], skeleton=Skeleton.from_dict(d["skeleton"]), local_quats=d["local_quats"],
+                      root_positions=d["root_positions"], clip_starts=np.asarray(d["clip_starts"]), clips=d["clips"],
+                      manifest=d["manifest"])

@@ -1,0 +1,788 @@
+"""A fast per-frame inference path for a trained :class:`~motion_transition.model.TransitionSampler`.
+
+The eager model (:class:`~motion_transition.transition.TransitionGenerator`) spends most of a
+batch-1 frame in Python: dataclasses, ``heading`` and ``to_character`` recomputed for the
+sampler and again for the manifold, the sinusoid table rebuilt every frame, a clone and three
+indexed writes to assemble the pose, FK with Python bookkeeping. :class:`FastStepper` does one
+whole frame — sampler step, frozen manifold decoder, pose assembly and FK of every joint — on
+plain tensors with precomputed index tensors, and repeats the eager model's floating-point
+operations one for one (same kernels at the same shapes), so its frames equal the eager ones
+to the last few bits rather than to a tolerance that drifts over a long transition.
+
+API::
+
+    from motion_transition.fast_inference import FastGenerator, FastStepper, export_onnx
+    gen = FastGenerator.from_checkpoint("checkpoints/bandai-namco-2/sampler.pt", backend="auto")
+    out = gen.generate(context, target, n_frames=30)      # = TransitionGenerator.generate_transition
+
+    stepper = FastStepper(sampler)                        # nn.Module, one frame on tensors
+    nxt = stepper(*state, *target_tensors, dt, h, c)      # -> 6 state tensors, h, c, positions (B, J, 3)
+    export_onnx(stepper, "build/stepper.onnx")            # opset 17, dynamic batch axis
+    ort = OnnxStepper("build/stepper.onnx", threads=1)    # same call, run by onnxruntime
+
+A state is the six tensors of :class:`~motion_transition.model.CharacterState` in field order
+(``hip_position (B, 3), hip_rotation (B, 3, 3), rot6 (B, J, 6), lower_positions (B, 6, 3),
+hip_velocity (B, 3), lower_velocity (B, 6, 3)``); the target is three tensors from
+:meth:`FastStepper.target_tensors` (``hip_position (B, 3), lower_positions (B, 6, 3),
+upper_rot6 (B, 6|U|)``); ``dt (B,)`` is the number of frames to the target; ``h, c (B, H)`` the
+LSTM state.
+
+Experts are blended the way the model was trained (``ManifoldConfig.blend``): by outputs
+(all ``E`` experts evaluated, then mixed) or by weights (weights mixed, then one product).
+The two are different functions, so the fast path never swaps one for the other. (At batch 1
+blending by weights is not cheaper anyway: mixing the weights costs ``E·in·out``
+multiply-adds, as many as evaluating every expert, plus the ``in·out`` of the product.)
+
+:func:`count_flops` counts the floating-point operations of one frame from the layer shapes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import List, Optional, Tuple
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from . import rotations as rot
+from .features import motion_frames
+from .model import PLU, CharacterState, ExpertLayer, TransitionSampler
+from .skeleton import _depth_levels
+
+Tensor = torch.Tensor
+
+STATE_FIELDS = ("hip_position", "hip_rotation", "rot6", "lower_positions", "hip_velocity", "lower_velocity")
+TARGET_FIELDS = ("target_hip_position", "target_lower_positions", "target_upper_rot6")
+STEP_INPUTS = STATE_FIELDS + TARGET_FIELDS + ("dt", "h", "c")
+STEP_OUTPUTS = tuple("next_" + f for f in STATE_FIELDS) + ("next_h", "next_c", "positions")
+
+
+# --- the operations of the eager model, on plain tensors -------------------------------------
+# Each helper repeats the expression of the eager function it names, operation for operation.
+
+
+def _plu(x: Tensor, alpha: float, c: float) -> Tensor:
+    """model.PLU.forward."""
+    return torch.maximum(alpha * (x + c) - c, torch.minimum(alpha * (x - c) + c, x))
+
+
+def _yaw(cos: Tensor, sin: Tensor) -> Tensor:
+    """rotations.yaw_matrix from the cosine and sine of the angle: (B,) -> (B, 3, 3)."""
+    one, zero = torch.ones_like(cos), torch.zeros_like(cos)
+    return torch.stack((cos, zero, sin, zero, one, zero, -sin, zero, cos), dim=-1).reshape(cos.shape + (3, 3))
+
+
+def _sixd_to_matrix(r6: Tensor) -> Tensor:
+    """rotations.sixd_to_matrix (Gram-Schmidt)."""
+    a, b = r6[..., :3], r6[..., 3:]
+    x = a / torch.linalg.norm(a, dim=-1, keepdim=True).clamp_min(1e-8)
+    b = b - (x * b).sum(-1, keepdim=True) * x
+    y = b / torch.linalg.norm(b, dim=-1, keepdim=True).clamp_min(1e-8)
+    z = torch.cross(x, y, dim=-1)
+    return torch.stack((x, y, z), dim=-1)
+
+
+def _mm33(a: Tensor, b: Tensor) -> Tensor:
+    """``a @ b`` of (..., 3, 3) matrices as ``(a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j``: the order of
+    ATen's small-matrix bmm kernel (no fused multiply-add), so it equals ``torch.matmul`` bit
+    for bit, and stays so in an ONNX graph, where a MatMul would be computed another way."""
+    return a[..., :, 0:1] * b[..., 0:1, :] + a[..., :, 1:2] * b[..., 1:2, :] + a[..., :, 2:3] * b[..., 2:3, :]
+
+
+def _mv3(a: Tensor, v: Tensor) -> Tensor:
+    """``(a @ v[..., None])[..., 0]`` for (..., 3, 3) and (..., 3), in the order of :func:`_mm33`."""
+    return a[..., 0] * v[..., 0:1] + a[..., 1] * v[..., 1:2] + a[..., 2] * v[..., 2:3]
+
+
+def _matrix_to_sixd(m: Tensor) -> Tensor:
+    return torch.cat((m[..., :, 0], m[..., :, 1]), dim=-1)
+
+
+class FastStepper(nn.Module):
+    """One frame of a trained sampler on plain tensors (see the module docstring for the
+    inputs and outputs). Built from, and numerically equal to, ``sampler.step`` followed by
+    ``state_positions``. The weights are copied (detached) into buffers.
+
+    ``lstm_op``: use the fused ``torch.lstm_cell`` (one ATen op, the one ``nn.LSTMCell``
+    calls) — ``False`` writes the cell out in elementary operations, which is what ONNX export
+    needs; both orders of operations are ATen's.
+    ``small_matmul``: 3x3 products (FK, the yaw rotations) as ``torch.matmul`` (one op each)
+    — ``False`` writes them out element-wise in the same order (:func:`_mm33`), bit-equal in
+    PyTorch and reproduced exactly by onnxruntime (used for the ONNX export).
+    """
+
+    def __init__(self, sampler: TransitionSampler, lstm_op: bool = True, small_matmul: bool = True):
+        super().__init__()
+        sampler = sampler.eval()
+        cfg, man = sampler.cfg, sampler.manifold
+        sk = sampler.skeleton
+        self.skeleton = sk
+        self.sampler_config = cfg
+        self.manifold_config = man.cfg
+        self.lstm_op = bool(lstm_op)
+        self.small_matmul = bool(small_matmul)
+        J = sk.num_joints
+        self.num_joints = J
+        self.n_upper = len(sk.upper)
+        self.n_lower = len(sk.lower)
+        self.n_pos = len(sk.lower_positional)
+        self.latent_size = int(sampler.latent_size)
+        self.lstm_size = int(cfg.lstm_size)
+        self.encoding_size = int(cfg.encoding_size)
+        self.z_scale = float(cfg.z_scale)
+        self.blend_weights = man.cfg.blend == "weights"
+        self.gate_full = man.cfg.gate_input == "full"
+        self.experts = int(man.cfg.experts)
+
+        def buf(name, t, dtype=torch.float32):
+            self.register_buffer(name, torch.as_tensor(t).detach().to(dtype).clone().contiguous(), persistent=False)
+
+        def idx(name, values):
+            buf(name, torch.as_tensor(np.asarray(values, dtype=np.int64)), torch.int64)
+
+        # joint groups
+        idx("upper_idx", sk.upper)
+        idx("lower_idx", sk.lower)
+        # (hip, lower..., upper...) -> joint order
+        assembly = [0] + list(sk.lower) + list(sk.upper)
+        perm = np.empty(J, dtype=np.int64)
+        perm[np.asarray(assembly)] = np.arange(J)
+        idx("assembly_to_joint", perm)
+        # heading: features.heading / skeleton.facing_direction
+        left, right = sk.upper_legs
+        d = torch.as_tensor(sk.offsets[left] - sk.offsets[right], dtype=torch.float32)
+        buf("facing_d", d[:, None])
+        # time-to-arrival embedding: model.time_to_arrival_embedding as a gather of [sin, cos, 0]
+        self.time_embedding = bool(cfg.time_embedding)
+        self.time_clamp = float(cfg.time_embedding_clamp or 0.0)
+        size, total = int(cfg.time_embedding_size), int(cfg.encoding_size)
+        k = torch.arange(0, size, 2, dtype=torch.float32)
+        buf("time_denominator", torch.pow(10000.0, k / size))
+        n_sin, n_cos = len(k), size // 2
+        self.n_cos = n_cos
+        gather = np.full(total, n_sin + n_cos, dtype=np.int64)     # the zero slot
+        slots = np.arange(total)
+        sin_slots = slots[0:size:2]
+        cos_slots = slots[1:size:2]
+        gather[sin_slots] = np.arange(len(sin_slots))
+        gather[cos_slots] = n_sin + np.arange(len(cos_slots))
+        idx("time_gather", gather)
+        # scheduled target noise
+        self.target_noise = bool(cfg.target_noise)
+        self.noise_decay = bool(cfg.noise_decay)
+        self.t_zero, self.t_period = float(cfg.t_zero), float(cfg.t_period)
+        mask = [0.0, float("target" in cfg.noise_on), float("offset" in cfg.noise_on)]
+        buf("noise_mask", torch.tensor(mask)[None, :, None].expand(1, 3, cfg.encoding_size))
+        buf("origin_mask", torch.tensor([1.0, 0.0, 1.0]))
+
+        # sampler normalisation (state, target, offset stacked along a leading axis of 3)
+        buf("enc_mean", torch.stack((sampler.state_norm.mean, sampler.target_norm.mean, sampler.offset_norm.mean)))
+        buf("enc_std", torch.stack((sampler.state_norm.std, sampler.target_norm.std, sampler.offset_norm.std)))
+        buf("lpn_mean", sampler.lower_position_norm.mean)
+        buf("lpn_std", sampler.lower_position_norm.std)
+        buf("out_mean", sampler.out_norm.mean)
+        buf("out_std", sampler.out_norm.std)
+        # encoders: Linear, PLU, Linear, PLU each
+        encoders = (sampler.state_encoder, sampler.target_encoder, sampler.offset_encoder)
+        plus = [m for e in encoders for m in e if isinstance(m, PLU)]
+        self.plu_alpha, self.plu_c = float(plus[0].alpha), float(plus[0].c)
+        if any((p.alpha, p.c) != (self.plu_alpha, self.plu_c) for p in plus):
+            raise ValueError("FastStepper assumes one PLU (alpha, c) for all encoders")
+        for n, e in zip(("se", "te", "oe"), encoders):
+            buf(f"{n}1_w", e[0].weight)
+            buf(f"{n}1_b", e[0].bias)
+            buf(f"{n}2_w", e[2].weight)
+            buf(f"{n}2_b", e[2].bias)
+        # LSTM
+        buf("w_ih", sampler.lstm.weight_ih)
+        buf("w_hh", sampler.lstm.weight_hh)
+        buf("b_ih", sampler.lstm.bias_ih)
+        buf("b_hh", sampler.lstm.bias_hh)
+        # decoder MLP (Linear, ELU)* and head
+        dec = [m for m in sampler.decoder if isinstance(m, nn.Linear)]
+        if len(dec) != 2:
+            raise ValueError("FastStepper expects two decoder layers (decoder_hidden of length 2)")
+        buf("d1_w", dec[0].weight)
+        buf("d1_b", dec[0].bias)
+        buf("d2_w", dec[1].weight)
+        buf("d2_b", dec[1].bias)
+        buf("head_w", sampler.head.weight)
+        buf("head_b", sampler.head.bias)
+        # manifold
+        buf("cond_mean", man.cond_norm.mean)
+        buf("cond_std", man.cond_norm.std)
+        buf("hv_mean", man.hip_velocity_norm.mean)
+        buf("hv_std", man.hip_velocity_norm.std)
+        buf("mout_mean", man.out_norm.mean)
+        buf("mout_std", man.out_norm.std)
+        gate = [m for m in man.decoder.gate if isinstance(m, nn.Linear)]
+        buf("g1_w", gate[0].weight)
+        buf("g1_b", gate[0].bias)
+        buf("g2_w", gate[1].weight)
+        buf("g2_b", gate[1].bias)
+        buf("g3_w", gate[2].weight)
+        buf("g3_b", gate[2].bias)
+        layers: List[ExpertLayer] = list(man.decoder.layers)
+        E = self.experts
+        for k_, layer in enumerate(layers):
+            w = layer.weight.detach()                      # (E, in, out)
+            buf(f"x{k_}_w", w)
+            buf(f"x{k_}_b", layer.bias)
+            # (in, E*out), the layout of the eager einsum "bi,eio->beo" for the first layer
+            buf(f"x{k_}_wflat", w.permute(1, 0, 2).reshape(w.shape[1], E * w.shape[2]))
+            # (E, in*out), the layout of the weight-blending einsum "be,eio->bio"
+            buf(f"x{k_}_wblend", w.reshape(E, -1))
+        self.expert_in = [int(l.weight.shape[1]) for l in layers]
+        self.expert_out = [int(l.weight.shape[2]) for l in layers]
+        # FK by depth levels, as skeleton.forward_kinematics
+        offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
+        index = {0: 0}
+        slot_count = 1
+        self.levels, self.level_slots, self.level_offsets = [], [], []
+        for level in _depth_levels(sk.parents):
+            self.levels.append(torch.as_tensor(level, dtype=torch.int64))
+            self.level_slots.append(torch.as_tensor([index[int(sk.parents[j])] for j in level], dtype=torch.int64))
+            self.level_offsets.append(offsets[torch.as_tensor(level)].contiguous())
+            for kk, j in enumerate(level):
+                index[int(j)] = slot_count + kk
+            slot_count += len(level)
+        idx("fk_order", [index[j] for j in range(J)])
+
+    # --- pieces ---
+
+    def _lstm(self, x: Tensor, h: Tensor, c: Tensor) -> Tuple[Tensor, Tensor]:
+        if self.lstm_op:
+            return torch.lstm_cell(x, (h, c), self.w_ih, self.w_hh, self.b_ih, self.b_hh)
+        # ATen's LSTMCell: gates = linear_hh(h) + linear_ih(x); cy = f*c + i*g; hy = o*tanh(cy)
+        gates = F.linear(h, self.w_hh, self.b_hh) + F.linear(x, self.w_ih, self.b_ih)
+        i, f, g, o = gates.chunk(4, 1)
+        i, f, g, o = torch.sigmoid(i), torch.sigmoid(f), torch.tanh(g), torch.sigmoid(o)
+        cy = f * c + i * g
+        return o * torch.tanh(cy), cy
+
+    def _time_embedding(self, dt: Tensor) -> Tensor:
+        if self.time_clamp > 0:
+            dt = dt.clamp(max=self.time_clamp)
+        angle = dt[:, None] / self.time_denominator
+        table = torch.cat((torch.sin(angle), torch.cos(angle[:, : self.n_cos]), torch.zeros_like(angle[:, :1])), -1)
+        return table.index_select(1, self.time_gather)
+
+    def _encode(self, hip_position: Tensor, hip_rotation: Tensor, rot6: Tensor, lower_positions: Tensor,
+                hip_velocity: Tensor, lower_velocity: Tensor, target_hip_position: Tensor,
+                target_lower_positions: Tensor, target_upper_rot6: Tensor, dt: Tensor, h: Tensor, c: Tensor,
+                noise: Optional[Tensor]):
+        """Encoders and LSTM; also the quantities in character axes the decoder reuses."""
+        B = hip_position.shape[0]
+        # heading psi (features.heading)
+        lateral = (hip_rotation @ self.facing_d)[..., 0]
+        forward = torch.stack((-lateral[..., 2], torch.zeros_like(lateral[..., 0]), lateral[..., 0]), dim=-1)
+        forward = forward / torch.linalg.norm(forward, dim=-1, keepdim=True).clamp_min(1e-8)
+        psi = torch.atan2(forward[..., 0], forward[..., 2])
+        # separate calls, as in the eager model: a transcendental's vectorised and scalar
+        # paths may differ in the last bit, so elements must keep their positions
+        neg = -psi
+        cos_all = torch.stack((torch.cos(psi), torch.cos(neg)))
+        sin_all = torch.stack((torch.sin(psi), torch.sin(neg)))
+        cos, sin = cos_all[0], sin_all[0]
+        # every world vector the sampler and the manifold read, into character axes at once
+        origin = hip_position * self.origin_mask
+        vec = torch.cat((hip_velocity[:, None], lower_velocity, (target_hip_position - origin)[:, None],
+                         (hip_position - origin)[:, None], target_lower_positions, lower_positions), 1)
+        cc, ss = cos[:, None], sin[:, None]
+        x, y, z = vec.unbind(-1)
+        vc = torch.stack((cc * x - ss * z, y, ss * x + cc * z), dim=-1)
+        n = self.n_pos
+        v_h = vc[:, 0]
+        v_l = vc[:, 1: 1 + n].flatten(1)
+        p_h_t = vc[:, 1 + n]
+        p_h_i = vc[:, 2 + n]
+        p_l = ((vc[:, 3 + n: 3 + 3 * n].reshape(B, 2, 3 * n)) - self.lpn_mean) / self.lpn_std
+        p_l_t_raw = vc[:, 3 + n: 3 + 2 * n].flatten(1)
+        r_u = rot6.index_select(1, self.upper_idx).flatten(1)
+        state_in = torch.cat((v_h, v_l, r_u), -1)
+        target_in = torch.cat((p_h_t, p_l_t_raw, target_upper_rot6), -1)
+        offset_in = torch.cat((p_h_t - p_h_i, p_l[:, 0] - p_l[:, 1], target_upper_rot6 - r_u), -1)
+        enc = (torch.stack((state_in, target_in, offset_in)) - self.enc_mean[:, None]) / self.enc_std[:, None]
+        a, pc = self.plu_alpha, self.plu_c
+        h1 = torch.cat((F.linear(enc[0], self.se1_w, self.se1_b), F.linear(enc[1], self.te1_w, self.te1_b),
+                        F.linear(enc[2], self.oe1_w, self.oe1_b)), -1)
+        h1 = _plu(h1, a, pc).reshape(B, 3, -1)
+        h2 = torch.cat((F.linear(h1[:, 0], self.se2_w, self.se2_b), F.linear(h1[:, 1], self.te2_w, self.te2_b),
+                        F.linear(h1[:, 2], self.oe2_w, self.oe2_b)), -1)
+        h2 = _plu(h2, a, pc)
+        if self.time_embedding:
+            h2 = (h2.reshape(B, 3, -1) + self._time_embedding(dt)[:, None]).reshape(B, -1)
+        if noise is not None and self.target_noise:
+            if self.noise_decay:
+                scale = ((dt - self.t_zero) / (self.t_period - self.t_zero)).clamp(0.0, 1.0)
+            else:
+                scale = torch.ones_like(dt)
+            # noise (B, 2, e) on (target, offset); the state encoding gets + 0 (exact)
+            full = torch.cat((torch.zeros_like(noise[:, :1]), noise), 1) * self.noise_mask
+            h2 = (h2.reshape(B, 3, -1) + scale[:, None, None] * full).reshape(B, -1)
+        h, c = self._lstm(h2, h, c)
+        return h, c, cos_all, sin_all, v_h, v_l, r_u
+
+    def _experts(self, gi: Tensor, extra: Tensor, gate: Tensor) -> Tensor:
+        """model.MixtureDecoder's experts for the configured blend."""
+        B = gi.shape[0]
+        E = self.experts
+        if self.blend_weights:
+            ins, outs = self.expert_in, self.expert_out
+            w = (gate @ self.x0_wblend).reshape(B, ins[0], outs[0])
+            x = F.elu(torch.bmm(gi[:, None], w)[:, 0] + gate @ self.x0_b)
+            w = (gate @ self.x1_wblend).reshape(B, ins[1], outs[1])
+            x = F.elu(torch.bmm(torch.cat((x, extra), -1)[:, None], w)[:, 0] + gate @ self.x1_b)
+            w = (gate @ self.x2_wblend).reshape(B, ins[2], outs[2])
+            return torch.bmm(torch.cat((x, extra), -1)[:, None], w)[:, 0] + gate @ self.x2_b
+        x = (gi @ self.x0_wflat).reshape(B, E, self.expert_out[0]) + self.x0_b
+        extra_e = extra[:, None].expand(-1, E, -1)
+        x = torch.bmm(torch.cat((F.elu(x), extra_e), -1).transpose(0, 1), self.x1_w).transpose(0, 1) + self.x1_b
+        x = torch.bmm(torch.cat((F.elu(x), extra_e), -1).transpose(0, 1), self.x2_w).transpose(0, 1) + self.x2_b
+        return (gate[..., None] * x).sum(1)
+
+    # --- one frame ---
+
+    @torch.jit.export
+    def observe(self, hip_position: Tensor, hip_rotation: Tensor, rot6: Tensor, lower_positions: Tensor,
+                hip_velocity: Tensor, lower_velocity: Tensor, target_hip_position: Tensor,
+                target_lower_positions: Tensor, target_upper_rot6: Tensor, dt: Tensor, h: Tensor, c: Tensor,
+                noise: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
+        """A context frame: the LSTM reads the state; returns the new (h, c) only."""
+        h, c, _, _, _, _, _ = self._encode(hip_position, hip_rotation, rot6, lower_positions, hip_velocity,
+                                           lower_velocity, target_hip_position, target_lower_positions,
+                                           target_upper_rot6, dt, h, c, noise)
+        return h, c
+
+    def forward(self, hip_position: Tensor, hip_rotation: Tensor, rot6: Tensor, lower_positions: Tensor,
+                hip_velocity: Tensor, lower_velocity: Tensor, target_hip_position: Tensor,
+                target_lower_positions: Tensor, target_upper_rot6: Tensor, dt: Tensor, h: Tensor, c: Tensor,
+                noise: Optional[Tensor] = None):
+        B = hip_position.shape[0]
+        L, U = self.latent_size, self.n_upper
+        h, c, cos_all, sin_all, v_h, v_l, r_u = self._encode(
+            hip_position, hip_rotation, rot6, lower_positions, hip_velocity, lower_velocity, target_hip_position,
+            target_lower_positions, target_upper_rot6, dt, h, c, noise)
+        # sampler decoder and head
+        out = F.linear(F.elu(F.linear(F.elu(F.linear(h, self.d1_w, self.d1_b)), self.d2_w, self.d2_b)),
+                       self.head_w, self.head_b)
+        z = torch.tanh(out[:, :L]) * self.z_scale
+        rest = out[:, L:] * self.out_std + self.out_mean
+        hip_velocity_c = rest[:, :3]
+        upper_delta = rest[:, 3: 3 + 6 * U]
+        hip_rot_delta = rest[:, 3 + 6 * U:]
+        # the hip rotation in character axes (rotation_to_character: yaw(-psi) @ R)
+        yaws = _yaw(cos_all, sin_all)                      # (2, B, 3, 3): yaw(psi), yaw(-psi)
+        r_h = _matrix_to_sixd(self._mm(yaws[1], hip_rotation))
+        hip_rot6_c = r_h + hip_rot_delta
+        upper = r_u + upper_delta
+        # manifold decoder (MotionManifold.decode)
+        r_l_cur = rot6.index_select(1, self.lower_idx)
+        cond = torch.cat((v_h, v_l, r_h, r_l_cur.flatten(1)), -1)
+        cond_n = (cond - self.cond_mean) / self.cond_std
+        extra = torch.cat((z, (hip_velocity_c - self.hv_mean) / self.hv_std), -1)
+        gi = torch.cat((cond_n, extra), -1)
+        g_in = gi if self.gate_full else cond_n
+        gate = torch.softmax(F.linear(F.elu(F.linear(F.elu(F.linear(g_in, self.g1_w, self.g1_b)), self.g2_w, self.g2_b)),
+                                      self.g3_w, self.g3_b), dim=-1)
+        mout = self._experts(gi, extra, gate) * self.mout_std + self.mout_mean
+        v_l_next_c = mout[:, : 3 * self.n_pos].reshape(B, self.n_pos, 3)
+        r_l_next = r_l_cur + mout[:, 3 * self.n_pos:].reshape(B, self.n_lower, 6)
+        # advance: from character axes to the world
+        vel = torch.cat((hip_velocity_c[:, None], v_l_next_c), 1)
+        cc, ss = cos_all[0][:, None], sin_all[0][:, None]
+        x, y, zz = vel.unbind(-1)
+        vel = torch.stack((cc * x + ss * zz, y, -ss * x + cc * zz), dim=-1)
+        hip_velocity_next = vel[:, 0]
+        lower_velocity_next = vel[:, 1:]
+        # local rotation matrices of (hip in character axes, lower, upper)
+        six = torch.cat((hip_rot6_c[:, None], r_l_next, upper.reshape(B, U, 6)), 1)
+        mats = _sixd_to_matrix(six)
+        hip_rotation_next = self._mm(yaws[0], mats[:, 0])
+        rot6_next = torch.cat((_matrix_to_sixd(hip_rotation_next)[:, None], six[:, 1:]), 1).index_select(
+            1, self.assembly_to_joint)
+        local = torch.cat((hip_rotation_next[:, None], mats[:, 1:]), 1).index_select(1, self.assembly_to_joint)
+        hip_position_next = hip_position + hip_velocity_next
+        positions = self._fk(local, hip_position_next)
+        return (hip_position_next, hip_rotation_next, rot6_next, lower_positions + lower_velocity_next,
+                hip_velocity_next, lower_velocity_next, h, c, positions)
+
+    def _mm(self, a: Tensor, b: Tensor) -> Tensor:
+        return a @ b if self.small_matmul else _mm33(a, b)
+
+    def _fk(self, local: Tensor, root: Tensor) -> Tensor:
+        """skeleton.forward_kinematics (positions only), by depth levels."""
+        rot_stack = local[:, :1]
+        pos_stack = root[:, None]
+        for level, slots, off in zip(self.levels, self.level_slots, self.level_offsets):
+            parent_rot = rot_stack.index_select(1, slots)
+            parent_pos = pos_stack.index_select(1, slots)
+            rot_stack = torch.cat((rot_stack, self._mm(parent_rot, local.index_select(1, level))), 1)
+            if self.small_matmul:
+                offset = (parent_rot @ off[:, :, None])[..., 0]
+            else:
+                offset = _mv3(parent_rot, off)
+            pos_stack = torch.cat((pos_stack, offset + parent_pos), 1)
+        return pos_stack.index_select(1, self.fk_order)
+
+    # --- conversions (not part of the scripted/exported graph) ---
+
+    @torch.jit.ignore
+    def target_tensors(self, target: CharacterState) -> Tuple[Tensor, Tensor, Tensor]:
+        """The three target inputs of a target state (constant over a transition)."""
+        upper = torch.as_tensor(self.skeleton.upper)
+        return (target.hip_position.contiguous(), target.lower_positions.contiguous(),
+                target.rot6[:, upper].flatten(1).contiguous())
+
+    def _apply(self, fn, recurse=True):
+        # the FK index and offset lists are plain attributes: move them with the buffers
+        super()._apply(fn, recurse)
+        self.levels = [fn(t) for t in self.levels]
+        self.level_slots = [fn(t) for t in self.level_slots]
+        self.level_offsets = [fn(t) for t in self.level_offsets]
+        return self
+
+
+def state_tensors(state: CharacterState) -> Tuple[Tensor, ...]:
+    return tuple(getattr(state, f).contiguous() for f in STATE_FIELDS)
+
+
+# --- ONNX --------------------------------------------------------------------------------------
+
+
+class _NoNoiseStep(nn.Module):
+    """The per-frame step without the optional noise input (for tracing and ONNX)."""
+
+    def __init__(self, stepper: FastStepper):
+        super().__init__()
+        self.stepper = stepper
+
+    def forward(self, hip_position, hip_rotation, rot6, lower_positions, hip_velocity, lower_velocity,
+                target_hip_position, target_lower_positions, target_upper_rot6, dt, h, c):
+        return self.stepper(hip_position, hip_rotation, rot6, lower_positions, hip_velocity, lower_velocity,
+                            target_hip_position, target_lower_positions, target_upper_rot6, dt, h, c)
+
+
+def example_inputs(stepper: FastStepper, batch: int = 1, seed: int = 0) -> Tuple[Tensor, ...]:
+    """Plausible random step inputs (valid rotations, hip about 90 cm up) of a batch."""
+    g = torch.Generator().manual_seed(seed)
+    J, U, n, H = stepper.num_joints, stepper.n_upper, stepper.n_pos, stepper.lstm_size
+    q = rot.quat_normalize(torch.randn(batch, J, 4, generator=g) * 0.2 + torch.tensor([1.0, 0, 0, 0]))
+    m = rot.quat_to_matrix(q)
+    hip_pos = torch.randn(batch, 3, generator=g) * 5 + torch.tensor([0.0, 90.0, 0.0])
+    lower = torch.randn(batch, n, 3, generator=g) * 20
+    r6 = rot.matrix_to_sixd(m)
+    return (hip_pos, m[:, 0].contiguous(), r6, lower, torch.randn(batch, 3, generator=g), torch.randn(batch, n, 3, generator=g),
+            hip_pos + torch.randn(batch, 3, generator=g) * 50, lower + torch.randn(batch, n, 3, generator=g),
+            r6[:, torch.as_tensor(stepper.skeleton.upper)].flatten(1).contiguous(),
+            torch.full((batch,), 20.0), torch.zeros(batch, H), torch.zeros(batch, H))
+
+
+def export_onnx(stepper: FastStepper, path, opset: int = 17) -> str:
+    """Export the per-frame step (inputs :data:`STEP_INPUTS`, outputs :data:`STEP_OUTPUTS`,
+    batch axis dynamic) to ONNX with ``torch.onnx.export``. Returns the path.
+
+    The LSTM cell is written out in elementary operations for the export (the fused ATen op
+    has no ONNX form of its own); everything else is the stepper's graph.
+    """
+    import copy
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    exportable = copy.copy(stepper)
+    exportable.lstm_op = False
+    exportable.small_matmul = False
+    module = _NoNoiseStep(exportable).eval()
+    args = example_inputs(stepper, batch=2)
+    dynamic = {name: {0: "batch"} for name in STEP_INPUTS + STEP_OUTPUTS}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            import onnxscript  # noqa: F401  (the dynamo exporter needs it)
+            have_onnxscript = True
+        except ImportError:
+            have_onnxscript = False
+        kwargs = dict(input_names=list(STEP_INPUTS), output_names=list(STEP_OUTPUTS), opset_version=opset,
+                      do_constant_folding=True)
+        if have_onnxscript:
+            try:
+                torch.onnx.export(module, args, str(path), dynamo=True, dynamic_axes=dynamic, external_data=False,
+                                  **kwargs)
+                return str(path)
+            except Exception:  # noqa: BLE001  - fall back to the TorchScript-based exporter
+                pass
+        torch.onnx.export(module, args, str(path), dynamo=False, dynamic_axes=dynamic, **kwargs)
+    return str(path)
+
+
+class OnnxStepper:
+    """The exported step run by onnxruntime; called like :class:`FastStepper` (without noise),
+    on tensors or arrays, returning torch tensors (views of onnxruntime's NumPy outputs)."""
+
+    def __init__(self, path, threads: int = 1):
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.input_names = [i.name for i in self.session.get_inputs()]
+        self.output_names = [o.name for o in self.session.get_outputs()]
+        self.threads = threads
+
+    def run_numpy(self, *arrays):
+        return self.session.run(self.output_names, dict(zip(self.input_names, arrays)))
+
+    def __call__(self, *inputs, noise=None):
+        if noise is not None:
+            raise ValueError("the exported step has no noise input; use the PyTorch stepper for seeded transitions")
+        arrays = [np.ascontiguousarray(x.numpy() if torch.is_tensor(x) else x, dtype=np.float32) for x in inputs]
+        return tuple(torch.from_numpy(o) for o in self.run_numpy(*arrays))
+
+    def observe(self, *inputs, noise=None):
+        out = self(*inputs, noise=noise)
+        return out[6], out[7]
+
+
+# --- backends and the transition API --------------------------------------------------------
+
+
+def script_stepper(stepper: FastStepper):
+    """``torch.jit.script`` of the stepper (forward and observe), or raise."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return torch.jit.script(stepper)
+
+
+def trace_stepper(stepper: FastStepper, batch: int = 1):
+    """``torch.jit.trace`` of the step without noise at one batch size (then frozen)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traced = torch.jit.trace(_NoNoiseStep(stepper).eval(), example_inputs(stepper, batch), check_trace=False)
+        return torch.jit.optimize_for_inference(torch.jit.freeze(traced)) if hasattr(torch.jit, "freeze") else traced
+
+
+def compile_stepper(stepper: FastStepper, **options):
+    """``torch.compile`` of the stepper's forward (dynamic=False, fullgraph); compiles on first call."""
+    return torch.compile(stepper, dynamic=False, fullgraph=True, **options)
+
+
+BACKENDS = ("eager", "script", "trace", "compile", "onnx")
+
+
+class FastGenerator:
+    """:class:`~motion_transition.transition.TransitionGenerator`'s ``generate_transition`` on
+    the fast stepper. ``backend``: ``"eager"`` (the FastStepper as Python), ``"script"``
+    (TorchScript), ``"compile"`` (torch.compile), ``"onnx"`` (onnxruntime; no seeded noise)
+    or ``"auto"`` (the eager FastStepper, which measured as fast as TorchScript at batch 1
+    here; see benchmarks/bench_inference.py)."""
+
+    def __init__(self, sampler: TransitionSampler, backend: str = "auto", onnx_path=None, threads: int = 1):
+        self.sampler = sampler.eval()
+        self.skeleton = sampler.skeleton
+        self.stepper = FastStepper(self.sampler).eval()
+        backend = "eager" if backend == "auto" else backend
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
+        self.backend = backend
+        if backend == "eager":
+            self.step = self.stepper
+        elif backend == "script":
+            self.step = script_stepper(self.stepper)
+        elif backend == "compile":
+            self.step = compile_stepper(self.stepper)
+        elif backend == "trace":
+            raise ValueError("a traced step has a fixed batch size; use FastStepper directly with trace_stepper()")
+        else:
+            if onnx_path is None:
+                import tempfile
+
+                onnx_path = Path(tempfile.mkdtemp(prefix="fast_inference_")) / "stepper.onnx"
+                export_onnx(self.stepper, onnx_path)
+            self.step = OnnxStepper(onnx_path, threads=threads)
+
+    @classmethod
+    def from_checkpoint(cls, path, **kwargs) -> "FastGenerator":
+        from .train import load_sampler
+
+        return cls(load_sampler(path), **kwargs)
+
+    @property
+    def context_frames(self) -> int:
+        return self.sampler.cfg.context_frames
+
+    def prepare(self, context, target, n_frames: int):
+        """Inputs as TransitionGenerator reads them -> (context states (list, C - 1 of them,
+        frames 1 .. C-1), target tensors, batch, unbatched)."""
+        from .transition import TransitionGenerator
+
+        cq = torch.as_tensor(np.asarray(context[0]), dtype=torch.float32)
+        cp = torch.as_tensor(np.asarray(context[1]), dtype=torch.float32)
+        tq = torch.as_tensor(np.asarray(target[0]), dtype=torch.float32)
+        tp = torch.as_tensor(np.asarray(target[1]), dtype=torch.float32)
+        unbatched = cq.dim() == 3
+        if unbatched:
+            cq, cp, tq, tp = cq[None], cp[None], tq[None], tp[None]
+        TransitionGenerator._check(self, cq, tq, n_frames)
+        C = self.context_frames
+        cq, cp = cq[:, -C:], cp[:, -C:]
+        # Frames are independent in motion_frames: the context plus the target frame suffice.
+        frames = motion_frames(torch.cat((cq, tq[:, None]), 1), torch.cat((cp, tp[:, None]), 1), self.skeleton)
+        states = [state_tensors(CharacterState.from_frames(frames, i)) for i in range(1, C)]
+        target_state = CharacterState.from_frames(frames, C)
+        return states, self.stepper.target_tensors(target_state), cq.shape[0], unbatched
+
+    @torch.inference_mode()
+    def generate(self, context, target, n_frames: int, seed: int | None = None, return_states: bool = False):
+        """Same arguments and result as ``TransitionGenerator.generate_transition``."""
+        states, tgt, B, unbatched = self.prepare(context, target, n_frames)
+        C = self.context_frames
+        target_index = C + n_frames
+        noise = None
+        if seed is not None:
+            if self.backend == "onnx":
+                raise ValueError("the ONNX step has no noise input: seeded transitions need another backend")
+            noise = self.sampler.draw_noise(B, torch.Generator().manual_seed(seed))
+        h, c = self.sampler.initial_hidden(B)
+        kw = {} if noise is None else {"noise": noise}
+        observe = self.stepper.observe if self.backend == "compile" else self.step.observe
+        for i in range(1, C - 1):
+            dt = torch.full((B,), float(target_index - i))
+            h, c = observe(*states[i - 1], *tgt, dt, h, c, **kw)
+        state = states[C - 2]
+        out_states, positions = [], []
+        for k in range(n_frames):
+            dt = torch.full((B,), float(target_index - (C - 1 + k)))
+            res = self.step(*state, *tgt, dt, h, c, **kw)
+            state, h, c = tuple(res[:6]), res[6], res[7]
+            out_states.append(state)
+            positions.append(res[8])
+        out = self.arrays(out_states, positions)
+        if unbatched:
+            out = {k: v[0] for k, v in out.items()}
+        if return_states:
+            return out, out_states
+        return out
+
+    @staticmethod
+    def arrays(states, positions):
+        """TransitionGenerator.states_to_arrays, with the positions already computed."""
+        local = rot.sixd_to_matrix(torch.stack([s[2] for s in states], dim=1))
+        hip = torch.stack([s[1] for s in states], dim=1)
+        local = torch.cat((hip[:, :, None], local[:, :, 1:]), dim=2)
+        quats = rot.quat_fix_sign(rot.matrix_to_quat(local), 1)
+        roots = torch.stack([s[0] for s in states], dim=1)
+        return {"local_quats": quats.numpy(), "root_positions": roots.numpy(),
+                "global_positions": torch.stack(positions, dim=1).numpy()}
+
+
+def generate(sampler: TransitionSampler, context, target, n_frames: int, seed: int | None = None, backend: str = "auto"):
+    """One-shot :meth:`FastGenerator.generate` (builds the stepper each call)."""
+    return FastGenerator(sampler, backend=backend).generate(context, target, n_frames, seed=seed)
+
+
+# --- floating-point operations per frame ----------------------------------------------------
+
+
+def linear_flops(size_in: int, size_out: int, batch: int = 1) -> int:
+    """``2·in·out`` per sample (multiply and add; bias adds not counted)."""
+    return 2 * size_in * size_out * batch
+
+
+def lstm_cell_flops(size_in: int, hidden: int, batch: int = 1) -> int:
+    """The four gates: ``2·4·H·(in + H)`` per sample (the element-wise gate maths not counted)."""
+    return 2 * 4 * hidden * (size_in + hidden) * batch
+
+
+def expert_flops(experts: int, size_in: int, size_out: int, blend: str = "outputs", batch: int = 1) -> int:
+    """One expert layer: by outputs all ``E`` experts, ``2·E·in·out``; by weights the blend of
+    the weights ``2·E·in·out`` plus the one product ``2·in·out``."""
+    if blend == "weights":
+        return (2 * experts * size_in * size_out + 2 * size_in * size_out) * batch
+    return 2 * experts * size_in * size_out * batch
+
+
+def module_flops(module: nn.Module, batch: int = 1, blend: str = "outputs") -> int:
+    """Matrix-product FLOPs of the Linear, LSTMCell and ExpertLayer modules inside ``module``."""
+    total = 0
+    for m in module.modules():
+        if isinstance(m, nn.Linear):
+            total += linear_flops(m.in_features, m.out_features, batch)
+        elif isinstance(m, nn.LSTMCell):
+            total += lstm_cell_flops(m.input_size, m.hidden_size, batch)
+        elif isinstance(m, ExpertLayer):
+            E, i, o = m.weight.shape
+            total += expert_flops(E, i, o, blend, batch)
+    return total
+
+
+def fk_flops(num_joints: int, batch: int = 1) -> int:
+    """FK of the non-root joints: a 3x3 @ 3x3 (2·27) and a 3x3 @ 3x1 (2·9) per joint."""
+    return (num_joints - 1) * (2 * 27 + 2 * 9) * batch
+
+
+def count_flops(sampler: TransitionSampler, batch: int = 1) -> dict:
+    """FLOPs of one frame by component (matrix products only; element-wise work — norms,
+    activations, the Gram-Schmidt of the 6-D rotations — is not counted), plus ``total``."""
+    man = sampler.manifold
+    blend = man.cfg.blend
+    out = {
+        "state_encoder": module_flops(sampler.state_encoder, batch),
+        "target_encoder": module_flops(sampler.target_encoder, batch),
+        "offset_encoder": module_flops(sampler.offset_encoder, batch),
+        "lstm": module_flops(sampler.lstm, batch),
+        "decoder": module_flops(sampler.decoder, batch),
+        "head": module_flops(sampler.head, batch),
+        "manifold_gate": module_flops(man.decoder.gate, batch),
+        "manifold_experts": sum(module_flops(l, batch, blend) for l in man.decoder.layers),
+        # heading (3x3 @ 3x1), rotation to and from character axes (two 3x3 @ 3x3)
+        "pose_rotations": (2 * 9 + 2 * 2 * 27) * batch,
+        "fk": fk_flops(sampler.skeleton.num_joints, batch),
+    }
+    out["total"] = sum(out.values())
+    return out
+
+
+def gemm_shapes(sampler: TransitionSampler) -> list:
+    """The (in, out, count) of the model's dense products per frame, largest first; expert
+    layers by outputs appear as ``(in, E·out)``; the LSTM as its two products."""
+    shapes = {}
+
+    def add(i, o, n=1):
+        shapes[(i, o)] = shapes.get((i, o), 0) + n
+
+    for m in sampler.modules():
+        if isinstance(m, nn.Linear):
+            add(m.in_features, m.out_features)
+        elif isinstance(m, nn.LSTMCell):
+            add(m.input_size, 4 * m.hidden_size)
+            add(m.hidden_size, 4 * m.hidden_size)
+        elif isinstance(m, ExpertLayer):
+            E, i, o = m.weight.shape
+            add(i, E * o)
+    # the manifold's encoder is not used at inference
+    for m in sampler.manifold.encoder.modules():
+        if isinstance(m, nn.Linear):
+            shapes[(m.in_features, m.out_features)] -= 1
+    return sorted(((i, o, n) for (i, o), n in shapes.items() if n > 0), key=lambda s: -s[0] * s[1])
+
+
+def weight_bytes(sampler: TransitionSampler) -> dict:
+    """Bytes of weights read per frame (float32), by component; the manifold encoder excluded."""
+    def size(m):
+        return sum(p.numel() * p.element_size() for p in m.parameters())
+
+    man = sampler.manifold
+    out = {"lstm": size(sampler.lstm),
+           "encoders": size(sampler.state_encoder) + size(sampler.target_encoder) + size(sampler.offset_encoder),
+           "decoder_head": size(sampler.decoder) + size(sampler.head),
+           "manifold_decoder": size(man.decoder)}
+    out["total"] = sum(out.values())
+    return out

@@ -1,0 +1,786 @@
+"""Run the study's notebooks and publish their reports.
+
+The notebooks live in ``notebooks/`` as jupytext percent scripts ``NN_name.py``: those are
+the reviewed source, each paired with an output-free ``NN_name.ipynb`` (see
+``notebooks/jupytext.toml``). A run, for each notebook in name order:
+
+1. converts the ``.py`` to a notebook in ``build/notebooks/``;
+2. keeps the profile's parameters (:mod:`motion_transition.profiles`) plus the command-line
+   overrides that the notebook's ``parameters`` cell declares, and warns about the rest;
+3. executes it with papermill in the repository root, with ``output_dir`` set to
+   ``reports/<dataset>/<name>_data/`` for the data behind its figures (CSV/JSON);
+4. on success writes ``reports/<dataset>/<name>.ipynb`` and ``<name>.html``; on a failing
+   cell keeps the executed notebook in ``build/failed/<name>.ipynb`` instead, so that the
+   reports never hold a traceback, and stops (later notebooks build on earlier ones);
+5. records the outcome in ``reports/<dataset>/index.json`` and ``index.html``, merged with
+   the rows earlier runs left.
+
+Command line::
+
+    python -m motion_transition.study [--profile tiny|full] [--dataset NAME] [--data PATH]
+        [--notebooks 00_data,01_manifold] [-p key=value ...] [--reports-dir reports]
+        [--notebooks-dir notebooks] [--build-dir build] [--sync]
+
+``--sync`` only regenerates every ``notebooks/NN_name.ipynb`` from its ``.py``;
+:func:`check_pairing` lists the pairs that need it.
+"""
+
+import argparse
+import copy
+import datetime
+import html
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jupytext
+import nbformat
+import papermill
+from nbconvert import HTMLExporter
+from papermill.exceptions import PapermillExecutionError
+
+from . import __version__
+from .profiles import DEFAULT_PROFILE, notebook_parameters, profile_names
+
+# Study notebooks are numbered; other .py files in notebooks/ (helpers) are not run.
+NOTEBOOK_GLOB = "[0-9][0-9]_*.py"
+
+# jupyter_client replaces a bare "python" in this kernel's argv by sys.executable, so the
+# kernel runs in the interpreter that runs the study (checked by check_kernel).
+KERNEL_NAME = "python3"
+KERNELSPEC = {"name": KERNEL_NAME, "display_name": "Python 3 (ipykernel)", "language": "python"}
+# The kernel application's own warnings (transport encryption, say) would break the progress
+# lines; the notebook's warnings still reach its cells' outputs.
+KERNEL_ARGUMENTS = ["--IPKernelApp.log_level=ERROR"]
+
+# Cells papermill adds to an executed notebook; they are not cells of the source.
+INJECTED_TAG = "injected-parameters"
+ERROR_MARKER_TAG = "papermill-error-cell-tag"
+
+
+def _find_root():
+    """The repository root: above the package in a source checkout, else the cwd."""
+    here = Path(__file__).resolve().parents[2]
+    if (here / "pyproject.toml").is_file():
+        return here
+    return Path.cwd()
+
+
+REPO_ROOT = _find_root()
+
+
+# --------------------------------------------------------------------------- paths and results
+
+
+@dataclass
+class StudyPaths:
+    """Where a run reads its notebooks and writes its products."""
+
+    root: Path
+    notebooks_dir: Path
+    reports_dir: Path
+    build_dir: Path
+
+    @classmethod
+    def default(cls, root=None, notebooks_dir=None, reports_dir=None, build_dir=None):
+        """Paths under ``root`` (the repository root) for any folder not given."""
+        root = Path(root or REPO_ROOT).resolve()
+        return cls(
+            root=root,
+            notebooks_dir=Path(notebooks_dir or root / "notebooks").resolve(),
+            reports_dir=Path(reports_dir or root / "reports").resolve(),
+            build_dir=Path(build_dir or root / "build").resolve(),
+        )
+
+    def dataset_dir(self, dataset):
+        """``reports/<dataset>/``, refusing names that would escape the reports folder."""
+        if not isinstance(dataset, str) or not dataset or "/" in dataset or "\\" in dataset or dataset.startswith("."):
+            raise ValueError(f"dataset name {dataset!r} cannot name a reports folder")
+        return self.reports_dir / dataset
+
+    def for_notebook(self, path):
+        """``path`` as a notebook should see it: relative to the root when inside it.
+
+        Relative paths keep machine-specific prefixes out of the published reports.
+        """
+        path = Path(path).resolve()
+        try:
+            return path.relative_to(self.root).as_posix()
+        except ValueError:
+            return path.as_posix()
+
+
+@dataclass
+class CellFailure:
+    """Where and how a notebook failed."""
+
+    index: int | None  # 0-based, counting the cells of the source .py; None if unknown
+    first_line: str
+    ename: str
+    evalue: str
+
+
+@dataclass
+class NotebookResult:
+    """The outcome of running one notebook."""
+
+    name: str
+    status: str  # "ok" or "failed"
+    wall_s: float
+    date: str
+    profile: str
+    parameters: dict  # the ones passed to the notebook
+    ignored: list = field(default_factory=list)
+    html: Path | None = None
+    ipynb: Path | None = None
+    data_dir: Path | None = None
+    failure: CellFailure | None = None
+    failed_notebook: Path | None = None
+
+    @property
+    def ok(self):
+        return self.status == "ok"
+
+    def message(self):
+        """The one-paragraph explanation of a failure, for the command line."""
+        if self.failure is None:
+            return f"notebook {self.name} ran fine"
+        failure = self.failure
+        if failure.index is None:
+            where = "before or outside any cell"
+        else:
+            where = f"in cell {failure.index} (0-based; cell #{failure.index + 1} of {self.name}.py)"
+            if failure.first_line:
+                where += f", which starts: {failure.first_line}"
+        lines = [f"notebook {self.name} failed {where}", f"  {failure.ename}: {failure.evalue}"]
+        if self.failed_notebook is not None:
+            lines.append(f"  executed notebook kept at {_shown(self.failed_notebook)}")
+        return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- small helpers
+
+
+def _now():
+    """The current time in UTC, to the second, as ISO 8601."""
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def _atomic_write_text(path, text):
+    """Write ``text`` to ``path`` so that readers see the old file or the new, never half."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide the reports from other readers
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _shown(path):
+    """``path`` for a message: relative to the cwd when inside it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def _warn(message):
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+def _first_line(source):
+    """The first non-blank line of a cell, shortened for a one-line message."""
+    for line in source.splitlines():
+        if line.strip():
+            line = line.strip()
+            return line if len(line) <= 100 else line[:97] + "..."
+    return ""
+
+
+def _git_revision(root):
+    """``git describe`` of the checkout, or None outside git or before the first commit."""
+    try:
+        done = subprocess.run(
+            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if done.returncode != 0:
+        return None
+    return done.stdout.strip() or None
+
+
+def parse_override(text):
+    """``"key=value"`` to ``(key, value)``; the value is JSON when it parses, else a string.
+
+    So ``seed=3`` gives an int, ``flag=true`` a bool, ``x=null`` None, ``name=walk`` a string.
+    """
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key.isidentifier():
+        raise ValueError(f"expected key=value with a Python identifier as key, got {text!r}")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key, value
+
+
+# --------------------------------------------------------------------------- notebooks
+
+
+def discover_notebooks(notebooks_dir):
+    """The study notebooks (``NN_name.py``) in ``notebooks_dir``, in name order."""
+    return sorted(Path(notebooks_dir).glob(NOTEBOOK_GLOB))
+
+
+def select_notebooks(available, names):
+    """The notebooks of ``available`` named in ``names``, in name order.
+
+    A name is a stem (``01_manifold``) or its number (``01``). ``names`` None means all.
+    """
+    if not names:
+        return list(available)
+    by_stem = {path.stem: path for path in available}
+    chosen = set()
+    for name in names:
+        matches = [p for stem, p in by_stem.items() if stem == name or stem.split("_", 1)[0] == name]
+        if not matches:
+            known = ", ".join(by_stem) or "none"
+            raise ValueError(f"no notebook called {name!r}; available: {known}")
+        chosen.update(matches)
+    return sorted(chosen)
+
+
+def source_notebook(py_path):
+    """The notebook that a percent script stands for, with no outputs.
+
+    Cell ids follow the cell's position so that regenerating an unchanged notebook gives the
+    same file (jupytext would draw random ids, a diff on every sync).
+    """
+    nb = jupytext.read(py_path)
+    # The filters jupytext inferred stay, so that saving the .ipynb from Jupyter rewrites the
+    # .py as it is; the text representation describes the .py, not the notebook.
+    nb.metadata.get("jupytext", {}).pop("text_representation", None)
+    nb.metadata["kernelspec"] = dict(KERNELSPEC)
+    nb.metadata["language_info"] = {"name": "python"}
+    for index, cell in enumerate(nb.cells):
+        cell["id"] = f"cell-{index}"
+    return nb
+
+
+def convert_notebook(py_path, build_dir):
+    """Write the notebook of ``py_path`` to ``build_dir/notebooks/`` and return its path."""
+    target = Path(build_dir) / "notebooks" / f"{Path(py_path).stem}.ipynb"
+    _atomic_write_text(target, nbformat.writes(source_notebook(py_path)))
+    return target
+
+
+def declared_parameters(notebook_path):
+    """The names declared by the cell tagged ``parameters`` (empty if there is none)."""
+    return set(papermill.inspect_notebook(str(notebook_path)))
+
+
+def split_parameters(parameters, declared):
+    """``(passed, ignored)``: the parameters the notebook declares, and the names of the rest."""
+    passed = {key: value for key, value in parameters.items() if key in declared}
+    ignored = sorted(key for key in parameters if key not in declared)
+    return passed, ignored
+
+
+def check_kernel(kernel_name=KERNEL_NAME):
+    """Fail unless ``kernel_name`` starts the interpreter running this process.
+
+    A kernelspec that names another interpreter by absolute path (a user-level one shadowing
+    the virtual environment's, say) would run the study against other packages, silently.
+    """
+    from jupyter_client.kernelspec import KernelSpecManager
+
+    executable = KernelSpecManager().get_kernel_spec(kernel_name).argv[0]
+    major, minor = sys.version_info[:2]
+    if executable in {"python", f"python{major}", f"python{major}.{minor}"}:
+        return  # jupyter_client substitutes sys.executable
+    ours = Path(os.path.abspath(sys.executable))
+    theirs = Path(os.path.abspath(executable))
+    if theirs.parent != ours.parent:
+        raise RuntimeError(
+            f"kernel {kernel_name!r} runs {executable}, not this interpreter ({sys.executable}); "
+            f"reinstall it with: {sys.executable} -m ipykernel install --sys-prefix"
+        )
+
+
+# --------------------------------------------------------------------------- failures
+
+
+def _source_cells(nb):
+    """``(source_index, cell)`` for the cells of an executed notebook that came from its .py."""
+    index = 0
+    for cell in nb.cells:
+        tags = cell.get("metadata", {}).get("tags", [])
+        if INJECTED_TAG in tags or ERROR_MARKER_TAG in tags:
+            continue
+        yield index, cell
+        index += 1
+
+
+def _error_output(cell):
+    """The first error output of ``cell``, or None."""
+    for output in cell.get("outputs", []):
+        if output.get("output_type") == "error":
+            return output
+    return None
+
+
+def locate_failure(nb, exception=None):
+    """The :class:`CellFailure` of an executed notebook, or None if every cell succeeded.
+
+    A cell failed if it holds an error output or papermill marked it failed. When the run
+    raised without either (the kernel died, a cell timed out) the culprit is the last cell
+    that started, since papermill marks even that one "completed".
+    """
+    last_started = None
+    for index, cell in _source_cells(nb):
+        state = cell.get("metadata", {}).get("papermill", {})
+        error = _error_output(cell)
+        if error is not None or state.get("status") == "failed" or state.get("exception"):
+            ename = error.get("ename", "") if error else ""
+            evalue = error.get("evalue", "") if error else ""
+            return _failure(index, cell, exception, ename, evalue)
+        if state.get("start_time"):
+            last_started = (index, cell)
+    if exception is None:
+        return None
+    if last_started is not None:
+        return _failure(*last_started, exception, "", "")
+    return CellFailure(None, "", type(exception).__name__, _exception_text(exception))
+
+
+def _failure(index, cell, exception, ename, evalue):
+    """A :class:`CellFailure`, preferring what papermill's exception says about the error."""
+    if isinstance(exception, PapermillExecutionError):
+        ename, evalue = exception.ename, exception.evalue
+    elif exception is not None and not ename:
+        ename, evalue = type(exception).__name__, _exception_text(exception)
+    return CellFailure(index, _first_line(cell.get("source", "")), ename or "Error", evalue)
+
+
+def _exception_text(exception):
+    """The first line of an exception's message (runner errors can be long)."""
+    text = str(exception).strip()
+    return text.splitlines()[0] if text else ""
+
+
+# --------------------------------------------------------------------------- publishing
+
+
+def _header_cell(result, revision):
+    """A markdown cell that says how the report was made."""
+    facts = [
+        f"profile `{result.profile}`",
+        result.date.replace("T", " ").replace("+00:00", " UTC"),
+        f"{result.wall_s:.1f} s",
+        f"motion_transition {__version__}",
+    ]
+    if revision:
+        facts.append(f"revision `{revision}`")
+    text = "\n".join(
+        [
+            f"*Report of `{result.name}`: " + ", ".join(facts) + ". Parameters:*",
+            "",
+            "```json",
+            json.dumps(result.parameters, indent=1, sort_keys=True),
+            "```",
+        ]
+    )
+    return nbformat.v4.new_markdown_cell(text, id="study-run-header")
+
+
+def _with_header(nb, header):
+    """A copy of ``nb`` with ``header`` after its title cell (or first, without a title)."""
+    nb = copy.deepcopy(nb)
+    cells = nb.cells
+    has_title = cells and cells[0].cell_type == "markdown" and cells[0].source.lstrip().startswith("#")
+    cells.insert(1 if has_title else 0, header)
+    return nb
+
+
+def render_html(nb, title):
+    """The HTML page of an executed notebook: no prompts, images embedded."""
+    exporter = HTMLExporter(exclude_input_prompt=True, exclude_output_prompt=True, embed_images=True)
+    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": title}})
+    return body
+
+
+def publish(nb, result, dataset_dir, revision):
+    """Write the executed notebook and its HTML page into ``dataset_dir``."""
+    ipynb = dataset_dir / f"{result.name}.ipynb"
+    page = dataset_dir / f"{result.name}.html"
+    _atomic_write_text(ipynb, nbformat.writes(nb))
+    _atomic_write_text(page, render_html(_with_header(nb, _header_cell(result, revision)), result.name))
+    return ipynb, page
+
+
+# --------------------------------------------------------------------------- running
+
+
+def _reset_dir(path):
+    """An empty ``path``, so that a report's data never mixes two runs."""
+    if path.exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+
+
+def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None):
+    """Run one notebook with ``parameters`` (``output_dir`` included) and publish it.
+
+    Returns a :class:`NotebookResult`; a failure is reported in it, not raised, with the
+    executed notebook in ``build/failed/``. ``parameters["dataset"]`` picks the reports folder.
+    With a ``label``, prints one progress line: the label, then the outcome and wall time.
+    """
+    name = Path(py_path).stem
+    dataset_dir = paths.dataset_dir(parameters["dataset"])
+    data_dir = dataset_dir / f"{name}_data"
+    executed = paths.build_dir / "run" / f"{name}.ipynb"
+    failed_copy = paths.build_dir / "failed" / f"{name}.ipynb"
+
+    executed.parent.mkdir(parents=True, exist_ok=True)
+    executed.unlink(missing_ok=True)  # a leftover would pass for this run's outcome
+    start, date = time.monotonic(), _now()
+    result = NotebookResult(name, "failed", 0.0, date, profile, {}, data_dir=data_dir)
+    progress = _Progress(label)
+    try:
+        source = convert_notebook(py_path, paths.build_dir)
+        result.parameters, result.ignored = split_parameters(parameters, declared_parameters(source))
+        if result.ignored:
+            _warn(f"{name} does not declare, and so ignores: {', '.join(result.ignored)}")
+        _reset_dir(data_dir)
+        progress.start()  # after the warnings, which would otherwise split the line
+        papermill.execute_notebook(
+            str(source),
+            str(executed),
+            parameters=result.parameters,
+            kernel_name=KERNEL_NAME,
+            language="python",
+            cwd=str(paths.root),
+            progress_bar=False,
+            extra_arguments=KERNEL_ARGUMENTS,
+        )
+        exception = None
+    except Exception as error:  # any failure of the run is reported the same way
+        exception = error
+    result.wall_s = time.monotonic() - start
+
+    nb = nbformat.read(executed, as_version=4) if executed.exists() else None
+    # A cell tagged raises-exception lets papermill go on, but its traceback must not be
+    # published either, hence the check of a "successful" notebook too.
+    result.failure = locate_failure(nb, exception) if nb is not None else None
+    if result.failure is None and exception is not None:
+        result.failure = CellFailure(None, "", type(exception).__name__, _exception_text(exception))
+
+    if result.failure is not None:
+        if nb is not None:
+            failed_copy.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(executed, failed_copy)
+            result.failed_notebook = failed_copy
+        progress.finish(result)
+        return result
+
+    result.status = "ok"
+    result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root))
+    executed.unlink(missing_ok=True)
+    failed_copy.unlink(missing_ok=True)  # an old failure would only mislead now
+    progress.finish(result)
+    return result
+
+
+class _Progress:
+    """The progress line of one notebook: its label when it starts, its outcome at the end."""
+
+    def __init__(self, label):
+        self.label = label
+        self.started = False
+
+    def start(self):
+        if self.label:
+            print(f"{self.label} ...", end="", flush=True)
+        self.started = True
+
+    def finish(self, result):
+        if self.label:
+            opening = " " if self.started else f"{self.label} ... "
+            print(f"{opening}{result.status} in {result.wall_s:.1f} s", flush=True)
+
+
+def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
+    """Run the selected notebooks (all by default) in name order; stop at the first failure.
+
+    ``overrides`` are command-line parameters, applied over the profile's
+    (:func:`motion_transition.profiles.notebook_parameters`). The index of each data set is
+    updated after every notebook. Returns the :class:`NotebookResult` of each notebook run;
+    only the last can have failed.
+    """
+    paths = paths or StudyPaths.default()
+    notebooks = select_notebooks(discover_notebooks(paths.notebooks_dir), names)
+    if not notebooks:
+        raise ValueError(f"no notebooks ({NOTEBOOK_GLOB}) in {paths.notebooks_dir}")
+    check_kernel()
+
+    results = []
+    for number, py_path in enumerate(notebooks, start=1):
+        name = py_path.stem
+        parameters = notebook_parameters(profile, name, overrides)
+        dataset_dir = paths.dataset_dir(parameters["dataset"])
+        parameters["output_dir"] = paths.for_notebook(dataset_dir / f"{name}_data")
+
+        label = f"[{number}/{len(notebooks)}] {name}"
+        result = run_notebook(py_path, parameters, paths, profile, label=label)
+
+        update_index(dataset_dir, parameters["dataset"], result)
+        results.append(result)
+        if not result.ok:
+            skipped = [path.stem for path in notebooks[number:]]
+            if skipped:
+                print(f"not run, since they may depend on {name}: {', '.join(skipped)}", flush=True)
+            break
+    return results
+
+
+# --------------------------------------------------------------------------- index
+
+
+def load_index(dataset_dir):
+    """The index an earlier run left in ``dataset_dir`` (an empty one if none)."""
+    path = Path(dataset_dir) / "index.json"
+    if path.is_file():
+        return json.loads(path.read_text(encoding="utf-8"))
+    return {"dataset": Path(dataset_dir).name, "notebooks": {}}
+
+
+def index_row(result, previous=None):
+    """The index entry of ``result``; a failure keeps the links of the last good report."""
+    row = {
+        "status": result.status,
+        "date": result.date,
+        "wall_s": round(result.wall_s, 1),
+        "profile": result.profile,
+        "parameters": result.parameters,
+    }
+    if result.ignored:
+        row["ignored"] = result.ignored
+    if result.ok:
+        row.update(html=result.html.name, ipynb=result.ipynb.name, data_dir=f"{result.data_dir.name}/")
+        return row
+    failure = result.failure
+    where = "" if failure.index is None else f"cell {failure.index}: "
+    row["error"] = f"{where}{failure.ename}: {failure.evalue}"
+    previous = previous or {}
+    if previous.get("html"):
+        row.update({key: previous[key] for key in ("html", "ipynb", "data_dir") if key in previous})
+        row["last_ok"] = previous["date"] if previous.get("status") == "ok" else previous.get("last_ok")
+    return row
+
+
+def update_index(dataset_dir, dataset, result):
+    """Merge the row of ``result`` into ``dataset_dir/index.json`` and rewrite ``index.html``."""
+    index = load_index(dataset_dir)
+    index["dataset"] = dataset
+    rows = index.setdefault("notebooks", {})
+    rows[result.name] = index_row(result, rows.get(result.name))
+    index["notebooks"] = dict(sorted(rows.items()))
+    index["updated"] = _now()
+    _atomic_write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
+    _atomic_write_text(Path(dataset_dir) / "index.html", render_index(index))
+    return index
+
+
+_INDEX_STYLE = """
+body { font-family: sans-serif; margin: 2em; }
+table { border-collapse: collapse; }
+th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+code { font-size: 0.85em; white-space: pre-wrap; }
+.ok { color: #1a7f37; } .failed { color: #cf222e; }
+"""
+
+
+def _index_cells(name, row):
+    """The table cells of one notebook's row, escaped."""
+    esc = html.escape
+    link = f'<a href="{esc(row["html"])}">{esc(name)}</a>' if row.get("html") else esc(name)
+    status = f'<span class="{esc(row["status"])}">{esc(row["status"])}</span>'
+    if row.get("error"):
+        status += f"<br>{esc(row['error'])}"
+    if row.get("last_ok"):
+        status += f"<br>report shown: last ok run, {esc(row['last_ok'])}"
+    data = f'<a href="{esc(row["data_dir"])}">{esc(row["data_dir"])}</a>' if row.get("data_dir") else ""
+    parameters = esc(json.dumps(row.get("parameters", {}), sort_keys=True))
+    return [
+        link,
+        status,
+        f"{row.get('wall_s', 0):.1f} s",
+        esc(row.get("date", "")),
+        esc(row.get("profile", "")),
+        f"<code>{parameters}</code>",
+        data,
+    ]
+
+
+def render_index(index):
+    """The HTML page of an index."""
+    title = f"Study reports: {html.escape(index.get('dataset', ''))}"
+    columns = ("Notebook", "Status", "Wall time", "Date", "Profile", "Parameters", "Data")
+    header = "".join(f"<th>{column}</th>" for column in columns)
+    rows = "\n".join(
+        "<tr>" + "".join(f"<td>{cell}</td>" for cell in _index_cells(name, row)) + "</tr>"
+        for name, row in index.get("notebooks", {}).items()
+    )
+    return (
+        f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{title}</title>"
+        f"<style>{_INDEX_STYLE}</style></head>\n<body><h1>{title}</h1>\n"
+        f"<p>Updated {html.escape(index.get('updated', ''))}.</p>\n"
+        f"<table><tr>{header}</tr>\n{rows}\n</table></body></html>\n"
+    )
+
+
+# --------------------------------------------------------------------------- pairing
+
+
+def _inputs(nb):
+    """What pairing compares: each cell's type, source and tags (other metadata is editor state)."""
+    return [
+        (cell.cell_type, cell.source, tuple(cell.get("metadata", {}).get("tags", [])))
+        for cell in nb.cells
+    ]
+
+
+def _has_outputs(nb):
+    """Whether any code cell of ``nb`` has outputs or an execution count."""
+    code = [cell for cell in nb.cells if cell.cell_type == "code"]
+    return any(cell.get("outputs") or cell.get("execution_count") is not None for cell in code)
+
+
+def check_pairing(notebooks_dir=None):
+    """Problems with the ``.py``/``.ipynb`` pairs in ``notebooks_dir``, one string each.
+
+    A pair is fine when the ``.ipynb`` exists, has the cells (type, source, tags) of the
+    ``.py`` and carries no outputs nor execution counts. An empty list means all is well.
+    """
+    notebooks_dir = Path(notebooks_dir or StudyPaths.default().notebooks_dir)
+    problems = []
+    for py_path in discover_notebooks(notebooks_dir):
+        ipynb = py_path.with_suffix(".ipynb")
+        if not ipynb.is_file():
+            problems.append(f"{ipynb.name}: missing (run python -m motion_transition.study --sync)")
+            continue
+        paired = nbformat.read(ipynb, as_version=4)
+        if _inputs(paired) != _inputs(source_notebook(py_path)):
+            problems.append(f"{ipynb.name}: out of date with {py_path.name} (run --sync)")
+        if _has_outputs(paired):
+            problems.append(f"{ipynb.name}: carries outputs (run --sync)")
+    for ipynb in sorted(notebooks_dir.glob(NOTEBOOK_GLOB.replace(".py", ".ipynb"))):
+        if not ipynb.with_suffix(".py").is_file():
+            problems.append(f"{ipynb.name}: has no {ipynb.stem}.py, the source of truth")
+    return problems
+
+
+def sync_notebooks(notebooks_dir=None):
+    """Regenerate each ``.ipynb`` from its ``.py``, without outputs; return those rewritten.
+
+    Pairs already in step are left untouched, so that a sync is a no-op in git.
+    """
+    notebooks_dir = Path(notebooks_dir or StudyPaths.default().notebooks_dir)
+    written = []
+    for py_path in discover_notebooks(notebooks_dir):
+        ipynb = py_path.with_suffix(".ipynb")
+        if ipynb.is_file():
+            paired = nbformat.read(ipynb, as_version=4)
+            source = source_notebook(py_path)
+            if _inputs(paired) == _inputs(source) and not _has_outputs(paired):
+                continue
+        _atomic_write_text(ipynb, jupytext.writes(source_notebook(py_path), fmt="ipynb"))
+        written.append(ipynb)
+    return written
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def build_parser():
+    """The command-line interface."""
+    parser = argparse.ArgumentParser(
+        prog="python -m motion_transition.study",
+        description="Run the study's notebooks and publish their reports in reports/<dataset>/.",
+    )
+    add = parser.add_argument
+    add("--profile", default=DEFAULT_PROFILE, choices=profile_names(), help="run profile (default: %(default)s)")
+    add("--dataset", help="data set name, overriding the profile's")
+    add("--data", metavar="PATH", help="data set location (data_path), relative to the repository root")
+    add("--notebooks", metavar="NAMES", help="comma-separated notebooks to run, stems or numbers (00_data,01)")
+    add(
+        "-p", "--parameter", action="append", default=[], metavar="KEY=VALUE",
+        help="notebook parameter; VALUE is JSON if it parses, else a string (repeatable)",
+    )  # fmt: skip
+    add("--notebooks-dir", type=Path, help="folder of the NN_name.py notebooks (default: notebooks/)")
+    add("--reports-dir", type=Path, help="folder of the published reports (default: reports/)")
+    add("--build-dir", type=Path, help="folder of converted and failed notebooks (default: build/)")
+    add("--sync", action="store_true", help="only regenerate notebooks/*.ipynb from their .py, without outputs")
+    return parser
+
+
+def _overrides(args):
+    """The command line's parameters: -p pairs, then --dataset and --data."""
+    overrides = dict(parse_override(text) for text in args.parameter)
+    if args.dataset is not None:
+        overrides["dataset"] = args.dataset
+    if args.data is not None:
+        overrides["data_path"] = args.data
+    return overrides
+
+
+def main(argv=None):
+    """Entry point; returns the exit status (0 ok, 1 a notebook failed, 2 bad usage)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    paths = StudyPaths.default(
+        notebooks_dir=args.notebooks_dir, reports_dir=args.reports_dir, build_dir=args.build_dir
+    )
+
+    if args.sync:
+        written = sync_notebooks(paths.notebooks_dir)
+        for path in written:
+            print(f"synced {_shown(path)}")
+        in_step = len(discover_notebooks(paths.notebooks_dir)) - len(written)
+        print(f"{len(written)} notebook(s) regenerated, {in_step} already in step")
+        return 0
+
+    try:
+        overrides = _overrides(args)
+        names = [name.strip() for name in (args.notebooks or "").split(",") if name.strip()] or None
+        results = run_study(args.profile, names, overrides, paths)
+    except (KeyError, ValueError, RuntimeError) as error:
+        print(f"study: {error.args[0] if error.args else error}", file=sys.stderr)
+        return 2
+
+    if results and not results[-1].ok:
+        print(f"study: {results[-1].message()}", file=sys.stderr)
+        return 1
+    indexes = sorted({_shown(result.html.parent / "index.html") for result in results})
+    print(f"all {len(results)} notebook(s) ok; index: {', '.join(indexes)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

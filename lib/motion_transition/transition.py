@@ -1,0 +1,189 @@
+"""The transition API: generate in-between frames with a trained sampler.
+
+Python::
+
+    from motion_transition.transition import TransitionGenerator
+    gen = TransitionGenerator.from_checkpoint("checkpoints/bandai-namco-2/sampler.pt")
+    out = gen.generate_transition(context, target, n_frames=30)
+
+Command line (context = the last 10 frames of A, target = the first frame of B)::
+
+    python -m motion_transition.transition --checkpoint CKPT --context A.bvh --target B.bvh \
+        --frames 30 --out OUT.bvh
+
+The written BVH holds the context frames, the generated transition and the target frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import bvh as bvh_io
+from . import conventions
+from . import rotations as rot
+from .features import motion_frames
+from .model import TransitionSampler, state_positions
+from .skeleton import Skeleton
+
+
+class TransitionError(ValueError):
+    """A request the generator cannot serve (skeleton mismatch, too few context frames, ...)."""
+
+
+class TransitionGenerator:
+    def __init__(self, sampler: TransitionSampler):
+        self.sampler = sampler.eval()
+        self.skeleton: Skeleton = sampler.skeleton
+
+    @classmethod
+    def from_checkpoint(cls, path) -> "TransitionGenerator":
+        from .train import load_sampler
+
+        return cls(load_sampler(path))
+
+    @property
+    def context_frames(self) -> int:
+        return self.sampler.cfg.context_frames
+
+    def _check(self, context_quats, target_quats, n_frames):
+        J = self.skeleton.num_joints
+        if n_frames < 1:
+            raise TransitionError(f"the transition needs at least 1 frame, got {n_frames}")
+        if context_quats.shape[-2] != J or target_quats.shape[-2] != J:
+            raise TransitionError(f"the skeleton has {J} joints; context has {context_quats.shape[-2]}, "
+                                  f"target {target_quats.shape[-2]}")
+        if context_quats.shape[-3] < self.context_frames:
+            raise TransitionError(f"the sampler needs {self.context_frames} context frames, got {context_quats.shape[-3]}")
+
+    @torch.no_grad()
+    def generate_transition(self, context, target, n_frames: int, seed: int | None = None):
+        """Generate ``n_frames`` frames between ``context`` and ``target``.
+
+        context : (local_quats (B, C, J, 4), root_positions (B, C, 3)), C >= context frames;
+                  the last ``context_frames`` are used. Unbatched (C, J, 4) / (C, 3) works too.
+        target  : (local_quats (B, J, 4), root_positions (B, 3)) — the frame to arrive at,
+                  reached one frame after the last generated one.
+        seed    : None (the evaluation setting: no target noise, deterministic) or an int, which
+                  draws the scheduled target noise ``z_target`` from that seed, giving one of
+                  many plausible transitions.
+        Returns a dict of NumPy arrays: ``local_quats`` (B, n, J, 4) w-first, ``root_positions``
+        (B, n, 3) and ``global_positions`` (B, n, J, 3), in cm.
+        """
+        cq = torch.as_tensor(np.asarray(context[0]), dtype=torch.float32)
+        cp = torch.as_tensor(np.asarray(context[1]), dtype=torch.float32)
+        tq = torch.as_tensor(np.asarray(target[0]), dtype=torch.float32)
+        tp = torch.as_tensor(np.asarray(target[1]), dtype=torch.float32)
+        unbatched = cq.dim() == 3
+        if unbatched:
+            cq, cp, tq, tp = cq[None], cp[None], tq[None], tp[None]
+        self._check(cq, tq, n_frames)
+        C = self.context_frames
+        cq, cp = cq[:, -C:], cp[:, -C:]
+        # The frames between context and target are never read; the target stands in for them.
+        quats = torch.cat((cq, tq[:, None].expand(-1, n_frames + 1, -1, -1)), dim=1)
+        roots = torch.cat((cp, tp[:, None].expand(-1, n_frames + 1, -1)), dim=1)
+        frames = motion_frames(quats, roots, self.skeleton)
+        noise = None
+        if seed is not None:
+            noise = self.sampler.draw_noise(quats.shape[0], torch.Generator().manual_seed(seed))
+        states = self.sampler.rollout(frames, n_frames, C + n_frames, noise=noise, include_target=False)
+        out = self.states_to_arrays(states)
+        if unbatched:
+            out = {k: v[0] for k, v in out.items()}
+        return out
+
+    def states_to_arrays(self, states):
+        local = torch.stack([rot.sixd_to_matrix(s.rot6) for s in states], dim=1)
+        hip = torch.stack([s.hip_rotation for s in states], dim=1)
+        local = torch.cat((hip[:, :, None], local[:, :, 1:]), dim=2)
+        quats = rot.quat_fix_sign(rot.matrix_to_quat(local), 1)
+        roots = torch.stack([s.hip_position for s in states], dim=1)
+        positions = torch.stack([state_positions(s, self.skeleton) for s in states], dim=1)
+        return {"local_quats": quats.numpy(), "root_positions": roots.numpy(), "global_positions": positions.numpy()}
+
+
+def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256):
+    """The sampler as a benchmark method (see :data:`motion_transition.benchmark.TransitionMethod`)."""
+    gen = TransitionGenerator.from_checkpoint(checkpoint)
+
+    def method(local_quats, root_positions, n_context, n_transition):
+        qs, ps = [], []
+        for s in range(0, len(local_quats), batch_size):
+            q = local_quats[s:s + batch_size]
+            p = root_positions[s:s + batch_size]
+            out = gen.generate_transition((q[:, :n_context], p[:, :n_context]),
+                                          (q[:, n_context + n_transition], p[:, n_context + n_transition]), n_transition)
+            qs.append(out["local_quats"].astype(np.float64))
+            ps.append(out["root_positions"].astype(np.float64))
+        return np.concatenate(qs), np.concatenate(ps)
+
+    return method
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+def _read_clip(path: str):
+    from .datasets import DataError, _clip_from_bvh
+
+    parsed = bvh_io.read_bvh(path)
+    fold = "joint_Root" if parsed.names and parsed.names[0] == "joint_Root" else None
+    try:
+        return _clip_from_bvh(parsed, fold) + (parsed.frame_time,)
+    except DataError as err:
+        raise TransitionError(str(err)) from None
+
+
+def write_clip_bvh(path, skeleton: Skeleton, local_quats, root_positions, frame_time: float = 1.0 / conventions.FPS):
+    """Write local quats (F, J, 4) and root positions (F, 3) as a BVH (root: 6 channels, others ZYX)."""
+    J = skeleton.num_joints
+    channels = [("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")] + \
+               [("Zrotation", "Yrotation", "Xrotation")] * (J - 1)
+    translations = np.broadcast_to(skeleton.offsets, (len(local_quats), J, 3)).copy()
+    translations[:, 0] = root_positions
+    out = bvh_io.from_local_transforms(list(skeleton.names), skeleton.parents, skeleton.offsets, channels,
+                                       np.asarray(local_quats, dtype=np.float64), translations, frame_time,
+                                       end_sites=skeleton.end_sites, source=str(path))
+    bvh_io.write_bvh(out, path)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m motion_transition.transition", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--context", required=True, help="BVH whose last frames are the context")
+    parser.add_argument("--target", required=True, help="BVH whose first frame is the target")
+    parser.add_argument("--frames", type=int, required=True, help="transition length in frames")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--seed", type=int, default=None, help="draw target noise from this seed (default: none)")
+    args = parser.parse_args(argv)
+    try:
+        if args.frames < 1:
+            raise TransitionError(f"--frames must be at least 1, got {args.frames}")
+        gen = TransitionGenerator.from_checkpoint(args.checkpoint)
+        skel_a, qa, pa, frame_time = _read_clip(args.context)
+        skel_b, qb, pb, _ = _read_clip(args.target)
+        for name, skel in ((args.context, skel_a), (args.target, skel_b)):
+            if not skel.same_hierarchy(gen.skeleton):
+                raise TransitionError(f"{name}: its skeleton ({skel.num_joints} joints) differs from the one the "
+                                      f"checkpoint was trained on ({gen.skeleton.num_joints} joints)")
+        C = gen.context_frames
+        if len(qa) < C:
+            raise TransitionError(f"{args.context}: has {len(qa)} frames; the sampler needs {C} context frames")
+        out = gen.generate_transition((qa[-C:], pa[-C:]), (qb[0], pb[0]), args.frames, seed=args.seed)
+        quats = np.concatenate((qa[-C:], out["local_quats"], qb[:1]))
+        roots = np.concatenate((pa[-C:], out["root_positions"], pb[:1]))
+        write_clip_bvh(args.out, gen.skeleton, rot.quat_fix_sign(quats, 0), roots, frame_time)
+    except (TransitionError, bvh_io.BVHError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    print(f"wrote {args.out}: {C} context frames, {args.frames} generated, 1 target frame")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,404 @@
+# %% [markdown]
+# # 01 — The motion manifold
+#
+# Trains (or resumes, or just loads) the conditional VAE of Tang et al. 2022, section 4
+# (spec section 2): an encoder `q(z | c^i, c^{i+1})` and a decoder, a conditional mixture of
+# experts, that predicts the next lower body `(v_L^{i+1}, ṙ_L^{i+1})` from the current frame
+# `c^i`, the next hip velocity `v_h^{i+1}` and a latent `z`. Then it measures how well the
+# trained decoder reconstructs held-out motion, how it uses its experts and its latent space.
+#
+# The same notebook trains, resumes or loads: `Trainer.run()` resumes from
+# `run_dir/checkpoint.pt` and returns at once when that run is already finished.
+
+# %% tags=["parameters"]
+dataset = "synthetic"
+data_path = "build/synthetic"
+output_dir = "reports/synthetic/01_manifold_data"
+profile = "tiny"
+seed = 0
+cache_dir = "build/cache"
+# Empty: build/runs/<dataset>/manifold.
+run_dir = ""
+batch_size = 32
+stage1_iterations = 60
+stage2_iterations = 40
+ss_epochs = 2.0
+warmup_epochs = 2.0
+lr = 1e-3
+lr_final = 1e-4
+# Wall-clock budget of this call in minutes; 0 or None: no budget.
+max_minutes = 2.0
+# Torch threads; 0: leave torch's default.
+threads = 0
+latent_size = 32
+experts = 6
+# Empty: do not export; else a path such as checkpoints/bandai-namco-2/manifold.pt.
+release_checkpoint = ""
+
+# %%
+import dataclasses
+import json
+import os
+import platform
+import shutil
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import torch
+from IPython.display import Markdown, display
+
+from motion_transition import conventions, manifold_eval, plots
+from motion_transition.datasets import load_motion_data
+from motion_transition.train import PAPER_MANIFOLD_ITERATIONS, TrainConfig, Trainer, file_sha256, load_manifold
+
+run_dir = Path(run_dir or f"build/runs/{dataset}/manifold")
+output_dir = Path(output_dir)
+output_dir.mkdir(parents=True, exist_ok=True)
+torch.manual_seed(seed)
+pd.set_option("display.precision", 3)
+print(f"dataset {dataset} from {data_path}; run folder {run_dir}; figure data in {output_dir}")
+
+# %% [markdown]
+# ## Choices the paper leaves open
+#
+# The paper fixes the architecture's shape (encoder 2 × 256 ELU; 6 experts of 3 layers ×
+# 256 ELU; a softmax gate with two hidden ELU layers; `z` and `v_h^{i+1}` fed to every expert
+# layer) and the losses. What it does not state, and what this study chose
+# (`ManifoldConfig` in `model.py`, each one a parameter):
+#
+# * **Latent size** — 32, the size Ling et al. 2020 use for the same kind of decoder; the KL
+#   per dimension below shows how many of them the trained manifold actually uses.
+# * **Gate width** — 256 units per hidden layer, the experts' own width.
+# * **Gate input** — the full decoder input (`c^i`, `z`, `v_h^{i+1}`), the most literal
+#   reading of "conditional"; the alternative, `c^i` alone, is `gate_input="condition"`.
+# * **Blend by outputs** — each expert is evaluated and the outputs are weighted, as the
+#   paper words it. Blending the experts' *weights* first (MANN-style, `blend="weights"`) is
+#   faster at inference; the two coincide only for one expert (a test checks that).
+# * **Contact threshold** — a foot joint is in contact when its speed is below
+#   1 cm/frame (30 cm/s). The paper prints 0.2 cm/s, which no motion-capture foot reaches
+#   (sensor noise alone exceeds it); the contact rates of this data are printed below.
+# * **Character frame** — inputs are expressed in the frame of the hip projected on the
+#   ground, turned by the facing angle from the line between the upper legs (so it depends on
+#   the hip rotation only); `p_L` is hip-relative, so a foot's ground speed is `v_L + v_h`.
+#
+# Each loss term is divided by its value for the untrained network on a fixed batch — the
+# paper's normalisation instead of weights.
+
+# %%
+data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+config = TrainConfig(
+    kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed,
+    batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
+    ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final,
+    max_minutes=max_minutes or 0.0, threads=threads, progress=False,
+    model={"latent_size": latent_size, "experts": experts},
+)
+
+# Trainer resumes from run_dir/checkpoint.pt (or returns at once when that run is finished);
+# it refuses a checkpoint trained with other settings rather than mix two runs in one folder.
+checkpoint_path = run_dir / "checkpoint.pt"
+if checkpoint_path.exists():
+    print(f"found {checkpoint_path}: resuming (or loading, if finished)")
+
+trainer = Trainer(config, data)
+outcome = trainer.run()
+print(outcome)
+
+# %%
+train_contacts = trainer.frames.contacts.mean(dim=(0, 1)).numpy()
+display(pd.DataFrame({"foot joint": [data.skeleton.names[j] for j in data.skeleton.feet],
+                      "frames in contact": train_contacts}).set_index("foot joint"))
+print(f"contact: speed below {conventions.CONTACT_SPEED_CM_PER_FRAME} cm/frame "
+      f"({conventions.CONTACT_SPEED_CM_PER_FRAME * conventions.FPS:.0f} cm/s) on the training windows")
+
+# %% [markdown]
+# ## The budget against the paper's schedule
+#
+# The paper trains stage 1 with a learning rate falling linearly from 1e-4 to 1e-5 over
+# 50,000 iterations, with `k = 5` epochs of teacher forcing followed by 5 epochs of scheduled
+# sampling rising to 1, and stage 2 with a 10-epoch warm-up. Here an epoch is
+# `Trainer.iterations_per_epoch` = (training windows × 2 sequences) / batch size, so the
+# scheduled-sampling and warm-up lengths, given in epochs, map to iterations as below; the
+# learning rate falls over *this* run's stage 1, whatever its length.
+
+# %%
+final = torch.load(checkpoint_path, weights_only=False)
+per_epoch = trainer.iterations_per_epoch
+hardware = {
+    "processor": platform.processor() or platform.machine(),
+    "platform": platform.platform(),
+    "cpu_count": os.cpu_count(),
+    "torch_threads": torch.get_num_threads(),
+    "torch": torch.__version__,
+    "cuda": torch.cuda.is_available(),
+}
+if not platform.processor() and Path("/proc/cpuinfo").exists():
+    names = [l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")]
+    hardware["processor"] = names[0] if names else hardware["processor"]
+budget = pd.DataFrame({
+    "iterations": [stage1_iterations, stage2_iterations, stage1_iterations + stage2_iterations],
+    "epochs": [stage1_iterations / per_epoch, stage2_iterations / per_epoch, (stage1_iterations + stage2_iterations) / per_epoch],
+    "% of the paper's 50,000": [100 * stage1_iterations / PAPER_MANIFOLD_ITERATIONS, 100 * stage2_iterations / PAPER_MANIFOLD_ITERATIONS,
+                                 100 * (stage1_iterations + stage2_iterations) / PAPER_MANIFOLD_ITERATIONS],
+}, index=["stage 1", "stage 2", "total"])
+display(budget)
+schedule = pd.DataFrame({
+    "paper": ["1e-4 → 1e-5 over 50,000 it.", "5 epochs (k = 5)", "5 epochs", "10 epochs"],
+    "this run": [f"{lr:g} → {lr_final:g} over {stage1_iterations} it.",
+                 f"{ss_epochs:g} epochs = {ss_epochs * per_epoch:.0f} it.",
+                 f"{ss_epochs:g} epochs = {ss_epochs * per_epoch:.0f} it.",
+                 f"{warmup_epochs:g} epochs = {warmup_epochs * per_epoch:.0f} it."],
+}, index=["learning rate (stage 1)", "teacher forcing", "sampling probability 0 → 1", "stage 2 warm-up"])
+display(schedule)
+training = {"steps_done": final["step"], "finished": final["step"] >= stage1_iterations + stage2_iterations,
+            "elapsed_seconds": final["elapsed_seconds"], "iterations_per_epoch": per_epoch,
+            "training_windows": int(trainer.frames.hip_position.shape[0]), "batch_size": batch_size}
+display(Markdown(
+    f"{training['steps_done']} of {stage1_iterations + stage2_iterations} iterations done "
+    f"({'finished' if training['finished'] else 'NOT finished: the budget ran out'}) in "
+    f"{final['elapsed_seconds']:.1f} s of training on {hardware['processor']} "
+    f"({hardware['cpu_count']} CPUs, {hardware['torch_threads']} torch threads, CUDA {hardware['cuda']}); "
+    f"{per_epoch:.1f} iterations per epoch ({training['training_windows']} training windows, batch {batch_size})."))
+display(pd.Series(final["loss_scales"], name="loss scale (untrained value of each term)").to_frame())
+
+# %% [markdown]
+# ## Training curves
+#
+# Every logged term of both stages, raw (before division by its loss scale), on a log
+# scale; `loss` is the total that was minimised (the sum of scaled terms). The foot and bone
+# terms exist only in stage 2. The dashed line is the stage boundary.
+
+# %%
+log = pd.read_csv(trainer.log_path)
+shutil.copy(trainer.log_path, output_dir / "losses.csv")
+terms = ["loss", "rec", "kl", "foot", "bone"]
+fig, axes = plt.subplots(1, len(terms), figsize=(3.2 * len(terms), 2.8), sharex=True)
+for ax, term in zip(axes, terms):
+    for stage, part in log.groupby("stage"):
+        values = pd.to_numeric(part[term], errors="coerce")
+        ax.plot(part["step"], values.where(values > 0), label=f"stage {stage}", color=f"C{stage - 1}")
+    ax.axvline(stage1_iterations, color="k", linestyle="--", linewidth=0.8)
+    if (pd.to_numeric(log[term], errors="coerce") > 0).any():
+        ax.set_yscale("log")
+    else:
+        # A budget that ended in stage 1 leaves the stage-2 terms unlogged.
+        ax.text(0.5, 0.5, "not logged", transform=ax.transAxes, ha="center", color="grey")
+    ax.set_title(term)
+    ax.set_xlabel("iteration")
+axes[0].legend(fontsize=8)
+fig.tight_layout()
+plt.show()
+
+# %%
+steps = np.arange(stage1_iterations + stage2_iterations)
+schedules = pd.DataFrame({"step": steps, "lr": [trainer.learning_rate(int(s)) for s in steps],
+                          "sampling_probability": [trainer.sampling_probability(int(s)) for s in steps]})
+schedules.to_csv(output_dir / "schedules.csv", index=False)
+fig, (ax_lr, ax_ss) = plt.subplots(1, 2, figsize=(10, 2.8), sharex=True)
+ax_lr.plot(schedules["step"], schedules["lr"], label="schedule")
+ax_lr.plot(log["step"], log["lr"], ".", markersize=3, label="logged")
+ax_lr.set_title("learning rate")
+ax_ss.plot(schedules["step"], schedules["sampling_probability"], label="schedule")
+ax_ss.plot(log["step"], log["sampling_probability"], ".", markersize=3, label="logged")
+ax_ss.set_title("scheduled sampling: P(feed back the prediction)")
+for ax in (ax_lr, ax_ss):
+    ax.axvline(stage1_iterations, color="k", linestyle="--", linewidth=0.8)
+    ax.set_xlabel("iteration")
+    ax.legend(fontsize=8)
+fig.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Reconstruction of the test split
+#
+# The test split's 50-frame windows (offset 25) are cut into two 25-frame sequences, as in
+# training. From the ground-truth frame 1 (frame 0 gives the first velocity) the decoder is
+# rolled out over frames 2–24, feeding back its own predictions, with the hip taken from the
+# ground truth. So horizon `k` is `k` frames ahead and the last horizon is 23. The latent is
+# either the encoder's mean on the ground truth (**posterior**: can the decoder reproduce a
+# motion it is told about?) or drawn from the prior `N(0, I)` (**prior**: a plausible motion
+# of its own, not the recorded one). The baseline keeps each leg joint's last ground-truth
+# velocity relative to the hip (**constant velocity**). The error is the mean Euclidean
+# distance of the 6 hip-relative leg positions `p_L` to the ground truth, in cm.
+#
+# `checkpoint.pt` is the final model; `stage1.pt`, when the trainer left one, is the model at
+# the end of stage 1 (before the foot and bone losses).
+
+# %%
+final_model = load_manifold(checkpoint_path)
+stage1_path = run_dir / "stage1.pt"
+stage1_model = load_manifold(stage1_path) if stage1_path.exists() else None
+toe_height = manifold_eval.toe_ground_height(data)
+evaluation = manifold_eval.evaluate_manifold(final_model, data, toe_height=toe_height, seed=seed)
+stage1_eval = (manifold_eval.evaluate_manifold(stage1_model, data, toe_height=toe_height, seed=seed)
+               if stage1_model is not None else None)
+print(f"{evaluation.num_sequences} test sequences of 25 frames; planted toe height {toe_height:.2f} cm")
+if stage1_model is None:
+    print(f"no {stage1_path}: the stage 1 vs stage 2 comparison is skipped")
+
+# %%
+horizons = evaluation.horizon_table()
+if stage1_eval is not None:
+    for method in manifold_eval.METHODS[:2]:
+        horizons[f"{method} (stage 1)"] = stage1_eval.position_error[method]
+horizons.to_csv(output_dir / "horizon_errors.csv")
+fig, ax = plt.subplots(figsize=(6.5, 3.5))
+labels = {"posterior": "posterior z", "prior": "prior z ~ N(0, I)", "constant_velocity": "constant velocity"}
+for method, label in labels.items():
+    ax.plot(evaluation.horizons, evaluation.position_error[method], marker="o", markersize=3, label=label)
+ax.set_xlabel("frames ahead")
+ax.set_ylabel("lower-body position error (cm)")
+ax.set_title("autoregressive reconstruction, test split")
+ax.legend()
+fig.tight_layout()
+plt.show()
+display(horizons)
+
+first_compared = 5
+verdict = evaluation.beats_baseline("posterior", "constant_velocity", first=first_compared)
+display(Markdown(
+    f"**Posterior z {'beats' if verdict['all'] else 'does NOT beat'} constant velocity at every horizon "
+    f"{verdict['from']}–{verdict['to']}**"
+    + ("." if verdict["all"] else f": it is no better at horizons {verdict['horizons_not']}.")
+    + f" (A 25-frame sequence has horizons up to {verdict['to']}.)"))
+
+# %% [markdown]
+# ## Bone lengths and foot skate
+#
+# Bone-length error: `| |p_j − p_parent| − length |` of the six leg bones below the hip
+# joints (the upper-leg joints sit where the given hip rotation puts them), over the
+# predicted frames, in cm — the ground truth's is the numerical floor. Foot skate: paper
+# Eq. 15, `v_f · clamp(2 − 2h/H, 0, 1)` with `H = 2.5` cm, `v_f` the toe's horizontal speed
+# in cm/frame, for toes placed at hip position + `p_L`, `h` measured above the planted toe
+# height of the data set (as the benchmark does).
+
+# %%
+def measures_table(ev):
+    return pd.DataFrame({"bone-length error (cm)": pd.Series(ev.bone_error),
+                         "foot skate (cm/frame)": pd.Series(ev.foot_skate)})
+
+
+quality = measures_table(evaluation)
+if stage1_eval is not None:
+    quality = pd.concat({"stage 2 (final)": quality, "stage 1": measures_table(stage1_eval)}, axis=1)
+quality.to_csv(output_dir / "bone_and_foot_skate.csv")
+display(quality)
+if stage1_eval is not None:
+    display(Markdown(
+        f"Foot skate of the posterior rollout: stage 1 {stage1_eval.foot_skate['posterior']:.3f} → "
+        f"stage 2 {evaluation.foot_skate['posterior']:.3f} cm/frame (ground truth {evaluation.foot_skate['ground_truth']:.3f})."))
+
+# %% [markdown]
+# ## The gate
+#
+# Expert weights along the posterior rollouts of a few test sequences (stacked: they sum to
+# 1 at every frame), and over all test steps the share of steps each expert leads (has the
+# largest weight) and its mean weight. A gate that always picks one expert wastes the others.
+
+# %%
+n_seq = evaluation.num_sequences
+shown = np.unique(np.linspace(0, n_seq - 1, min(3, n_seq)).astype(int))
+gates = manifold_eval.gate_weights(final_model, evaluation.sequences, shown)
+rows = []
+fig, axes = plt.subplots(1, len(shown), figsize=(4 * len(shown), 2.8), sharey=True, squeeze=False)
+for ax, seq, gate in zip(axes[0], shown, gates):
+    frames_ahead = np.arange(1, gate.shape[0] + 1)
+    ax.stackplot(frames_ahead, gate.T, labels=[f"expert {e}" for e in range(gate.shape[1])])
+    clip = data.clips[evaluation.clip_of[seq]]["name"]
+    ax.set_title(f"sequence {seq} ({clip})", fontsize=9)
+    ax.set_xlabel("frames ahead")
+    rows += [{"sequence": int(seq), "clip": clip, "frame_ahead": int(t), **{f"expert_{e}": float(w) for e, w in enumerate(g)}}
+             for t, g in zip(frames_ahead, gate)]
+axes[0][0].set_ylabel("gate weight")
+axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1, 0.5))
+fig.tight_layout()
+plt.show()
+pd.DataFrame(rows).to_csv(output_dir / "gate_over_time.csv", index=False)
+
+usage = pd.DataFrame(manifold_eval.gate_usage(evaluation.gate))
+usage.index.name = "expert"
+usage.to_csv(output_dir / "gate_usage.csv")
+fig, ax = plt.subplots(figsize=(5, 2.8))
+ax.bar(usage.index, usage["lead_fraction"], color=[f"C{e}" for e in usage.index])
+ax.set_xlabel("expert")
+ax.set_ylabel("share of test steps it leads")
+ax.set_xticks(usage.index)
+fig.tight_layout()
+plt.show()
+display(usage)
+
+# %% [markdown]
+# ## The latent space
+#
+# The KL divergence of each latent dimension from the prior, `−0.5 (1 + σ − μ² − e^σ)`,
+# averaged over every ground-truth step of the test sequences. A dimension below 0.01 nats
+# is *collapsed*: its posterior is the prior, so it tells the decoder nothing.
+
+# %%
+kl = pd.DataFrame({"kl": evaluation.kl_per_dim, "collapsed": evaluation.kl_per_dim < manifold_eval.COLLAPSED_KL})
+kl.index.name = "dimension"
+kl.to_csv(output_dir / "kl_per_dim.csv")
+fig, ax = plt.subplots(figsize=(8, 2.8))
+ax.bar(kl.index, kl["kl"], color=np.where(kl["collapsed"], "#bbbbbb", "C0"))
+ax.axhline(manifold_eval.COLLAPSED_KL, color="k", linestyle="--", linewidth=0.8, label="collapse threshold 0.01")
+if (kl["kl"] > 0).any():
+    ax.set_yscale("log")
+ax.set_xlabel("latent dimension")
+ax.set_ylabel("KL (nats)")
+ax.legend(fontsize=8)
+fig.tight_layout()
+plt.show()
+collapsed = evaluation.collapsed_dimensions()
+display(Markdown(f"{len(collapsed)} of {len(kl)} latent dimensions are collapsed (KL < 0.01)"
+                 + (f": {collapsed}." if collapsed else ".")))
+
+# %% [markdown]
+# ## Rollouts next to the ground truth
+#
+# Global positions: the recorded hip, upper legs and upper body, with the six positional leg
+# joints placed at the ground-truth hip + the rollout's `p_L`. Hip in red, legs in blue.
+
+# %%
+colors = plots.joint_group_colors(data.skeleton)
+for seq in shown[:2]:
+    motions = {"ground truth": evaluation.sequences.positions[seq, 1:].numpy()}
+    for method in manifold_eval.LATENTS:
+        motions[f"{method} z"] = manifold_eval.global_positions(evaluation.sequences, evaluation.rollouts[method], int(seq),
+                                                                data.skeleton)
+    anim = plots.animate_motions(motions, data.skeleton.parents, colors=colors,
+                                 title=f"test sequence {seq}: {data.clips[evaluation.clip_of[seq]]['name']}")
+    display(plots.animation_html(anim))
+
+# %% [markdown]
+# ## Release and summary
+
+# %%
+if release_checkpoint:
+    sha256 = trainer.export(release_checkpoint)
+    release = {"path": str(release_checkpoint), "sha256": sha256, "step": final["step"],
+               "dataset": dataset, "train_config": json.loads(json.dumps(dataclasses.asdict(config))),
+               "model_config": dataclasses.asdict(final_model.cfg)}
+    (output_dir / "release.json").write_text(json.dumps(release, indent=1))
+    assert file_sha256(release_checkpoint) == sha256
+    print(f"exported {release_checkpoint} (sha256 {sha256})")
+else:
+    print("release_checkpoint is empty: nothing exported")
+
+summary = {
+    "dataset": dataset, "profile": profile, "seed": seed, "run_dir": str(run_dir),
+    "iterations": {"stage1": stage1_iterations, "stage2": stage2_iterations, **training,
+                   "epochs": (stage1_iterations + stage2_iterations) / per_epoch,
+                   "percent_of_paper_50000": 100 * (stage1_iterations + stage2_iterations) / PAPER_MANIFOLD_ITERATIONS},
+    "schedule": {"lr": lr, "lr_final": lr_final, "ss_epochs": ss_epochs, "warmup_epochs": warmup_epochs},
+    "model": dataclasses.asdict(final_model.cfg),
+    "hardware": hardware,
+    "loss_scales": final["loss_scales"],
+    "evaluation": evaluation.summary(),
+    "posterior_beats_constant_velocity": verdict,
+    "stage1": stage1_eval.summary() if stage1_eval is not None else None,
+}
+(output_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+display(pd.DataFrame({m: {"mean error (cm)": v["mean"], f"error at {evaluation.horizons[-1]} frames (cm)": v["last"]}
+                      for m, v in summary["evaluation"]["position_error_cm"].items()}).T)

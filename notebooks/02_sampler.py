@@ -1,0 +1,246 @@
+# %% [markdown]
+# # 02 · The transition sampler
+#
+# The sampler of Tang et al. 2022 (spec section 3) learns to drive the **frozen** motion
+# manifold from notebook 01 towards a target frame: at every frame it reads the current state,
+# the target and their offset (three encoders of 512 → 256 units with PLU), adds the
+# time-to-arrival embedding `z_dt` to each encoding and the scheduled target noise `z_target`
+# to the target and offset encodings, runs an LSTM of 1024 units, and its parse decoder emits
+# the latent `z` (tanh × 4.5), the next hip velocity and the angular velocities of the upper
+# body and the hip. The manifold decoder turns `(z, v_h)` and the current frame into the next
+# lower body; the assembled frame is fed back (no teacher forcing).
+#
+# This notebook trains (or resumes, or loads) a sampler and shows its losses, the noise
+# schedule `λ(dt)`, transitions beside the ground truth and the interpolation baseline, and
+# several samples of one query. It is also the unit of the ablation sweeps (notebooks 04, 05):
+# every variant is one execution of this notebook with its own parameters, and its headline
+# numbers land in `summary.json`.
+
+# %% tags=["parameters"]
+dataset = "synthetic"
+data_path = "build/synthetic"
+output_dir = "reports/synthetic/02_sampler_data"
+profile = "tiny"
+seed = 0
+cache_dir = "build/cache"
+manifold_checkpoint = "build/runs/synthetic/manifold/checkpoint.pt"
+run_dir = "build/runs/synthetic/sampler"
+batch_size = 8
+iterations = 30
+lr = 1e-3
+max_minutes = 0.0
+checkpoint_every = 50
+# Sampler configuration (model.SamplerConfig); the defaults are the paper's.
+lstm_size = 1024
+target_noise = True
+target_noise_std = 0.5
+t_zero = 5.0
+t_period = 30.0
+noise_decay = True
+noise_on = ["target", "offset"]
+time_embedding = True
+time_embedding_size = 256
+time_embedding_clamp = 30.0
+context_frames = 10
+min_transition = 5
+max_transition = 30
+# What to do after training.
+evaluate = True
+robustness = True
+release_checkpoint = ""
+n_examples = 2
+n_samples = 4
+
+# %%
+import dataclasses
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import torch
+from IPython.display import display
+
+from motion_transition import benchmark, evaluation, plots
+from motion_transition.datasets import load_motion_data
+from motion_transition.model import SamplerConfig, target_noise_scale
+from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer, file_sha256
+from motion_transition.transition import TransitionGenerator, benchmark_method
+
+out = Path(output_dir)
+out.mkdir(parents=True, exist_ok=True)
+data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+print(data.summary())
+
+# %% [markdown]
+# ## Training
+#
+# Losses `L_rot + L_leg + 0.5 L_pos,rot + 0.5 L_bone + 0.5 L_foot` (spec section 3), AMSGrad
+# at a constant learning rate of 1e-3, a transition length drawn from 5 to 30 frames every
+# step inside the 50-frame training windows (random crop), 10 context frames on which the LSTM is
+# warmed. Choices the paper leaves **[open]**, made here and exposed as parameters above:
+#
+# * each loss term is divided by its value for the untrained network (as the paper does for
+#   the manifold), so centimetres and 6-D differences share one scale;
+# * the generated frames include the target frame itself (its error is in the loss), so the
+#   sampler is taught to arrive; the benchmark scores only the frames before it;
+# * `z_target` has standard deviation `target_noise_std` (the paper says "variance 0.5"),
+#   one draw per transition scaled by `λ(dt)`;
+# * `dt` is clamped to `time_embedding_clamp` frames before the sinusoid, so durations longer
+#   than the training range reuse the embedding of the longest trained one;
+# * Adam's β for the sampler are not stated; PyTorch's defaults (0.9, 0.999) are used.
+
+# %%
+sampler_fields = dict(lstm_size=lstm_size, target_noise=target_noise, target_noise_std=target_noise_std,
+                      t_zero=t_zero, t_period=t_period, noise_decay=noise_decay, noise_on=list(noise_on),
+                      time_embedding=time_embedding, time_embedding_size=time_embedding_size,
+                      time_embedding_clamp=time_embedding_clamp, context_frames=context_frames)
+config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_dir=run_dir, seed=seed,
+                     batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
+                     manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
+                     max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
+                     progress=False, model=sampler_fields)
+trainer = Trainer(config, data)
+t0 = time.perf_counter()
+run = trainer.run()
+print(run, f"(this call: {time.perf_counter() - t0:.0f} s)")
+hardware = {"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(), "torch": torch.__version__}
+schedule = {"iterations_done": trainer.step, "iterations_planned": iterations,
+            "paper_iterations": PAPER_SAMPLER_ITERATIONS,
+            "fraction_of_paper": trainer.step / PAPER_SAMPLER_ITERATIONS,
+            "epochs": trainer.step / trainer.iterations_per_epoch, "batch_size": batch_size,
+            "training_seconds": trainer.elapsed, "hardware": hardware}
+pd.Series(schedule)
+
+# %% [markdown]
+# The paper trains for 300,000 iterations (about a day on an RTX 2080). The line above says how
+# far this run got: `fraction_of_paper` is the share of that schedule it ran.
+
+# %%
+log = pd.read_csv(Path(run_dir) / "log.csv")
+log.to_csv(out / "losses.csv", index=False)
+terms = [c for c in ("rot", "leg", "pos", "bone", "foot") if c in log]
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+for term in terms:
+    axes[0].plot(log["step"], log[term] / trainer.loss_scales[term], label=term)
+axes[0].set(yscale="log", xlabel="iteration", ylabel="term / untrained value", title="loss terms (normalised)")
+axes[0].legend()
+axes[1].plot(log["step"], log["loss"])
+axes[1].set(yscale="log", xlabel="iteration", ylabel="weighted total", title="total loss")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## The noise decay `λ(dt)`
+#
+# `λ = clamp((dt − t_zero) / (t_period − t_zero), 0, 1)`: no noise in the last `t_zero`
+# frames, full noise from `t_period` frames away; the sampler attends to the target only as it
+# nears it, and learns to tolerate targets it cannot yet reach.
+
+# %%
+dts = np.arange(0, 61)
+lam = target_noise_scale(torch.as_tensor(dts), t_zero, t_period).numpy() if noise_decay else np.ones(len(dts))
+if not target_noise:
+    lam = np.zeros(len(dts))
+pd.DataFrame({"dt": dts, "lambda": lam}).to_csv(out / "noise_decay.csv", index=False)
+plt.figure(figsize=(6, 3))
+plt.plot(dts, lam)
+plt.xlabel("dt (frames to the target)")
+plt.ylabel("λ(dt)")
+plt.title(f"noise scale, t_zero={t_zero:g}, t_period={t_period:g}, std={target_noise_std:g}")
+plt.show()
+
+# %% [markdown]
+# ## Transitions beside the ground truth and the interpolation
+#
+# Test-split benchmark windows (centred, facing +X at the last context frame), 30-frame
+# transitions. Each animation shows the context, the transition and the target frame.
+
+# %%
+ckpt_for_eval = Path(run_dir) / "inference.pt"
+trainer.export(ckpt_for_eval)
+generator = TransitionGenerator.from_checkpoint(ckpt_for_eval)
+bench = benchmark.load_benchmark(data)
+C = bench.context
+n_show = 30
+rng = np.random.default_rng(seed)
+examples = rng.choice(bench.num_windows, size=min(n_examples, bench.num_windows), replace=False)
+skel = bench.skeleton
+
+
+def sequence_positions(quats, roots):
+    from motion_transition.skeleton import forward_kinematics_quat
+
+    return forward_kinematics_quat(np.asarray(quats, np.float64), np.asarray(roots, np.float64), skel.offsets, skel.parents)[1]
+
+
+for w in examples:
+    q, p = bench.local_quats[w:w + 1], bench.root_positions[w:w + 1]
+    gen = generator.generate_transition((q[:, :C], p[:, :C]), (q[:, C + n_show], p[:, C + n_show]), n_show)
+    iq, ip = benchmark.BASELINES["interp"](q, p, C, n_show)
+    truth = bench.global_positions[w, : C + n_show + 1]
+    model_seq = np.concatenate((truth[:C], gen["global_positions"][0], truth[-1:]))
+    interp_seq = np.concatenate((truth[:C], sequence_positions(iq, ip)[0], truth[-1:]))
+    anim = plots.animate_motions({"ground truth": truth, "sampler": model_seq, "interpolation": interp_seq}, skel.parents,
+                                 title=f"window {w} ({bench.contents[w]}), {n_show} frames")
+    display(plots.animation_html(anim))
+
+# %% [markdown]
+# ## Several samples of one query
+#
+# At evaluation the paper uses no target noise, so a query has one answer. Drawing `z_target`
+# from different seeds (the training-time noise, scaled by `λ(dt)`) gives different
+# transitions to the same target: the spread shows what the noise lets vary.
+
+# %%
+w = int(examples[0])
+q, p = bench.local_quats[w:w + 1], bench.root_positions[w:w + 1]
+samples = {}
+for s in range(n_samples):
+    g = generator.generate_transition((q[:, :C], p[:, :C]), (q[:, C + n_show], p[:, C + n_show]), n_show, seed=s)
+    samples[f"seed {s}"] = g["root_positions"][0]
+fig, ax = plt.subplots(figsize=(6, 5))
+ax.plot(bench.root_positions[w, :C, 0], bench.root_positions[w, :C, 2], "k-", lw=3, label="context")
+ax.plot(bench.root_positions[w, C:C + n_show + 1, 0], bench.root_positions[w, C:C + n_show + 1, 2], "k--", label="ground truth")
+for name, roots in samples.items():
+    ax.plot(roots[:, 0], roots[:, 2], label=name)
+ax.scatter([bench.root_positions[w, C + n_show, 0]], [bench.root_positions[w, C + n_show, 2]], c="r", marker="*", s=150, label="target")
+ax.set(xlabel="x (cm)", ylabel="z (cm)", title="hip trajectories of several samples", aspect="equal")
+ax.legend(fontsize=8)
+plt.show()
+pd.DataFrame({name: np.linalg.norm(r[:, [0, 2]] - samples["seed 0"][:, [0, 2]], axis=-1) for name, r in samples.items()}).to_csv(
+    out / "sample_spread.csv", index_label="frame")
+
+# %% [markdown]
+# ## Scores of this run
+#
+# The benchmark (spec section 5) on the test split, and — for the ablations — the robustness
+# checks of notebook 03: far targets and changed durations (no target noise at evaluation).
+
+# %%
+summary = {"dataset": dataset, "profile": profile, "seed": seed, "config": dataclasses.asdict(trainer.model.cfg),
+           "schedule": schedule, "run": run}
+if evaluate:
+    methods = {"interp": benchmark.BASELINES["interp"], "model": benchmark_method(ckpt_for_eval)}
+    results = benchmark.evaluate(bench, methods, (5, 15, 30, 45))
+    summary["benchmark"] = results
+    display(benchmark.results_table(results).round(4))
+    if robustness:
+        far = evaluation.far_targets(bench, methods)
+        dur = evaluation.changed_duration(bench, methods, durations=(8, 15, 45, 60, 90), slow_factor=0)
+        summary["far_targets"] = far.to_dict(orient="records")
+        summary["changed_duration"] = dur.to_dict(orient="records")
+        display(far.round(3))
+        display(dur.round(3))
+if release_checkpoint:
+    sha = trainer.export(release_checkpoint)
+    summary["release"] = {"path": release_checkpoint, "sha256": sha}
+tmp = out / "summary.json.tmp"
+tmp.write_text(json.dumps(summary, indent=1, default=str))
+os.replace(tmp, out / "summary.json")
+print(json.dumps(summary.get("release", {}), indent=1))

@@ -1,0 +1,180 @@
+# %% [markdown]
+# # 03 · Evaluation against the baselines
+#
+# The trained sampler of notebook 02 on the test split, scored with the LaFAN1 benchmark
+# protocol (spec section 5: windows of 65 frames at offset 40, 10 context frames, transitions of
+# 5, 15, 30 and 45 frames; L2Q on global quaternions, L2P on global positions z-scored with the
+# training statistics, NPSS on global quaternions) and the paper's foot-skate metric (Eq. 15,
+# `v_f · clamp(2 − 2h/H, 0, 1)`, `H` = 2.5 cm, toe joints, in **cm/frame**, with `h` measured
+# above the data set's planted toe height). No target noise at evaluation.
+#
+# Then the paper's other experiments: the per-content breakdown (its Table 6), changed
+# durations (its Table 7), far targets (shown only in its video) and the time per frame.
+
+# %% tags=["parameters"]
+dataset = "synthetic"
+data_path = "build/synthetic"
+output_dir = "reports/synthetic/03_evaluation_data"
+profile = "tiny"
+seed = 0
+cache_dir = "build/cache"
+sampler_checkpoint = "build/runs/synthetic/sampler/inference.pt"
+lengths = [5, 15, 30, 45]
+slow_factor = 100
+slow_windows = 8
+timing_repeats = 5
+
+# %%
+import json
+import os
+import platform
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import torch
+from IPython.display import Markdown, display
+
+from motion_transition import benchmark, evaluation
+from motion_transition.datasets import load_motion_data
+from motion_transition.train import PAPER_SAMPLER_ITERATIONS
+from motion_transition.transition import TransitionGenerator, benchmark_method
+
+out = Path(output_dir)
+out.mkdir(parents=True, exist_ok=True)
+data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+bench = benchmark.load_benchmark(data)
+ckpt = torch.load(sampler_checkpoint, weights_only=False)
+trained = {"iterations": ckpt["step"], "paper_iterations": PAPER_SAMPLER_ITERATIONS,
+           "fraction_of_paper": ckpt["step"] / PAPER_SAMPLER_ITERATIONS,
+           "training_hours": ckpt["elapsed_seconds"] / 3600, "dataset": ckpt["dataset"],
+           "batch_size": ckpt["train_config"]["batch_size"]}
+display(Markdown(
+    f"Sampler `{sampler_checkpoint}`: {trained['iterations']:,} iterations "
+    f"({100 * trained['fraction_of_paper']:.2f} % of the paper's 300,000), batch {trained['batch_size']}, "
+    f"{trained['training_hours']:.2f} h of training on {ckpt['dataset']}. Test windows: {bench.num_windows}."))
+
+# %% [markdown]
+# ## The benchmark table
+
+# %%
+methods = {**benchmark.BASELINES, "model": benchmark_method(sampler_checkpoint)}
+results = benchmark.evaluate(bench, methods, lengths)
+(out / "benchmark.json").write_text(json.dumps(results, indent=1))
+table = benchmark.results_table(results)
+table.to_csv(out / "benchmark.csv")
+table.round(4)
+
+# %% [markdown]
+# ### Beside the paper's LaFAN1 numbers
+#
+# The paper's results are on LaFAN1; ours on the data set named above. Absolute values of
+# different data sets do not compare, so the table sets the **ratios model / Interpolation**
+# side by side: the paper's (L2P .20/.56/1.12 against .37/1.24/2.31; foot skate
+# .244/.343/.469 against 1.708/2.081/2.144 at 5/15/30 frames) and ours. A ratio below 1 means
+# the model beats interpolation.
+
+# %%
+paper = {"L2P": {"interp": [0.37, 1.24, 2.31], "model": [0.20, 0.56, 1.12]},
+         "foot_skate": {"interp": [1.708, 2.081, 2.144], "model": [0.244, 0.343, 0.469], "ground_truth": [0.162, 0.141, 0.143]}}
+rows = []
+for metric in ("L2P", "foot_skate"):
+    for k, n in enumerate((5, 15, 30)):
+        if str(n) not in results["model"][metric]:
+            continue
+        ours_m, ours_i = results["model"][metric][str(n)], results["interp"][metric][str(n)]
+        rows.append({"metric": metric, "frames": n, "paper interp": paper[metric]["interp"][k],
+                     "paper model": paper[metric]["model"][k],
+                     "paper ratio": paper[metric]["model"][k] / paper[metric]["interp"][k],
+                     "ours interp": ours_i, "ours model": ours_m, "ours ratio": ours_m / ours_i})
+comparison = pd.DataFrame(rows)
+comparison.to_csv(out / "paper_comparison.csv", index=False)
+comparison.round(3)
+
+# %%
+gt = results["ground_truth"]["foot_skate"]
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+for name in ("zerovel", "interp", "model"):
+    axes[0].plot(lengths, [results[name]["L2P"][str(n)] for n in lengths], "o-", label=name)
+    axes[1].plot(lengths, [results[name]["foot_skate"][str(n)] for n in lengths], "o-", label=name)
+axes[1].plot(lengths, [gt[str(n)] for n in lengths], "k--", label="ground truth")
+axes[0].set(xlabel="transition frames", ylabel="L2P", title="L2P")
+axes[1].set(xlabel="transition frames", ylabel="cm/frame", title="foot skate")
+for ax in axes:
+    ax.legend()
+plt.tight_layout()
+plt.show()
+beats = {n: results["model"]["L2P"][str(n)] < results["interp"]["L2P"][str(n)] for n in lengths}
+beats_skate = {n: results["model"]["foot_skate"][str(n)] < results["interp"]["foot_skate"][str(n)] for n in lengths}
+display(Markdown(f"Model below Interpolation on L2P at: {[n for n, b in beats.items() if b] or 'no length'}; "
+                 f"on foot skate at: {[n for n, b in beats_skate.items() if b] or 'no length'}."))
+
+# %% [markdown]
+# ## Per content (the paper's Table 6)
+#
+# Windows grouped by the content of their clip (Bandai-Namco-2: walk, turns, run, hand
+# motions; other data sets: their own labels).
+
+# %%
+by_content = evaluation.per_content(bench, {"interp": methods["interp"], "model": methods["model"]}, (5, 15, 30))
+by_content.to_csv(out / "per_content.csv", index=False)
+pivot = by_content[by_content.metric.isin(["L2P", "foot_skate"])].pivot_table(
+    index=["group", "n_windows"], columns=["metric", "method", "length"], values="value")
+pivot.round(3)
+
+# %% [markdown]
+# ## Changed duration (the paper's Table 7)
+#
+# Each window's 30-frame transition is asked for in 8 frames (3.75× faster), 15 (2×), 60 (0.5×)
+# and 3,000 frames (100× slower, on the first `slow_windows` windows only, it is long): foot
+# skate of the generated frames. The paper's values on LaFAN1 (4×, 2×, 0.5×, 0.01×):
+# Interpolation 7.302 / 3.917 / 1.075 / .004, ours 3.363 / 1.350 / .438 / .110.
+
+# %%
+durations = evaluation.changed_duration(bench, {"interp": methods["interp"], "model": methods["model"]},
+                                        durations=(8, 15, 60), slow_factor=slow_factor, slow_windows=slow_windows)
+durations.to_csv(out / "changed_duration.csv", index=False)
+durations.round(4)
+
+# %% [markdown]
+# ## Far targets
+#
+# The target frame moved along the ground so that its horizontal offset from the last context
+# frame is doubled ("forward 2×") or reversed ("behind", −1×), with the same 30 frames.
+# Reported: foot skate and how far (cm) the last generated hip lands from the target's hip.
+
+# %%
+far = evaluation.far_targets(bench, {"interp": methods["interp"], "model": methods["model"]})
+far.to_csv(out / "far_targets.csv", index=False)
+far.round(3)
+
+# %% [markdown]
+# ## Time per generated frame
+#
+# Wall time of `generate_transition` (sampler + frozen decoder + pose assembly + FK), batch 1,
+# 30 frames, on this machine's CPU, with PyTorch's eager execution. The paper reports 2.1 ms per
+# frame on an RTX 2080 with an AMD 3950X.
+
+# %%
+gen = TransitionGenerator.from_checkpoint(sampler_checkpoint)
+C = bench.context
+q, p = bench.local_quats[:1], bench.root_positions[:1]
+
+
+def one_call():
+    gen.generate_transition((q[:, :C], p[:, :C]), (q[:, C + 30], p[:, C + 30]), 30)
+    return 30
+
+
+timing = evaluation.time_per_frame(one_call, repeats=timing_repeats)
+timing.update({"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
+               "torch_threads": torch.get_num_threads(), "note": "includes the 9 warm-up frames of context per call"})
+(out / "timing.json").write_text(json.dumps(timing, indent=1))
+summary = {"trained": trained, "n_windows": bench.num_windows, "benchmark": results,
+           "model_beats_interp_L2P": {str(k): bool(v) for k, v in beats.items()},
+           "model_beats_interp_foot_skate": {str(k): bool(v) for k, v in beats_skate.items()}, "timing": timing}
+tmp = out / "summary.json.tmp"
+tmp.write_text(json.dumps(summary, indent=1))
+os.replace(tmp, out / "summary.json")
+pd.Series(timing)

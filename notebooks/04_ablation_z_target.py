@@ -1,0 +1,186 @@
+# %% [markdown]
+# # 04 · Ablation of the scheduled target noise `z_target`
+#
+# **The paper has no such ablation**: it states the schedule (spec section 3: a zero-mean
+# Gaussian, "variance 0.5", added to the target and offset encodings and scaled by
+# `λ(dt) = clamp((dt − t_zero) / (t_period − t_zero), 0, 1)` with `t_zero = 5`,
+# `t_period = 30`) but never measures what it buys. This notebook is this study's own
+# experiment: every variant below is one full training of the sampler (one execution of
+# notebook 02 with other parameters, run by `motion_transition.sweeps`), scored with the same
+# benchmark and robustness checks. Each variant tests one question:
+#
+# | variant | what it tests |
+# |---|---|
+# | `paper-s0`, `paper-s1` | the paper's schedule, two seeds: their difference is the **seed spread**, the yardstick of every other difference |
+# | `none-s0`, `none-s1` | no target noise: does the noise matter at all? (two seeds, so that this headline difference has a spread of its own) |
+# | `constant` | noise at every dt (`λ = 1`): is the *decay* what matters, i.e. a clean target near arrival? |
+# | `t_zero=0`, `t_zero=10` | how many noise-free frames before the target the sampler needs to land precisely |
+# | `t_period=15`, `t_period=60` | a shorter or longer ramp: how far away the target may be ignored |
+# | `std=0.25`, `std=1.0` | the noise level (the paper's "variance 0.5" is ambiguous; 0.5 is used as a std) |
+#
+# The paper's claim for `z_target` is robustness: transitions that stay natural when the
+# target is far or odd, and variety between samples. Hence the robustness checks (far targets,
+# changed durations) beside the benchmark. No noise is used at evaluation.
+
+# %% tags=["parameters"]
+dataset = "synthetic"
+data_path = "build/synthetic"
+output_dir = "reports/synthetic/04_ablation_z_target_data"
+profile = "tiny"
+seed = 0
+# The sweep budget (motion_transition.sweeps.SWEEP_PROFILES): "tiny" or "full".
+profile_budget = "tiny"
+# Variant names; [] = the sweep's default list for the budget (tiny: two of them; full: all).
+variants = []
+# None: the budget's value.
+iterations = None
+batch_size = None
+manifold_checkpoint = None
+# True: run (or resume) the sweep first; False: only gather what earlier runs left.
+run_sweeps = True
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from motion_transition import sweeps
+
+SWEEP = "z_target"
+out = Path(output_dir)
+out.mkdir(parents=True, exist_ok=True)
+reports_dir = Path(output_dir).parents[1]  # the sweep's reports sit beside this notebook's
+chosen = sweeps.select_variants(SWEEP, variants, profile_budget)
+base = sweeps.base_parameters(profile_budget, dataset, data_path,
+                              {"seed": seed, "iterations": iterations, "batch_size": batch_size,
+                               "manifold_checkpoint": manifold_checkpoint})
+pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters} for v in chosen])
+
+# %% [markdown]
+# ## Running the sweep
+#
+# Each variant trains in `build/runs/<dataset>/ablations/z_target/<variant>/` and publishes its
+# own report (the full notebook 02) in `reports/<dataset>/ablations/z_target/`. A variant
+# already run with the same parameters is reused; an interrupted one resumes its checkpoint.
+
+# %%
+if run_sweeps:
+    records = sweeps.run_sweep(SWEEP, chosen, base, dataset, reports_dir=reports_dir)
+    failed = sweeps.failures(records)
+    if failed:
+        raise RuntimeError("variants failed:\n" + "\n".join(failed))
+    display(pd.DataFrame(records)[["variant", "status", "wall_s", "html"]])
+table = sweeps.collect_sweep(SWEEP, dataset, reports_dir, variants=[v.name for v in chosen])
+if table.empty:
+    raise RuntimeError(f"no results of sweep {SWEEP} for {dataset} yet: run with run_sweeps=True")
+table.to_csv(out / "z_target_table.csv", index=False)
+configs = sweeps.collect_configs(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+groups = list(dict.fromkeys(table["group"]))
+print(f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {', '.join(groups)}")
+
+# %% [markdown]
+# ## The noise decay `λ(dt)` of every variant
+#
+# Computed from the configuration each run recorded, with `model.target_noise_scale`
+# (constant noise: 1 everywhere; no noise: 0). The right panel multiplies by the standard
+# deviation: the actual size of the noise added to the encodings. The grey band is the
+# training range of transition lengths (5-30 frames).
+
+# %%
+dts = np.arange(0, 91)
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+curves = {}
+for name, config in configs.items():
+    lam = sweeps.noise_decay_curve(config, dts)
+    curves[name] = lam
+    std = config.get("target_noise_std", 0.5) if config.get("target_noise", True) else 0.0
+    axes[0].plot(dts, lam, label=name)
+    axes[1].plot(dts, lam * std, label=name)
+for ax, label in zip(axes, ("λ(dt)", "λ(dt) · std")):
+    ax.axvspan(5, 30, color="0.9", zorder=0)
+    ax.set(xlabel="dt (frames to the target)", ylabel=label)
+    ax.legend(fontsize=7)
+axes[0].set_title("noise scale")
+axes[1].set_title("noise standard deviation")
+plt.tight_layout()
+plt.show()
+pd.DataFrame({"dt": dts, **curves}).to_csv(out / "noise_decay.csv", index=False)
+
+# %% [markdown]
+# ## Benchmark: L2P and foot skate against the variant
+#
+# Bars: the mean over seeds; error bars: the range (min to max) over seeds, for the groups run
+# with several seeds. `interp` is the interpolation baseline, the same for every variant.
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+for ax, metric in zip(axes, ("L2P", "foot_skate")):
+    sweeps.spread_bars(ax, table, metric, "benchmark", "model", hue="length", reference="interp")
+plt.tight_layout()
+plt.show()
+bench = table[(table["section"] == "benchmark") & (table["method"] == "model")]
+wide = bench.pivot_table(index="group", columns=["metric", "length"], values="value", aggfunc="mean").reindex(groups)
+wide.to_csv(out / "benchmark_by_group.csv")
+wide.round(4)
+
+# %% [markdown]
+# ## Robustness
+#
+# Far targets (the target's offset from the last context frame scaled 2x forward, or the
+# same distance behind, `-1x`; `1x` is the data's own target), 30-frame transitions: foot
+# skate and the horizontal distance of the last generated hip to the target hip. Changed
+# durations: the 30-frame transition of each window generated in other numbers of frames.
+
+# %%
+fig, axes = plt.subplots(2, 2, figsize=(14, 8))
+for ax, metric in zip(axes[0], ("foot_skate", "last_frame_to_target_cm")):
+    sweeps.spread_bars(ax, table, metric, "far_targets", "model", hue="condition", reference="interp")
+for ax, metric in zip(axes[1], ("foot_skate", "last_frame_to_target_cm")):
+    sweeps.spread_bars(ax, table, metric, "changed_duration", "model", hue="length", reference="interp")
+plt.tight_layout()
+plt.show()
+robust = table[table["section"].isin(["far_targets", "changed_duration"]) & (table["method"] == "model")
+               & table["metric"].isin(["foot_skate", "last_frame_to_target_cm"])]
+robust_wide = robust.pivot_table(index="group", columns=["section", "metric", "condition"], values="value",
+                                 aggfunc="mean").reindex(groups)
+robust_wide.to_csv(out / "robustness_by_group.csv")
+robust_wide.round(3)
+
+# %% [markdown]
+# ## Training losses of all variants
+#
+# Colour: the group; line style: the seed. The noise makes the task harder during training,
+# so a higher training loss with noise is expected and is not by itself a worse model.
+
+# %%
+losses = sweeps.collect_losses(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+losses.to_csv(out / "losses_all.csv", index=False)
+fig, ax = plt.subplots(figsize=(8, 4))
+sweeps.plot_losses(ax, losses)
+plt.show()
+
+# %% [markdown]
+# ## Which differences exceed the seed spread
+#
+# Each group's mean against the paper's schedule (`paper`), on the benchmark (L2P, foot skate)
+# and the robustness checks. A difference counts only if it is larger than the seed spread
+# (the larger range over seeds of `paper` and of the group). With a single seed of `paper`
+# (the tiny budget's default) nothing can be judged, and the text says so.
+
+# %%
+comparisons = []
+for section in ("benchmark", "far_targets", "changed_duration"):
+    metrics = ["L2P", "foot_skate"] if section == "benchmark" else ["foot_skate", "last_frame_to_target_cm"]
+    comparison = sweeps.compare_to_reference(table, "paper", section, "model", metrics)
+    comparison.insert(0, "section", section)
+    comparisons.append(comparison)
+comparison = pd.concat(comparisons, ignore_index=True)
+comparison.to_csv(out / "comparison_to_paper.csv", index=False)
+text = [f"Trained with `{profile_budget}` budgets: {int(base['iterations'])} iterations of batch "
+        f"{int(base['batch_size'])} per variant on `{dataset}`."]
+for section, part in comparison.groupby("section", sort=False):
+    text.append(f"\n**{section}**\n\n" + sweeps.describe_comparison(part.drop(columns="section")))
+display(Markdown("\n".join(text)))

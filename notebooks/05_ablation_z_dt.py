@@ -1,0 +1,184 @@
+# %% [markdown]
+# # 05 · Ablation of the time-to-arrival embedding `z_dt`
+#
+# **The paper has no such ablation**: it adds a sinusoidal embedding of the frames left,
+# `z_dt[2k] = sin(dt / 10000^{2k/d})`, `z_dt[2k+1] = cos(dt / 10000^{2k/d})`, to the output
+# of every encoder (spec section 3), without measuring its effect or saying how long
+# transitions are embedded. This notebook is this study's own experiment: each variant is one
+# full training of the sampler (notebook 02 with other parameters, run by
+# `motion_transition.sweeps`), scored with the same benchmark and robustness checks.
+#
+# | variant | what it tests |
+# |---|---|
+# | `paper-s0`, `paper-s1` | the paper's sinusoid (`d = 256`) with `dt` clamped at 30 frames (our **[open]** choice), two seeds: the **seed spread** |
+# | `none` | no embedding: can the LSTM count the frames left on its own, and does it then arrive on time? |
+# | `d=64`, `d=128` | a smaller sinusoid (only the first `d` of the 256 encoding dims receive it): does the size matter? |
+# | `clamp=0` | no clamp: durations beyond the training range (45, 60, 90 frames) get embeddings never seen in training |
+# | `clamp=45` | a clamp beyond the trained 30 frames |
+#
+# The embedding is what lets the user ask for a duration; so the key check is the **arrival
+# error against the requested duration**, inside the training range (5-30 frames) and
+# outside it (45, 60, 90), from the changed-duration evaluation of each run.
+
+# %% tags=["parameters"]
+dataset = "synthetic"
+data_path = "build/synthetic"
+output_dir = "reports/synthetic/05_ablation_z_dt_data"
+profile = "tiny"
+seed = 0
+# The sweep budget (motion_transition.sweeps.SWEEP_PROFILES): "tiny" or "full".
+profile_budget = "tiny"
+# Variant names; [] = the sweep's default list for the budget (tiny: two of them; full: all).
+variants = []
+# None: the budget's value.
+iterations = None
+batch_size = None
+manifold_checkpoint = None
+# True: run (or resume) the sweep first; False: only gather what earlier runs left.
+run_sweeps = True
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from IPython.display import Markdown, display
+
+from motion_transition import sweeps
+
+SWEEP = "z_dt"
+out = Path(output_dir)
+out.mkdir(parents=True, exist_ok=True)
+reports_dir = Path(output_dir).parents[1]  # the sweep's reports sit beside this notebook's
+chosen = sweeps.select_variants(SWEEP, variants, profile_budget)
+base = sweeps.base_parameters(profile_budget, dataset, data_path,
+                              {"seed": seed, "iterations": iterations, "batch_size": batch_size,
+                               "manifold_checkpoint": manifold_checkpoint})
+pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters} for v in chosen])
+
+# %% [markdown]
+# ## Running the sweep
+#
+# Each variant trains in `build/runs/<dataset>/ablations/z_dt/<variant>/` and publishes its
+# own report (the full notebook 02) in `reports/<dataset>/ablations/z_dt/`. A variant already
+# run with the same parameters is reused; an interrupted one resumes its checkpoint.
+
+# %%
+if run_sweeps:
+    records = sweeps.run_sweep(SWEEP, chosen, base, dataset, reports_dir=reports_dir)
+    failed = sweeps.failures(records)
+    if failed:
+        raise RuntimeError("variants failed:\n" + "\n".join(failed))
+    display(pd.DataFrame(records)[["variant", "status", "wall_s", "html"]])
+table = sweeps.collect_sweep(SWEEP, dataset, reports_dir, variants=[v.name for v in chosen])
+if table.empty:
+    raise RuntimeError(f"no results of sweep {SWEEP} for {dataset} yet: run with run_sweeps=True")
+table.to_csv(out / "z_dt_table.csv", index=False)
+configs = sweeps.collect_configs(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+groups = list(dict.fromkeys(table["group"]))
+print(f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {', '.join(groups)}")
+
+# %% [markdown]
+# ## `z_dt` over `dt` = 0..90 for each variant
+#
+# Rows: the 256 encoding dimensions; columns: `dt`. Computed with
+# `model.time_to_arrival_embedding` from each run's recorded configuration. Beyond the clamp
+# (dashed line) every column repeats the clamped one: the sampler cannot tell 45 frames from
+# 90. Without a clamp the low dimensions keep turning; the high ones barely move at any `dt`.
+# The right-most panel shows how distinguishable neighbouring durations are:
+# `‖z_dt(dt) − z_dt(dt − 1)‖`.
+
+# %%
+dts = np.arange(0, 91)
+maps = {name: sweeps.time_embedding_map(config, dts) for name, config in configs.items()}
+fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6), squeeze=False)
+for ax, (name, z) in zip(axes[0], maps.items()):
+    ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1, extent=(0, 90, 0, z.shape[1]))
+    clamp = configs[name].get("time_embedding_clamp", 0)
+    if configs[name].get("time_embedding", True) and clamp:
+        ax.axvline(clamp, color="k", ls="--")
+    ax.set(title=name, xlabel="dt", ylabel="dimension")
+for name, z in maps.items():
+    axes[0, -1].plot(dts[1:], np.linalg.norm(np.diff(z, axis=0), axis=1), label=name)
+axes[0, -1].set(title="‖z(dt) − z(dt−1)‖", xlabel="dt")
+axes[0, -1].legend(fontsize=7)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Arrival against the requested duration
+#
+# The 30-frame transition of each test window asked for in other numbers of frames (notebook
+# 02's changed-duration check: 8, 15 inside the training range, 45, 60, 90 outside it). Left:
+# the horizontal distance of the last generated hip to the target hip; right: how many frames
+# early (< 0) or late (> 0) the hip first comes within 10 cm of the target (median over
+# windows). The grey band is the training range 5-30. Error bars: the range over seeds.
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(13, 4))
+for ax, metric in zip(axes, ("last_frame_to_target_cm", "frames_late")):
+    if (table["metric"] == metric).any():
+        sweeps.spread_lines(ax, table, metric, "changed_duration", "model", groups)
+        ax.axvspan(5, 30, color="0.9", zorder=0)
+plt.tight_layout()
+plt.show()
+arrival = table[(table["section"] == "changed_duration") & (table["method"] == "model")
+                & table["metric"].isin(["last_frame_to_target_cm", "frames_late", "foot_skate"])]
+arrival_wide = arrival.pivot_table(index="group", columns=["metric", "length"], values="value",
+                                   aggfunc="mean").reindex(groups)
+arrival_wide.to_csv(out / "arrival_by_group.csv")
+arrival_wide.round(3)
+
+# %% [markdown]
+# ## L2P and foot skate per duration
+#
+# Top: the benchmark at its transition lengths 5, 15, 30 (trained) and 45 (beyond training).
+# Bottom: foot skate of the changed durations.
+
+# %%
+fig, axes = plt.subplots(1, 3, figsize=(17, 4))
+sweeps.spread_lines(axes[0], table, "L2P", "benchmark", "model", groups)
+sweeps.spread_lines(axes[1], table, "foot_skate", "benchmark", "model", groups)
+sweeps.spread_lines(axes[2], table, "foot_skate", "changed_duration", "model", groups)
+for ax in axes:
+    ax.axvspan(5, 30, color="0.9", zorder=0)
+plt.tight_layout()
+plt.show()
+bench = table[(table["section"] == "benchmark") & (table["method"] == "model")]
+wide = bench.pivot_table(index="group", columns=["metric", "length"], values="value", aggfunc="mean").reindex(groups)
+wide.to_csv(out / "benchmark_by_group.csv")
+wide.round(4)
+
+# %% [markdown]
+# ## Training losses of all variants
+
+# %%
+losses = sweeps.collect_losses(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+losses.to_csv(out / "losses_all.csv", index=False)
+fig, ax = plt.subplots(figsize=(8, 4))
+sweeps.plot_losses(ax, losses)
+plt.show()
+
+# %% [markdown]
+# ## Which differences exceed the seed spread
+#
+# Each group's mean against the paper's embedding (`paper`): benchmark L2P and foot skate,
+# and the arrival error and foot skate of the changed durations. A difference counts only if
+# it is larger than the seed spread (the larger range over seeds of `paper` and of the group);
+# with a single seed of `paper` nothing is judged.
+
+# %%
+comparisons = []
+for section, metrics in (("benchmark", ["L2P", "foot_skate"]),
+                         ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"])):
+    comparison = sweeps.compare_to_reference(table, "paper", section, "model", metrics)
+    comparison.insert(0, "section", section)
+    comparisons.append(comparison)
+comparison = pd.concat(comparisons, ignore_index=True)
+comparison.to_csv(out / "comparison_to_paper.csv", index=False)
+text = [f"Trained with `{profile_budget}` budgets: {int(base['iterations'])} iterations of batch "
+        f"{int(base['batch_size'])} per variant on `{dataset}`."]
+for section, part in comparison.groupby("section", sort=False):
+    text.append(f"\n**{section}**\n\n" + sweeps.describe_comparison(part.drop(columns="section")))
+display(Markdown("\n".join(text)))

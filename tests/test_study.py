@@ -1,0 +1,252 @@
+"""Tests of the notebook runner (motion_transition.study) and the run profiles.
+
+The fixture notebooks in tests/fixtures/notebooks/ are run once through the command line
+(00_hello succeeds, 01_boom raises in its 3rd cell, 02_never must then not run) and once more
+through run_study; everything else is checked without a kernel.
+"""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from motion_transition import profiles, study
+
+FIXTURES = Path(__file__).parent / "fixtures" / "notebooks"
+
+
+# --------------------------------------------------------------------------- one CLI run
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    """Run the fixture notebooks through the command line, from an unrelated cwd."""
+    base = tmp_path_factory.mktemp("study")
+    reports, build = base / "reports", base / "build"
+    command = [
+        sys.executable, "-m", "motion_transition.study",
+        "--notebooks-dir", str(FIXTURES),
+        "--reports-dir", str(reports),
+        "--build-dir", str(build),
+        "-p", "greeting=hi there",
+        "-p", "unknown_knob=3",
+    ]  # fmt: skip
+    done = subprocess.run(command, cwd=base, capture_output=True, text=True, timeout=300)
+    return done, reports / "synthetic", build
+
+
+def test_failing_cell_exits_non_zero_naming_notebook_and_cell(cli_run):
+    done, _, _ = cli_run
+    assert done.returncode == 1, done.stderr
+    message = done.stderr[done.stderr.index("study: notebook 01_boom failed") :]
+    assert "cell 2 (0-based; cell #3 of 01_boom.py)" in message
+    assert 'raise ValueError("boom from the fixture")' in message
+    assert "ValueError: boom from the fixture" in message
+
+
+def test_parameters_are_injected_in_the_repo_root_and_the_venv_kernel(cli_run):
+    _, reports, _ = cli_run
+    facts = json.loads((reports / "00_hello_data" / "hello.json").read_text())
+    assert facts["greeting"] == "hi there"  # -p, a string since it is not JSON
+    assert facts["dataset"] == "synthetic" and facts["data_path"] == "build/synthetic"
+    assert facts["profile"] == "tiny"
+    assert Path(facts["cwd"]) == study.REPO_ROOT
+    assert facts["prefix"] == sys.prefix  # the kernel runs in this interpreter's environment
+
+
+def test_undeclared_parameters_are_ignored_with_a_warning(cli_run):
+    done, reports, _ = cli_run
+    warning = next(line for line in done.stderr.splitlines() if line.startswith("warning: 00_hello"))
+    assert "seed" in warning and "unknown_knob" in warning
+    ran_with = nbformat.read(reports / "00_hello.ipynb", as_version=4).metadata.papermill.parameters
+    assert "unknown_knob" not in ran_with and "seed" not in ran_with
+
+
+def test_html_has_no_prompts_and_reports_no_tracebacks(cli_run):
+    _, reports, _ = cli_run
+    page = (reports / "00_hello.html").read_text()
+    body = page[page.index("<body") :]  # the head's CSS mentions "Out[]" in a comment
+    assert "hi there, synthetic" in body  # the last cell's output
+    assert "In [" not in body and "Out[" not in body and "Prompt" not in body
+    for path in reports.rglob("*"):
+        if path.is_file():
+            assert "Traceback" not in path.read_text(errors="replace"), path
+
+
+def test_failed_notebook_goes_to_build_not_reports(cli_run):
+    _, reports, build = cli_run
+    assert not (reports / "01_boom.html").exists() and not (reports / "01_boom.ipynb").exists()
+    failed = nbformat.read(build / "failed" / "01_boom.ipynb", as_version=4)
+    assert any(o.output_type == "error" for c in failed.cells for o in c.get("outputs", []))
+    # The runner stops at the first failure.
+    assert not list(reports.parent.rglob("ran.txt"))
+    assert not (reports / "02_never.html").exists()
+
+
+def test_index_lists_each_notebook_run(cli_run):
+    _, reports, _ = cli_run
+    rows = json.loads((reports / "index.json").read_text())["notebooks"]
+    assert set(rows) == {"00_hello", "01_boom"}
+    hello, boom = rows["00_hello"], rows["01_boom"]
+    assert hello["status"] == "ok" and hello["html"] == "00_hello.html"
+    assert hello["data_dir"] == "00_hello_data/" and hello["parameters"]["greeting"] == "hi there"
+    assert hello["ignored"] == ["seed", "unknown_knob"]
+    assert boom["status"] == "failed" and "ValueError" in boom["error"] and "html" not in boom
+    page = (reports / "index.html").read_text()
+    assert 'href="00_hello.html"' in page and 'href="00_hello_data/"' in page
+
+
+def test_one_progress_line_per_notebook(cli_run):
+    done, _, _ = cli_run
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith("[1/3] 00_hello ... ok in ") and lines[0].endswith(" s")
+    assert lines[1].startswith("[2/3] 01_boom ... failed in ")
+
+
+def test_rerunning_one_notebook_keeps_the_other_rows(cli_run, tmp_path):
+    _, reports, _ = cli_run
+    shutil.copytree(reports.parent, tmp_path / "reports")
+    paths = study.StudyPaths.default(
+        notebooks_dir=FIXTURES, reports_dir=tmp_path / "reports", build_dir=tmp_path / "build"
+    )
+    (results,) = study.run_study("tiny", names=["00"], paths=paths)
+    assert results.ok
+    dataset_dir = tmp_path / "reports" / "synthetic"
+    rows = json.loads((dataset_dir / "index.json").read_text())["notebooks"]
+    assert rows["01_boom"]["status"] == "failed"  # untouched
+    assert rows["00_hello"]["date"] == results.date
+    # The data folder holds this run's files only: no -p greeting this time.
+    assert json.loads((dataset_dir / "00_hello_data" / "hello.json").read_text())["greeting"] == "hello"
+
+
+# --------------------------------------------------------------------------- without a kernel
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("seed=3", ("seed", 3)),
+        ("rate=1e-3", ("rate", 0.001)),
+        ("flag=true", ("flag", True)),
+        ("cap=null", ("cap", None)),
+        ("name=walk", ("name", "walk")),
+        ('name="3"', ("name", "3")),
+        ("sizes=[1, 2]", ("sizes", [1, 2])),
+        ("path=a=b", ("path", "a=b")),
+    ],
+)
+def test_parse_override(text, expected):
+    assert study.parse_override(text) == expected
+
+
+@pytest.mark.parametrize("text", ["seed", "=3", "not-a-name=1"])
+def test_parse_override_rejects_malformed(text):
+    with pytest.raises(ValueError):
+        study.parse_override(text)
+
+
+def test_notebook_parameters_layers_common_notebook_and_overrides():
+    params = profiles.notebook_parameters("tiny", "01_manifold", {"seed": 7})
+    assert params["dataset"] == "synthetic" and params["data_path"] == "build/synthetic"
+    assert params["seed"] == 7 and params["profile"] == "tiny"
+    assert "stage1_iterations" in params  # a per-notebook knob
+    full = profiles.notebook_parameters("full", "00_data")
+    assert full["data_path"] == "../shared/data/bandai-namco-2/data.zip"
+    assert "stage1_iterations" not in full
+
+
+def test_notebook_parameters_returns_copies():
+    profiles.notebook_parameters("tiny", "01_manifold")["stage1_iterations"] = 10**6
+    assert profiles.PROFILES["tiny"]["notebooks"]["01_manifold"]["stage1_iterations"] != 10**6
+
+
+def test_switching_dataset_switches_its_default_path():
+    params = profiles.notebook_parameters("full", "00_data", {"dataset": "synthetic"})
+    assert params["data_path"] == "build/synthetic"
+    given = profiles.notebook_parameters("full", "00_data", {"dataset": "mocap-elsewhere", "data_path": "x"})
+    assert given["data_path"] == "x"
+    with pytest.raises(ValueError, match="data_path"):
+        profiles.notebook_parameters("full", "00_data", {"dataset": "mocap-elsewhere"})
+
+
+def test_notebook_parameters_rejects_bad_input():
+    with pytest.raises(KeyError, match="tiny"):
+        profiles.notebook_parameters("huge", "00_data")
+    with pytest.raises(ValueError, match="output_dir"):
+        profiles.notebook_parameters("tiny", "00_data", {"output_dir": "x"})
+
+
+def test_select_notebooks_by_stem_or_number_in_name_order():
+    available = study.discover_notebooks(FIXTURES)
+    assert [p.stem for p in available] == ["00_hello", "01_boom", "02_never"]
+    chosen = study.select_notebooks(available, ["02", "00_hello"])
+    assert [p.stem for p in chosen] == ["00_hello", "02_never"]
+    with pytest.raises(ValueError, match="available"):
+        study.select_notebooks(available, ["07"])
+
+
+def test_declared_parameters_come_from_the_tagged_cell(tmp_path):
+    converted = study.convert_notebook(FIXTURES / "00_hello.py", tmp_path)
+    declared = study.declared_parameters(converted)
+    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting"}
+
+
+def test_a_failure_keeps_the_last_good_report_link():
+    ok = study.NotebookResult(
+        "01_x", "ok", 2.0, "2024-01-01T00:00:00+00:00", "tiny", {}, html=Path("01_x.html"),
+        ipynb=Path("01_x.ipynb"), data_dir=Path("01_x_data"),
+    )  # fmt: skip
+    failed = study.NotebookResult(
+        "01_x", "failed", 1.0, "2024-02-01T00:00:00+00:00", "tiny", {},
+        failure=study.CellFailure(4, "fit()", "RuntimeError", "nan loss"),
+    )  # fmt: skip
+    row = study.index_row(failed, study.index_row(ok))
+    assert row["status"] == "failed" and row["error"] == "cell 4: RuntimeError: nan loss"
+    assert row["html"] == "01_x.html" and row["last_ok"] == "2024-01-01T00:00:00+00:00"
+
+
+def test_check_pairing_and_sync(tmp_path):
+    for py in FIXTURES.glob("*.py"):
+        shutil.copy(py, tmp_path)
+    assert len(study.check_pairing(tmp_path)) == 3  # no .ipynb yet
+    assert len(study.sync_notebooks(tmp_path)) == 3
+    assert study.check_pairing(tmp_path) == []
+    assert study.sync_notebooks(tmp_path) == []  # in step: nothing rewritten
+
+    stale = tmp_path / "01_boom.ipynb"
+    nb = nbformat.read(stale, as_version=4)
+    nb.cells[1].source = "ready = False"
+    nbformat.write(nb, stale)
+    run = tmp_path / "02_never.ipynb"
+    nb = nbformat.read(run, as_version=4)
+    nb.cells[-1].outputs = [nbformat.v4.new_output("stream", text="ran\n")]
+    nbformat.write(nb, run)
+    (tmp_path / "09_orphan.ipynb").write_text(nbformat.writes(nbformat.v4.new_notebook()))
+
+    problems = study.check_pairing(tmp_path)
+    assert any(p.startswith("01_boom.ipynb: out of date") for p in problems)
+    assert any(p.startswith("02_never.ipynb: carries outputs") for p in problems)
+    assert any(p.startswith("09_orphan.ipynb") for p in problems)
+    assert len(problems) == 3
+
+    assert sorted(p.name for p in study.sync_notebooks(tmp_path)) == ["01_boom.ipynb", "02_never.ipynb"]
+    assert study.check_pairing(tmp_path) == ["09_orphan.ipynb: has no 09_orphan.py, the source of truth"]
+
+
+def test_sync_from_the_command_line(tmp_path):
+    shutil.copy(FIXTURES / "00_hello.py", tmp_path)
+    assert study.main(["--notebooks-dir", str(tmp_path), "--sync"]) == 0
+    nb = nbformat.read(tmp_path / "00_hello.ipynb", as_version=4)
+    assert nb.cells[1].metadata.tags == ["parameters"]
+    assert nb.metadata.kernelspec.name == "python3"
+
+
+def test_unknown_notebook_is_a_usage_error(tmp_path, capsys):
+    argv = ["--notebooks-dir", str(FIXTURES), "--notebooks", "99", "--reports-dir", str(tmp_path)]
+    status = study.main(argv)
+    assert status == 2
+    assert "no notebook called '99'" in capsys.readouterr().err

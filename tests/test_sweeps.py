@@ -1,0 +1,322 @@
+"""Tests of the ablation sweeps (motion_transition.sweeps), without a kernel.
+
+The execution function is replaced by a fake one with the signature of
+``study.run_notebook`` that writes what 02_sampler writes (summary.json, losses.csv) and
+counts its calls, so that reuse, rerun and resume decisions are checked in milliseconds.
+"""
+
+import ast
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from motion_transition import study, sweeps
+
+SAMPLER_PY = study.REPO_ROOT / "notebooks" / "02_sampler.py"
+
+
+def _parameters_cell_names(path):
+    """The names assigned in the cell after ``# %% tags=["parameters"]``, parsed independently."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("# %%") and "parameters" in line)
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("# %%")), len(lines))
+    tree = ast.parse("\n".join(lines[start + 1 : end]))
+    return {t.id for node in tree.body if isinstance(node, ast.Assign) for t in node.targets if isinstance(t, ast.Name)}
+
+
+SAMPLER_PARAMETERS = _parameters_cell_names(SAMPLER_PY)
+
+
+# --------------------------------------------------------------------------- variant lists
+
+
+def test_the_parameters_cell_parses_and_agrees_with_notebook_defaults():
+    assert {"target_noise", "t_zero", "time_embedding_size", "seed", "iterations", "run_dir"} <= SAMPLER_PARAMETERS
+    assert set(sweeps.notebook_defaults(SAMPLER_PY)) == SAMPLER_PARAMETERS
+
+
+@pytest.mark.parametrize("name", sorted(sweeps.SWEEPS))
+def test_variant_lists_are_well_formed(name):
+    variants = sweeps.SWEEPS[name]
+    names = [v.name for v in variants]
+    assert len(names) == len(set(names)), "variant names must be unique"
+    for variant in variants:
+        assert isinstance(variant, sweeps.Variant) and variant.description
+        assert set(variant.parameters) <= SAMPLER_PARAMETERS, variant.name
+        assert not {"run_dir", "output_dir", "dataset"} & set(variant.parameters)  # the sweep sets those
+        json.dumps(variant.parameters)  # papermill must be able to inject them
+        seed = sweeps._SEED_SUFFIX.search(variant.name)
+        if seed:
+            assert variant.parameters.get("seed") == int(seed.group(1)), variant.name
+    # The paper's configuration with two seeds at least, as the seed-spread reference.
+    assert [v.name for v in variants if v.group == "paper"] == ["paper-s0", "paper-s1"]
+    seeded = {v.group for v in variants if v.group != v.name}
+    assert not seeded & {v.name for v in variants}, "a seed group must not share its name with a variant"
+
+
+def test_z_target_variants_cover_the_brief():
+    by = {v.name: v.parameters for v in sweeps.Z_TARGET_VARIANTS}
+    assert by["paper-s0"]["t_zero"] == 5 and by["paper-s0"]["t_period"] == 30 and by["paper-s0"]["noise_decay"]
+    assert by["none-s0"]["target_noise"] is False and by["none-s1"]["seed"] == 1
+    assert by["constant"]["noise_decay"] is False
+    assert {by["t_zero=0"]["t_zero"], by["t_zero=10"]["t_zero"]} == {0, 10}
+    assert {by["t_period=15"]["t_period"], by["t_period=60"]["t_period"]} == {15, 60}
+    assert {by["std=0.25"]["target_noise_std"], by["std=1.0"]["target_noise_std"]} == {0.25, 1.0}
+
+
+def test_z_dt_variants_cover_the_brief():
+    by = {v.name: v.parameters for v in sweeps.Z_DT_VARIANTS}
+    assert by["none"]["time_embedding"] is False
+    assert by["paper-s1"] == {**by["paper-s0"], "seed": 1}
+    assert by["paper-s0"]["time_embedding_size"] == 256 and by["paper-s0"]["time_embedding_clamp"] == 30
+    assert {by["d=64"]["time_embedding_size"], by["d=128"]["time_embedding_size"]} == {64, 128}
+    assert {by["clamp=0"]["time_embedding_clamp"], by["clamp=45"]["time_embedding_clamp"]} == {0, 45}
+
+
+def test_profiles_and_selection():
+    for profile, spec in sweeps.SWEEP_PROFILES.items():
+        assert set(spec["parameters"]) <= SAMPLER_PARAMETERS, profile
+        base = sweeps.base_parameters(profile)
+        assert "{dataset}" not in json.dumps(base)
+        for name in sweeps.SWEEPS:
+            sweeps.select_variants(name, profile=profile)  # the default lists name real variants
+    assert len(sweeps.select_variants("z_target", profile="tiny")) == 2
+    assert len(sweeps.select_variants("z_dt", profile="full")) == len(sweeps.Z_DT_VARIANTS)
+    assert sweeps.base_parameters("tiny", overrides={"iterations": None, "batch_size": 4})["iterations"] == 20
+    assert sweeps.base_parameters("tiny", overrides={"batch_size": 4})["batch_size"] == 4
+    full = sweeps.base_parameters("full")
+    assert full["manifold_checkpoint"] == "checkpoints/bandai-namco-2/manifold.pt"
+    with pytest.raises(ValueError):
+        sweeps.select_variants("z_dt", ["paper-s0", "nope"])
+
+
+def test_noise_curves_and_embeddings():
+    dts = np.arange(0, 61)
+    paper = sweeps.noise_decay_curve(sweeps.Z_TARGET_VARIANTS[0].parameters, dts)
+    assert paper[5] == 0 and paper[30] == 1 and paper[60] == 1 and 0 < paper[17] < 1
+    assert not sweeps.noise_decay_curve({"target_noise": False}, dts).any()
+    assert (sweeps.noise_decay_curve({"target_noise": True, "noise_decay": False}, dts) == 1).all()
+    z = sweeps.time_embedding_map({"time_embedding_size": 64, "time_embedding_clamp": 30.0}, np.arange(91))
+    assert z.shape == (91, 256) and not z[:, 64:].any() and np.allclose(z[30], z[90])
+    assert not sweeps.time_embedding_map({"time_embedding": False}, np.arange(5)).any()
+
+
+# --------------------------------------------------------------------------- the done marker
+
+
+def _summary(seed, scale=1.0, finished=True):
+    """A summary.json of the shape 02_sampler writes."""
+    bench = {m: {str(n): scale * (n / 10 + (0.01 * seed if m != "NPSS" else 0)) for n in (5, 15, 30, 45)}
+             for m in ("L2Q", "L2P", "NPSS", "foot_skate")}
+    return {
+        "dataset": "synthetic", "profile": "sweep-tiny", "seed": seed,
+        "config": {"target_noise": True, "noise_decay": True, "t_zero": 5.0, "t_period": 30.0,
+                   "time_embedding": True, "time_embedding_size": 256, "time_embedding_clamp": 30.0},
+        "schedule": {"iterations_done": 20, "training_seconds": 3.5, "epochs": 0.1},
+        "run": {"step": 20, "total": 20, "finished": finished},
+        "benchmark": {"interp": {k: dict(v) for k, v in bench.items()}, "model": bench,
+                      "ground_truth": {"foot_skate": {"5": 0.1}}, "n_windows": 7},
+        "far_targets": [{"method": "model", "target": t, "target_distance_cm": 100.0, "foot_skate": 1.0 + seed,
+                         "last_frame_to_target_cm": 5.0, "last_step_cm": 1.0} for t in ("1x", "2x", "-1x")],
+        "changed_duration": [{"method": "model", "frames": n, "speed": f"{30 / n:g}x", "foot_skate": 0.5,
+                              "last_frame_to_target_cm": 2.0 * n, "frames_late": 1.0, "n_windows": 7,
+                              "seconds": 0.1} for n in (8, 15, 45, 60, 90)],
+    }
+
+
+class FakeRunner:
+    """Stands for study.run_notebook: records the calls and writes the notebook's outputs."""
+
+    def __init__(self, fail=()):
+        self.calls = []
+        self.fail = set(fail)
+
+    def __call__(self, py_path, parameters, paths, profile="tiny", label=None):
+        name = Path(py_path).stem
+        self.calls.append((name, dict(parameters)))
+        assert Path(py_path).read_text() == SAMPLER_PY.read_text()  # a copy of 02_sampler, named after the variant
+        data_dir = paths.dataset_dir(parameters["dataset"]) / f"{name}_data"
+        assert data_dir == study.REPO_ROOT / parameters["output_dir"]
+        study._reset_dir(data_dir)  # as run_notebook does
+        run_dir = study.REPO_ROOT / parameters["run_dir"]
+        resumed = (run_dir / "checkpoint.pt").exists()
+        (run_dir / "checkpoint.pt").write_text("weights")
+        result = study.NotebookResult(name, "ok", 0.5, study._now(), profile, parameters, data_dir=data_dir)
+        if name in self.fail:
+            result.status = "failed"
+            result.failure = study.CellFailure(3, "trainer.run()", "TrainingError", "boom")
+            return result
+        summary = _summary(parameters["seed"])
+        summary["resumed"] = resumed
+        (data_dir / "summary.json").write_text(json.dumps(summary))
+        pd.DataFrame({"step": [10, 20], "loss": [2.0, 1.0 + parameters["seed"]]}).to_csv(data_dir / "losses.csv", index=False)
+        result.html = paths.dataset_dir(parameters["dataset"]) / f"{name}.html"
+        result.ipynb = result.html.with_suffix(".ipynb")
+        result.html.write_text("<html></html>")
+        result.ipynb.write_text("{}")
+        return result
+
+
+@pytest.fixture
+def sandbox(tmp_path, monkeypatch):
+    """Reports and build folders in a temporary repository root."""
+    monkeypatch.setattr(study, "REPO_ROOT", tmp_path)
+    (tmp_path / "notebooks").mkdir()
+    (tmp_path / "notebooks" / "02_sampler.py").write_text(SAMPLER_PY.read_text())
+    return tmp_path
+
+
+def _run(runner, variants=("paper-s0", "none-s0"), base=None, **kwargs):
+    base = base or sweeps.base_parameters("tiny")
+    return sweeps.run_sweep("z_target", list(variants), base, "synthetic", runner=runner, **kwargs)
+
+
+def test_variants_are_run_with_their_paths_and_parameters(sandbox):
+    runner = FakeRunner()
+    records = _run(runner)
+    assert [r["status"] for r in records] == ["ok", "ok"]
+    name, params = runner.calls[1]
+    assert name == "none-s0" and params["target_noise"] is False and params["seed"] == 0
+    assert params["run_dir"] == "build/runs/synthetic/ablations/z_target/none-s0"
+    assert params["output_dir"] == "reports/synthetic/ablations/z_target/none-s0_data"
+    sweep = sandbox / "reports/synthetic/ablations/z_target"
+    assert (sweep / "none-s0.html").is_file() and (sweep / "none-s0_data" / sweeps.DONE_MARKER).is_file()
+    index = json.loads((sweep / "index.json").read_text())
+    assert set(index["notebooks"]) == {"paper-s0", "none-s0"}
+    assert records[0]["summary"] == "reports/synthetic/ablations/z_target/paper-s0_data/summary.json"
+
+
+def test_done_variants_are_reused_and_changed_ones_rerun(sandbox):
+    runner = FakeRunner()
+    _run(runner)
+    assert len(runner.calls) == 2
+    records = _run(runner)  # same parameters: nothing runs
+    assert len(runner.calls) == 2 and [r["status"] for r in records] == ["reused", "reused"]
+
+    changed = {**sweeps.base_parameters("tiny"), "batch_size": 4}  # a training parameter
+    records = _run(runner, base=changed)
+    assert len(runner.calls) == 4 and [r["status"] for r in records] == ["ok", "ok"]
+    summary = json.loads((sandbox / "reports/synthetic/ablations/z_target/paper-s0_data/summary.json").read_text())
+    assert summary["resumed"] is False  # a checkpoint of another configuration is not resumed
+
+    more = {**changed, "iterations": 40}  # a longer budget: rerun, resuming the checkpoint
+    _run(runner, variants=["paper-s0"], base=more)
+    assert len(runner.calls) == 5
+    summary = json.loads((sandbox / "reports/synthetic/ablations/z_target/paper-s0_data/summary.json").read_text())
+    assert summary["resumed"] is True
+
+    _run(runner, variants=["paper-s0"], base=more, force=True)
+    assert len(runner.calls) == 6
+
+
+def test_a_retrained_manifold_invalidates_done_variants(sandbox):
+    manifold = sandbox / "build/runs/synthetic/manifold/checkpoint.pt"
+    manifold.parent.mkdir(parents=True)
+    manifold.write_bytes(b"manifold one")
+    runner = FakeRunner()
+    _run(runner, variants=["paper-s0"])
+    _run(runner, variants=["paper-s0"])
+    assert len(runner.calls) == 1
+    manifold.write_bytes(b"manifold two")
+    records = _run(runner, variants=["paper-s0"])
+    assert len(runner.calls) == 2 and records[0]["status"] == "ok"
+    summary = json.loads((sandbox / "reports/synthetic/ablations/z_target/paper-s0_data/summary.json").read_text())
+    assert summary["resumed"] is False
+
+
+def test_unfinished_or_failed_variants_are_not_marked_done(sandbox):
+    runner = FakeRunner(fail={"none-s0"})
+    records = _run(runner)
+    assert [r["status"] for r in records] == ["ok", "failed"]
+    assert "TrainingError: boom" in sweeps.failures(records)[0]
+    data = sandbox / "reports/synthetic/ablations/z_target/none-s0_data"
+    assert not (data / sweeps.DONE_MARKER).exists()
+    runner.fail.clear()
+    records = _run(runner)
+    assert [r["status"] for r in records] == ["reused", "ok"]
+
+    # A run stopped by its wall-clock budget wrote a summary but is resumed next time.
+    paper = sandbox / "reports/synthetic/ablations/z_target/paper-s0_data/summary.json"
+    summary = json.loads(paper.read_text())
+    summary["run"]["finished"] = False
+    paper.write_text(json.dumps(summary))
+    records = _run(runner)
+    assert [r["status"] for r in records] == ["ok", "reused"]
+
+
+def test_unknown_parameters_and_variants_are_refused(sandbox):
+    with pytest.raises(ValueError, match="declares no parameter"):
+        _run(FakeRunner(), base={**sweeps.base_parameters("tiny"), "not_a_knob": 1})
+    with pytest.raises(ValueError, match="no variant"):
+        _run(FakeRunner(), variants=["paper-s0", "nope"])
+    with pytest.raises(ValueError, match="--only"):
+        _run(FakeRunner(), only=["d=64"])
+    runner = FakeRunner()
+    _run(runner, only=["none-s0"])
+    assert [name for name, _ in runner.calls] == ["none-s0"]
+
+
+# --------------------------------------------------------------------------- collecting
+
+
+def _fabricate(root, variants):
+    sweep = root / "reports/synthetic/ablations/z_target"
+    for name, seed, scale in variants:
+        data = sweep / f"{name}_data"
+        data.mkdir(parents=True)
+        (data / "summary.json").write_text(json.dumps(_summary(seed, scale)))
+        pd.DataFrame({"step": [10, 20], "loss": [2.0, scale]}).to_csv(data / "losses.csv", index=False)
+
+
+def test_collect_sweep_builds_the_long_table(sandbox):
+    _fabricate(sandbox, [("paper-s0", 0, 1.0), ("paper-s1", 1, 1.0), ("none-s0", 0, 2.0), ("constant", 0, 1.001)])
+    table = sweeps.collect_sweep("z_target", "synthetic")
+    assert list(table.columns) == sweeps.TABLE_COLUMNS
+    assert set(table["variant"]) == {"paper-s0", "paper-s1", "none-s0", "constant"}
+    assert dict(zip(table["variant"], table["group"])) == {"paper-s0": "paper", "paper-s1": "paper",
+                                                          "none-s0": "none", "constant": "constant"}
+    assert set(table["section"]) == {"benchmark", "far_targets", "changed_duration", "training"}
+    one = table[(table["variant"] == "paper-s1") & (table["section"] == "benchmark") & (table["method"] == "model")
+                & (table["metric"] == "L2P") & (table["length"] == 30)]
+    assert len(one) == 1 and one["value"].iloc[0] == pytest.approx(3.01) and one["seed"].iloc[0] == 1
+    # 4 metrics x 4 lengths x 2 methods + the ground truth's foot skate.
+    assert (table[(table["variant"] == "none-s0") & (table["section"] == "benchmark")].shape[0]) == 4 * 4 * 2 + 1
+    far = table[(table["section"] == "far_targets") & (table["variant"] == "paper-s0")]
+    assert set(far["condition"]) == {"1x", "2x", "-1x"} and far["length"].isna().all()
+    assert set(far["metric"]) == {"target_distance_cm", "foot_skate", "last_frame_to_target_cm", "last_step_cm"}
+    dur = table[(table["section"] == "changed_duration") & (table["metric"] == "last_frame_to_target_cm")
+                & (table["variant"] == "paper-s0")]
+    assert dict(zip(dur["length"], dur["value"])) == {8: 16.0, 15: 30.0, 45: 90.0, 60: 120.0, 90: 180.0}
+    assert "n_windows" not in set(table["metric"])
+    final = table[(table["metric"] == "final_loss")].set_index("variant")["value"]
+    assert final["none-s0"] == 2.0
+
+    assert set(sweeps.collect_sweep("z_target", "synthetic", variants=["none-s0"])["variant"]) == {"none-s0"}
+    losses = sweeps.collect_losses("z_target", "synthetic")
+    assert set(losses["variant"]) == {"paper-s0", "paper-s1", "none-s0", "constant"} and len(losses) == 8
+
+
+def test_seed_groups_and_the_comparison_with_the_reference(sandbox):
+    _fabricate(sandbox, [("paper-s0", 0, 1.0), ("paper-s1", 1, 1.0), ("none-s0", 0, 2.0), ("constant", 0, 1.001)])
+    table = sweeps.collect_sweep("z_target", "synthetic")
+    spread = sweeps.seed_spread(table[table["section"] == "benchmark"])
+    paper = spread[(spread["group"] == "paper") & (spread["method"] == "model") & (spread["metric"] == "L2P")
+                   & (spread["length"] == 30)].iloc[0]
+    assert paper["n_seeds"] == 2 and paper["mean"] == pytest.approx(3.005) and paper["range"] == pytest.approx(0.01)
+
+    comparison = sweeps.compare_to_reference(table, metrics=["L2P"])
+    by = comparison.set_index(["group", "length"])
+    assert bool(by.loc[("none", 30), "exceeds"]) is True      # 6.0 vs 3.005 ± 0.01
+    assert bool(by.loc[("constant", 30), "exceeds"]) is False  # 3.003 vs 3.005 ± 0.01
+    text = sweeps.describe_comparison(comparison)
+    assert "**none**" in text and "4 of 4 differences exceed" in text
+    assert "**constant**" in text and "none of the 4 differences" in text
+
+    # One seed of the reference: nothing is judged.
+    single = table[table["variant"] != "paper-s1"]
+    comparison = sweeps.compare_to_reference(single, metrics=["L2P"])
+    assert comparison["exceeds"].isna().all()
+    assert "not judged" in sweeps.describe_comparison(comparison)

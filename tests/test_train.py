@@ -1,0 +1,202 @@
+"""Tests of :mod:`motion_transition.train` on a tiny synthetic data set: an interrupted and
+resumed run is bit-for-bit the uninterrupted one, a non-finite loss stops training without
+harming the last checkpoint, checkpoints carry what a resume needs, and a release export
+carries no optimiser state.
+
+The data set (5 clips of 200 frames) and the toy network widths keep every run to a second or
+two on a CPU.
+"""
+
+import csv
+import dataclasses
+
+import pytest
+import torch
+
+from motion_transition.datasets import load_motion_data
+from motion_transition.model import ManifoldConfig
+from motion_transition.synthetic import generate_synthetic
+from motion_transition.train import TrainConfig, Trainer, TrainingError, file_sha256, load_manifold
+
+TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
+STEPS = 8   # N: stage 1 is 3 steps, so both halves of an interrupted run span a stage boundary or stage 2
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Toy networks gain nothing from threads, and the tests may share the CPU."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    base = tmp_path_factory.mktemp("synthetic")
+    generate_synthetic(base / "set", clips_per_subject=1, frames_per_clip=200)
+    return load_motion_data("synthetic", base / "set", cache_dir=base / "cache")
+
+
+def manifold_config(run_dir, **overrides):
+    """A toy manifold run whose scheduled sampling and stage-2 warm-up both happen within STEPS."""
+    base = dict(kind="manifold", run_dir=str(run_dir), seed=3, batch_size=4, stage1_iterations=3,
+                stage2_iterations=STEPS - 3, ss_epochs=0.1, warmup_epochs=0.2, lr=1e-3, lr_final=1e-4,
+                checkpoint_every=STEPS // 2, log_every=1, progress=False, model=TINY_MANIFOLD)
+    return TrainConfig(**{**base, **overrides})
+
+
+def log_rows(run_dir):
+    """The log without its wall-clock column, the one thing two identical runs do not share."""
+    with open(run_dir / "log.csv", newline="") as fh:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
+
+
+def assert_same_parameters(a: Trainer, b: Trainer):
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), f"{k} differs"
+
+
+def uninterrupted(data, tmp_path):
+    trainer = Trainer(manifold_config(tmp_path / "straight"), data)
+    trainer.run()
+    assert trainer.step == STEPS
+    return trainer
+
+
+# --- resuming --------------------------------------------------------------------------------
+
+
+class Crash(Exception):
+    """Stands for the process dying (power cut, kill) in the middle of a run."""
+
+
+def test_run_resumed_after_a_crash_is_bit_identical(data, tmp_path, monkeypatch):
+    straight = uninterrupted(data, tmp_path)
+    run_dir = tmp_path / "crashed"
+    original = Trainer.sample_batch
+
+    def dies_at_step_6(self, generator):
+        # After the checkpoint at N/2 = 4 and two more logged steps, which the resume must drop.
+        if self.step == 6:
+            raise Crash()
+        return original(self, generator)
+
+    monkeypatch.setattr(Trainer, "sample_batch", dies_at_step_6)
+    with pytest.raises(Crash):
+        Trainer(manifold_config(run_dir), data).run()
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"] == STEPS // 2
+    monkeypatch.setattr(Trainer, "sample_batch", original)
+
+    resumed = Trainer(manifold_config(run_dir), data)
+    resumed.run()
+    assert resumed.step == STEPS
+    assert_same_parameters(straight, resumed)
+    assert log_rows(run_dir) == log_rows(tmp_path / "straight")
+    assert [int(r["step"]) for r in log_rows(run_dir)] == list(range(1, STEPS + 1))
+
+
+def test_run_paused_with_stop_at_step_and_resumed_is_bit_identical(data, tmp_path):
+    straight = uninterrupted(data, tmp_path)
+    run_dir = tmp_path / "paused"
+    first = Trainer(manifold_config(run_dir, stop_at_step=STEPS // 2), data)
+    outcome = first.run()
+    assert first.step == STEPS // 2 and not outcome["finished"]
+    resumed = Trainer(manifold_config(run_dir), data)
+    resumed.run()
+    assert resumed.step == STEPS
+    assert_same_parameters(straight, resumed)
+    straight_opt, resumed_opt = straight.optimizer.state_dict()["state"], resumed.optimizer.state_dict()["state"]
+    for k in straight_opt:
+        for name, value in straight_opt[k].items():
+            assert torch.equal(value, resumed_opt[k][name]), f"optimiser {k}.{name} differs"
+    assert log_rows(run_dir) == log_rows(tmp_path / "straight")
+
+
+def test_finished_run_returns_at_once(data, tmp_path):
+    trainer = uninterrupted(data, tmp_path)
+    again = Trainer(manifold_config(tmp_path / "straight"), data)
+    outcome = again.run()
+    assert outcome["finished"] and again.step == STEPS
+    assert_same_parameters(trainer, again)
+
+
+# --- a non-finite loss -----------------------------------------------------------------------
+
+
+def test_nan_in_a_batch_stops_training_and_keeps_the_checkpoint(data, tmp_path, monkeypatch):
+    run_dir = tmp_path / "nan"
+    config = manifold_config(run_dir, checkpoint_every=2)
+    original = Trainer.sample_batch
+    on_disk = {}
+
+    def poisoned(self, generator):
+        batch, n = original(self, generator)
+        if self.step == 3:
+            on_disk["sha256"] = file_sha256(self.checkpoint_path)  # the step-2 checkpoint, before the failure
+            batch.lower_positions[0, 5, 1] = float("nan")
+        return batch, n
+
+    monkeypatch.setattr(Trainer, "sample_batch", poisoned)
+    trainer = Trainer(config, data)
+    with pytest.raises(TrainingError) as caught:
+        trainer.run()
+    message = str(caught.value)
+    assert "non-finite" in message
+    assert str(trainer.checkpoint_path) in message
+    assert file_sha256(trainer.checkpoint_path) == on_disk["sha256"]
+    checkpoint = torch.load(trainer.checkpoint_path, weights_only=False)
+    assert checkpoint["step"] == 2
+    model = load_manifold(trainer.checkpoint_path)
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+
+
+# --- what a checkpoint carries ---------------------------------------------------------------
+
+
+def test_checkpoint_carries_config_step_stage_optimiser_rng_and_loss_scales(data, tmp_path):
+    config = manifold_config(tmp_path / "ckpt", stage1_iterations=2, stage2_iterations=2)
+    trainer = Trainer(config, data)
+    trainer.run()
+    ckpt = torch.load(trainer.checkpoint_path, weights_only=False)
+    assert ckpt["kind"] == "manifold"
+    assert ckpt["train_config"] == dataclasses.asdict(config)
+    assert ckpt["model_config"] == dataclasses.asdict(ManifoldConfig(**TINY_MANIFOLD))
+    assert ckpt["step"] == 4 and ckpt["stage"] == 2
+    assert len(ckpt["optimizer"]["state"]) == len(list(trainer.model.parameters()))
+    assert ckpt["optimizer"]["param_groups"][0]["amsgrad"] is True
+    assert set(ckpt["rng"]) == {"torch", "generator", "numpy", "python"}
+    assert torch.equal(ckpt["rng"]["generator"], trainer.generator.get_state())
+    assert set(ckpt["loss_scales"]) == {"rec", "kl", "foot", "bone"}
+    assert all(v > 0 and v == v for v in ckpt["loss_scales"].values())
+    # The normalisation statistics live in the model's buffers, hence in the checkpoint.
+    assert torch.equal(ckpt["model"]["cond_norm.std"], trainer.model.cond_norm.std)
+    # Resuming restores what was stored.
+    fresh = Trainer(config, data)
+    fresh.load_checkpoint()
+    assert fresh.step == 4 and fresh.stage == 2 and fresh.loss_scales == trainer.loss_scales
+    assert torch.equal(fresh.generator.get_state(), trainer.generator.get_state())
+
+
+def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
+    paused = Trainer(manifold_config(tmp_path / "boundary", stop_at_step=3), data)
+    paused.run()
+    stage1 = load_manifold(tmp_path / "boundary" / "stage1.pt")
+    for k, v in stage1.state_dict().items():
+        assert torch.equal(v, paused.model.state_dict()[k]), k
+
+
+def test_export_writes_no_optimiser_state(data, tmp_path):
+    trainer = Trainer(manifold_config(tmp_path / "export", stage1_iterations=1, stage2_iterations=1), data)
+    trainer.run()
+    path = tmp_path / "release" / "manifold.pt"
+    sha256 = trainer.export(path)
+    assert sha256 == file_sha256(path)
+    released = torch.load(path, weights_only=False)
+    assert "optimizer" not in released and "rng" not in released
+    assert released["train_config"] == dataclasses.asdict(trainer.config) and released["step"] == 2
+    model = load_manifold(path)
+    for k, v in trainer.model.state_dict().items():
+        assert torch.equal(model.state_dict()[k], v), k
