@@ -30,6 +30,7 @@ iterations = 30
 lr = 1e-3
 max_minutes = 0.0
 checkpoint_every = 50
+threads = 0  # torch threads for training (0 = torch's default)
 # Sampler configuration (model.SamplerConfig); the defaults are the paper's.
 lstm_size = 1024
 target_noise = True
@@ -50,6 +51,7 @@ robustness = True
 release_checkpoint = ""
 n_examples = 2
 n_samples = 4
+durations = [5, 8, 15, 30, 45, 60, 90]  # changed-duration checks (training range: 5-30)
 
 # %%
 import dataclasses
@@ -103,7 +105,7 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
                      batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
-                     progress=False, model=sampler_fields)
+                     threads=threads, progress=False, model=sampler_fields)
 trainer = Trainer(config, data)
 t0 = time.perf_counter()
 run = trainer.run()
@@ -232,7 +234,7 @@ if evaluate:
     display(benchmark.results_table(results).round(4))
     if robustness:
         far = evaluation.far_targets(bench, methods)
-        dur = evaluation.changed_duration(bench, methods, durations=(8, 15, 45, 60, 90), slow_factor=0)
+        dur = evaluation.changed_duration(bench, methods, durations=tuple(durations), slow_factor=0)
         summary["far_targets"] = far.to_dict(orient="records")
         summary["changed_duration"] = dur.to_dict(orient="records")
         display(far.round(3))

@@ -57,14 +57,16 @@ chosen = sweeps.select_variants(SWEEP, variants, profile_budget)
 base = sweeps.base_parameters(profile_budget, dataset, data_path,
                               {"seed": seed, "iterations": iterations, "batch_size": batch_size,
                                "manifold_checkpoint": manifold_checkpoint})
-pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters} for v in chosen])
+pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
+               "seed": v.parameters.get("seed", base["seed"])} for v in chosen])
 
 # %% [markdown]
 # ## Running the sweep
 #
 # Each variant trains in `build/runs/<dataset>/ablations/z_target/<variant>/` and publishes its
 # own report (the full notebook 02) in `reports/<dataset>/ablations/z_target/`. A variant
-# already run with the same parameters is reused; an interrupted one resumes its checkpoint.
+# already run with the same parameters is reused; an interrupted one resumes its checkpoint; one
+# whose exact configuration the other sweep (notebook 05) has finished is copied from it.
 
 # %%
 if run_sweeps:
@@ -144,8 +146,9 @@ plt.tight_layout()
 plt.show()
 robust = table[table["section"].isin(["far_targets", "changed_duration"]) & (table["method"] == "model")
                & table["metric"].isin(["foot_skate", "last_frame_to_target_cm"])]
-robust_wide = robust.pivot_table(index="group", columns=["section", "metric", "condition"], values="value",
-                                 aggfunc="mean").reindex(groups)
+robust = robust.sort_values(["section", "metric", "length", "condition"]).assign(setting=lambda t: sweeps.setting_label(t))
+robust_wide = robust.pivot_table(index="group", columns=["section", "metric", "setting"], values="value",
+                                 aggfunc="mean", sort=False).reindex(groups)
 robust_wide.to_csv(out / "robustness_by_group.csv")
 robust_wide.round(3)
 

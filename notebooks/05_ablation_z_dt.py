@@ -55,14 +55,17 @@ chosen = sweeps.select_variants(SWEEP, variants, profile_budget)
 base = sweeps.base_parameters(profile_budget, dataset, data_path,
                               {"seed": seed, "iterations": iterations, "batch_size": batch_size,
                                "manifold_checkpoint": manifold_checkpoint})
-pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters} for v in chosen])
+pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
+               "seed": v.parameters.get("seed", base["seed"])} for v in chosen])
 
 # %% [markdown]
 # ## Running the sweep
 #
 # Each variant trains in `build/runs/<dataset>/ablations/z_dt/<variant>/` and publishes its
 # own report (the full notebook 02) in `reports/<dataset>/ablations/z_dt/`. A variant already
-# run with the same parameters is reused; an interrupted one resumes its checkpoint.
+# run with the same parameters is reused; an interrupted one resumes its checkpoint; one whose
+# exact configuration the other sweep (notebook 04) has finished, `paper-s0` for one, is copied
+# from it.
 
 # %%
 if run_sweeps:
@@ -85,7 +88,9 @@ print(f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {', '.
 # Rows: the 256 encoding dimensions; columns: `dt`. Computed with
 # `model.time_to_arrival_embedding` from each run's recorded configuration. Beyond the clamp
 # (dashed line) every column repeats the clamped one: the sampler cannot tell 45 frames from
-# 90. Without a clamp the low dimensions keep turning; the high ones barely move at any `dt`.
+# 90. Without a clamp the low dimensions keep turning; the high ones barely move at any `dt`
+# (rows alternate sine and cosine, so there the sine rows sit near 0 and the cosine rows near 1:
+# the stripes).
 # The right-most panel shows how distinguishable neighbouring durations are:
 # `‖z_dt(dt) − z_dt(dt − 1)‖`.
 
@@ -133,8 +138,8 @@ arrival_wide.round(3)
 # %% [markdown]
 # ## L2P and foot skate per duration
 #
-# Top: the benchmark at its transition lengths 5, 15, 30 (trained) and 45 (beyond training).
-# Bottom: foot skate of the changed durations.
+# Left and middle: the benchmark at its transition lengths 5, 15, 30 (trained) and 45 (beyond
+# training). Right: foot skate of the changed durations (8 to 90 frames).
 
 # %%
 fig, axes = plt.subplots(1, 3, figsize=(17, 4))

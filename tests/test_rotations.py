@@ -279,14 +279,10 @@ def test_yaw_maps_plus_z_towards_plus_x():
                                [0.0, math.pi / 2, math.pi], atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="_numpy_compatible converts with np.ascontiguousarray, which turns a 0-d "
-                   "array into shape (1,); a scalar angle then gives (1, 3, 3) instead of (3, 3)")
 def test_zero_dimensional_numpy_input_keeps_its_shape():
     assert rot.yaw_matrix(np.array(0.5)).shape == (3, 3)
 
 
-@pytest.mark.xfail(strict=True, reason="for opposite directions w = 1 + u.v = 0 and u x v = 0, so quat_between "
-                   "returns the zero quaternion instead of a half turn about an axis perpendicular to u")
 def test_quat_between_opposite_directions_is_a_half_turn():
     u = np.array([1.0, 0.0, 0.0])
     q = rot.quat_between(u, -u)

@@ -247,6 +247,25 @@ def test_unfinished_or_failed_variants_are_not_marked_done(sandbox):
     assert [r["status"] for r in records] == ["ok", "reused"]
 
 
+def test_the_same_configuration_in_another_sweep_is_copied_not_retrained(sandbox):
+    runner = FakeRunner()
+    base = sweeps.base_parameters("tiny")
+    _run(runner, variants=["paper-s0"], base=base)
+    records = sweeps.run_sweep("z_dt", ["paper-s0", "none"], base, "synthetic", runner=runner)
+    assert [r["status"] for r in records] == ["copied", "ok"]
+    assert [name for name, _ in runner.calls] == ["paper-s0", "none"]  # z_dt's paper-s0 did not run
+    z_dt = sandbox / "reports/synthetic/ablations/z_dt"
+    marker = json.loads((z_dt / "paper-s0_data" / sweeps.DONE_MARKER).read_text())
+    assert marker["copied_from"] == "reports/synthetic/ablations/z_target/paper-s0_data"
+    assert marker["parameters"]["output_dir"] == "reports/synthetic/ablations/z_dt/paper-s0_data"
+    assert (z_dt / "paper-s0.html").is_file() and "paper-s0" in json.loads((z_dt / "index.json").read_text())["notebooks"]
+    # Next time it is simply reused; another seed is not a twin; --force retrains.
+    records = sweeps.run_sweep("z_dt", ["paper-s0", "paper-s1"], base, "synthetic", runner=runner)
+    assert [r["status"] for r in records] == ["reused", "ok"]
+    records = sweeps.run_sweep("z_dt", ["paper-s0"], base, "synthetic", runner=runner, force=True)
+    assert records[0]["status"] == "ok" and len(runner.calls) == 4
+
+
 def test_unknown_parameters_and_variants_are_refused(sandbox):
     with pytest.raises(ValueError, match="declares no parameter"):
         _run(FakeRunner(), base={**sweeps.base_parameters("tiny"), "not_a_knob": 1})

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -31,7 +30,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from . import conventions
+from . import atomic, conventions
 from . import metrics
 from . import rotations as rot
 from .datasets import DATASETS, DataError, MotionData, load_motion_data
@@ -104,10 +103,14 @@ def planted_toe_height(global_positions, skeleton: Skeleton,
                        contact_speed: float = conventions.CONTACT_SPEED_CM_PER_FRAME) -> float:
     """Median height (cm) of the toe joints over the frames where they are in contact.
 
+    global_positions: (B, T, J, 3) windows of global joint positions.
+
     Eq. 15 weighs skating by the toe's height ``h`` with ``H = 2.5`` cm, which presumes a
     planted toe joint at ``h = 0``. A skeleton's toe joint sits above its sole (4.25 cm on
     Bandai-Namco-2), so ``h`` is measured from this height instead of from ``y = 0``.
     """
+    if np.ndim(global_positions) != 4:
+        raise ValueError(f"planted_toe_height needs (B, T, J, 3) positions, got shape {np.shape(global_positions)}")
     toes = np.asarray(global_positions)[..., skeleton.toes, :]
     speed = np.linalg.norm(toes[:, 1:] - toes[:, :-1], axis=-1)
     planted = toes[:, 1:, :, conventions.UP_AXIS][speed < contact_speed]
@@ -215,13 +218,6 @@ def make_methods(names: list[str], checkpoint: str | None = None, device: str = 
     return methods
 
 
-def _write_json_atomic(obj, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m motion_transition.benchmark", description=__doc__.split("\n\n")[0])
     parser.add_argument("--dataset", required=True, choices=DATASETS)
@@ -247,7 +243,7 @@ def main(argv=None) -> int:
         print(f"{args.dataset}: {results['n_windows']} test windows, {time.perf_counter() - t0:.1f} s")
         print(table.to_string(float_format=lambda v: f"{v:.4f}"))
     if args.json:
-        _write_json_atomic(results, Path(args.json))
+        atomic.write_text(Path(args.json), json.dumps(results, indent=2))
     return 0
 
 

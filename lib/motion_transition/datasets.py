@@ -19,7 +19,6 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 
 from . import bvh as bvh_io
+from . import atomic
 from . import rotations as rot
 from .skeleton import Skeleton, SkeletonError
 
@@ -228,18 +228,6 @@ def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None)
     )
 
 
-def _atomic_torch_save(obj, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def cache_path(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache") -> Path:
     key = hashlib.sha256(str(Path(data_path).resolve()).encode()).hexdigest()[:10]
     return Path(cache_dir) / f"{dataset}-{key}.pt"
@@ -270,11 +258,8 @@ def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str 
     data = build_motion_data(dataset, data_path)
     data.manifest["build_seconds"] = round(time.perf_counter() - t0, 2)
     data.manifest["built_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
-    _atomic_torch_save(_to_stored(data), cache)
-    manifest_file = cache.with_suffix(".manifest.json")
-    tmp = manifest_file.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({**data.manifest, "summary": data.summary()}, indent=1))
-    os.replace(tmp, manifest_file)
+    atomic.torch_save(_to_stored(data), cache)
+    atomic.write_text(cache.with_suffix(".manifest.json"), json.dumps({**data.manifest, "summary": data.summary()}, indent=1))
     if verbose:
         print(f"built {dataset} from {data_path} in {data.manifest['build_seconds']} s -> {cache}")
     return data

@@ -87,16 +87,15 @@ def _sixd_to_matrix(r6: Tensor) -> Tensor:
     return torch.stack((x, y, z), dim=-1)
 
 
-def _mm33(a: Tensor, b: Tensor) -> Tensor:
-    """``a @ b`` of (..., 3, 3) matrices as ``(a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j``: the order of
-    ATen's small-matrix bmm kernel (no fused multiply-add), so it equals ``torch.matmul`` bit
-    for bit, and stays so in an ONNX graph, where a MatMul would be computed another way."""
-    return a[..., :, 0:1] * b[..., 0:1, :] + a[..., :, 1:2] * b[..., 1:2, :] + a[..., :, 2:3] * b[..., 2:3, :]
-
-
-def _mv3(a: Tensor, v: Tensor) -> Tensor:
-    """``(a @ v[..., None])[..., 0]`` for (..., 3, 3) and (..., 3), in the order of :func:`_mm33`."""
-    return a[..., 0] * v[..., 0:1] + a[..., 1] * v[..., 1:2] + a[..., 2] * v[..., 2:3]
+def _mm_small(a: Tensor, b: Tensor) -> Tensor:
+    """``a @ b`` of small (..., n, k) @ (..., k, m) matrices as ``((a_i0 b_0j + a_i1 b_1j) + ...)``:
+    the order of ATen's small-matrix bmm kernel (a plain loop, no fused multiply-add), so it
+    equals ``torch.matmul`` bit for bit, and stays so in an ONNX graph, where a MatMul would
+    be computed another way."""
+    out = a[..., :, 0:1] * b[..., 0:1, :]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., :, k: k + 1] * b[..., k: k + 1, :]
+    return out
 
 
 def _matrix_to_sixd(m: Tensor) -> Tensor:
@@ -111,9 +110,15 @@ class FastStepper(nn.Module):
     ``lstm_op``: use the fused ``torch.lstm_cell`` (one ATen op, the one ``nn.LSTMCell``
     calls) — ``False`` writes the cell out in elementary operations, which is what ONNX export
     needs; both orders of operations are ATen's.
-    ``small_matmul``: 3x3 products (FK, the yaw rotations) as ``torch.matmul`` (one op each)
-    — ``False`` writes them out element-wise in the same order (:func:`_mm33`), bit-equal in
-    PyTorch and reproduced exactly by onnxruntime (used for the ONNX export).
+    ``small_matmul``: the 3x3 and 4x4 products (FK, the yaw rotations) as ``torch.matmul``
+    (one op each) — ``False`` writes them out element-wise in the same order
+    (:func:`_mm_small`), bit-equal in PyTorch and reproduced exactly by onnxruntime (used for
+    the ONNX export).
+
+    FK composes 4x4 homogeneous transforms ``[[R, t], [0, 1]]``, one batched product per tree
+    depth. In ATen's small-matrix kernel the translation column is then accumulated as
+    ``((r0·o0 + r1·o1) + r2·o2) + t·1``, exactly the eager ``(R @ o) + t``, and the rotation
+    block gets ``+ t·0`` added, which changes nothing but the sign of an exact zero.
     """
 
     def __init__(self, sampler: TransitionSampler, lstm_op: bool = True, small_matmul: bool = True):
@@ -239,19 +244,24 @@ class FastStepper(nn.Module):
             buf(f"x{k_}_wblend", w.reshape(E, -1))
         self.expert_in = [int(l.weight.shape[1]) for l in layers]
         self.expert_out = [int(l.weight.shape[2]) for l in layers]
-        # FK by depth levels, as skeleton.forward_kinematics
+        # FK by depth levels, as skeleton.forward_kinematics; joints are kept in level order
+        # (root, then depth 1, depth 2, ...), the order of its slots
         offsets = torch.as_tensor(sk.offsets, dtype=torch.float32)
         index = {0: 0}
-        slot_count = 1
-        self.levels, self.level_slots, self.level_offsets = [], [], []
+        order = [0]
+        self.level_slots, self.level_bounds = [], []
         for level in _depth_levels(sk.parents):
-            self.levels.append(torch.as_tensor(level, dtype=torch.int64))
             self.level_slots.append(torch.as_tensor([index[int(sk.parents[j])] for j in level], dtype=torch.int64))
-            self.level_offsets.append(offsets[torch.as_tensor(level)].contiguous())
-            for kk, j in enumerate(level):
-                index[int(j)] = slot_count + kk
-            slot_count += len(level)
-        idx("fk_order", [index[j] for j in range(J)])
+            self.level_bounds.append([len(order), len(order) + len(level)])
+            for j in level:
+                index[int(j)] = len(order)
+                order.append(int(j))
+        idx("level_to_joint", [index[j] for j in range(J)])
+        # (hip, lower..., upper...) -> level order
+        assembly_pos = {j: a for a, j in enumerate(assembly)}
+        idx("assembly_to_level", [assembly_pos[j] for j in order])
+        buf("fk_offsets", offsets[torch.as_tensor(order[1:])])
+        buf("fk_bottom", torch.tensor([[0.0, 0.0, 0.0, 1.0]]))
 
     # --- pieces ---
 
@@ -406,29 +416,25 @@ class FastStepper(nn.Module):
         hip_rotation_next = self._mm(yaws[0], mats[:, 0])
         rot6_next = torch.cat((_matrix_to_sixd(hip_rotation_next)[:, None], six[:, 1:]), 1).index_select(
             1, self.assembly_to_joint)
-        local = torch.cat((hip_rotation_next[:, None], mats[:, 1:]), 1).index_select(1, self.assembly_to_joint)
+        local = torch.cat((hip_rotation_next[:, None], mats[:, 1:]), 1).index_select(1, self.assembly_to_level)
         hip_position_next = hip_position + hip_velocity_next
         positions = self._fk(local, hip_position_next)
         return (hip_position_next, hip_rotation_next, rot6_next, lower_positions + lower_velocity_next,
                 hip_velocity_next, lower_velocity_next, h, c, positions)
 
     def _mm(self, a: Tensor, b: Tensor) -> Tensor:
-        return a @ b if self.small_matmul else _mm33(a, b)
+        return a @ b if self.small_matmul else _mm_small(a, b)
 
     def _fk(self, local: Tensor, root: Tensor) -> Tensor:
-        """skeleton.forward_kinematics (positions only), by depth levels."""
-        rot_stack = local[:, :1]
-        pos_stack = root[:, None]
-        for level, slots, off in zip(self.levels, self.level_slots, self.level_offsets):
-            parent_rot = rot_stack.index_select(1, slots)
-            parent_pos = pos_stack.index_select(1, slots)
-            rot_stack = torch.cat((rot_stack, self._mm(parent_rot, local.index_select(1, level))), 1)
-            if self.small_matmul:
-                offset = (parent_rot @ off[:, :, None])[..., 0]
-            else:
-                offset = _mv3(parent_rot, off)
-            pos_stack = torch.cat((pos_stack, offset + parent_pos), 1)
-        return pos_stack.index_select(1, self.fk_order)
+        """skeleton.forward_kinematics (positions only): ``local`` (B, J, 3, 3) in level order,
+        the root position (B, 3) -> global positions (B, J, 3) in joint order."""
+        B, J = local.shape[0], local.shape[1]
+        translation = torch.cat((root[:, None], self.fk_offsets.expand(B, J - 1, 3)), 1)[..., None]
+        transform = torch.cat((torch.cat((local, translation), -1), self.fk_bottom.expand(B, J, 1, 4)), -2)
+        stack = transform[:, :1]
+        for slots, bounds in zip(self.level_slots, self.level_bounds):
+            stack = torch.cat((stack, self._mm(stack.index_select(1, slots), transform[:, bounds[0]: bounds[1]])), 1)
+        return stack[:, :, :3, 3].index_select(1, self.level_to_joint)
 
     # --- conversions (not part of the scripted/exported graph) ---
 
@@ -442,9 +448,7 @@ class FastStepper(nn.Module):
     def _apply(self, fn, recurse=True):
         # the FK index and offset lists are plain attributes: move them with the buffers
         super()._apply(fn, recurse)
-        self.levels = [fn(t) for t in self.levels]
         self.level_slots = [fn(t) for t in self.level_slots]
-        self.level_offsets = [fn(t) for t in self.level_offsets]
         return self
 
 
@@ -561,12 +565,40 @@ def script_stepper(stepper: FastStepper):
         return torch.jit.script(stepper)
 
 
-def trace_stepper(stepper: FastStepper, batch: int = 1):
-    """``torch.jit.trace`` of the step without noise at one batch size (then frozen)."""
+def trace_stepper(stepper: FastStepper, batch: int = 1, freeze: bool = True, optimize: bool = False):
+    """``torch.jit.trace`` of the step without noise at one batch size (the FK loop and the
+    Python branches unrolled), then ``torch.jit.freeze`` (weights inlined as constants; the
+    numerics-changing folds off). ``optimize``: also ``torch.jit.optimize_for_inference``,
+    which swaps kernels (oneDNN) and so changes results in the last bits — off by default."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         traced = torch.jit.trace(_NoNoiseStep(stepper).eval(), example_inputs(stepper, batch), check_trace=False)
-        return torch.jit.optimize_for_inference(torch.jit.freeze(traced)) if hasattr(torch.jit, "freeze") else traced
+        if freeze:
+            traced = torch.jit.freeze(traced, optimize_numerics=False)
+        if optimize:
+            traced = torch.jit.optimize_for_inference(traced)
+        return traced
+
+
+class TracedStepper:
+    """A stepper traced per batch size on first use (:func:`trace_stepper`); seeded noise and
+    the context frames (``observe``) go through the untraced stepper."""
+
+    def __init__(self, stepper: FastStepper, **trace_options):
+        self.stepper = stepper
+        self.options = trace_options
+        self.traced = {}
+
+    def __call__(self, *inputs, noise=None):
+        if noise is not None:
+            return self.stepper(*inputs, noise=noise)
+        B = int(inputs[0].shape[0])
+        if B not in self.traced:
+            self.traced[B] = trace_stepper(self.stepper, B, **self.options)
+        return self.traced[B](*inputs)
+
+    def observe(self, *inputs, noise=None):
+        return self.stepper.observe(*inputs, noise=noise)
 
 
 def compile_stepper(stepper: FastStepper, **options):
@@ -599,7 +631,7 @@ class FastGenerator:
         elif backend == "compile":
             self.step = compile_stepper(self.stepper)
         elif backend == "trace":
-            raise ValueError("a traced step has a fixed batch size; use FastStepper directly with trace_stepper()")
+            self.step = TracedStepper(self.stepper)
         else:
             if onnx_path is None:
                 import tempfile

@@ -57,7 +57,7 @@ PROFILES = {
                             "stage2_iterations": 20, "ss_epochs": 0.5, "warmup_epochs": 0.5, "lr": 1e-3,
                             "lr_final": 1e-4},
             "02_sampler": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt", "run_dir": f"{_RUNS}/sampler",
-                           "batch_size": 8, "iterations": 20, "n_examples": 1, "n_samples": 3},
+                           "batch_size": 4, "iterations": 10, "n_examples": 1, "n_samples": 2},
             "03_evaluation": {"sampler_checkpoint": f"{_RUNS}/sampler/inference.pt", "slow_factor": 10,
                               "slow_windows": 2, "timing_repeats": 2},
             "04_ablation_z_target": {"profile_budget": "tiny"},

@@ -24,7 +24,8 @@ def _numpy_compatible(fn):
         if not any(isinstance(a, np.ndarray) for a in args):
             return fn(*args, **kwargs)
         dtype = next(a.dtype for a in args if isinstance(a, np.ndarray))
-        args = [torch.from_numpy(np.ascontiguousarray(a)) if isinstance(a, np.ndarray) else a for a in args]
+        args = [torch.from_numpy(a if a.flags.c_contiguous else np.ascontiguousarray(a)) if isinstance(a, np.ndarray) else a
+                for a in args]
         out = fn(*args, **kwargs)
         if isinstance(out, tuple):
             return tuple(o.numpy().astype(dtype, copy=False) for o in out)
@@ -156,6 +157,12 @@ def quat_between(u, v):
     v = v / torch.linalg.norm(v, dim=-1, keepdim=True)
     w = 1.0 + (u * v).sum(-1, keepdim=True)
     axis = torch.cross(u, v, dim=-1)
+    # Opposite directions: any axis perpendicular to u serves for the half turn.
+    helper = torch.where(u[..., :1].abs() < 0.9, u.new_tensor([1.0, 0.0, 0.0]), u.new_tensor([0.0, 1.0, 0.0]))
+    perpendicular = torch.cross(u, helper.expand_as(u), dim=-1)
+    opposite = w < 1e-7
+    axis = torch.where(opposite, perpendicular, axis)
+    w = torch.where(opposite, torch.zeros_like(w), w)
     return quat_normalize(torch.cat((w, axis), dim=-1))
 
 

@@ -17,7 +17,8 @@ For a sweep ``S``, data set ``D`` and variant ``V``:
 
 A variant whose ``summary.json`` and done-marker exist, with the same parameters, the same
 manifold checkpoint (its SHA-256 is recorded) and a finished training run, is reused and not
-run again. Otherwise it is (re)run: the notebook
+run again; one that another sweep of the data set has finished with exactly the same
+configuration (``paper-s0`` is in both sweeps) is copied from it. Otherwise it is (re)run: the notebook
 resumes its training from ``run_dir/checkpoint.pt`` when the checkpoint was made with the
 same training parameters (an interrupted sweep, a run stopped by ``max_minutes``, or a larger
 ``iterations``), and starts afresh when they differ (the run folder is then emptied: a
@@ -26,7 +27,7 @@ folder records what the checkpoint was trained with.
 
 Cost of one variant (see :data:`SWEEP_PROFILES`):
 
-* ``tiny`` (synthetic data, 20 iterations of batch 8, benchmark and robustness checks on the
+* ``tiny`` (synthetic data, 10 iterations of batch 4, benchmark and robustness checks on the
   small synthetic test split): about 40-60 s of wall time on one CPU core, most of it kernel
   start-up, evaluation and the HTML export (measured: see the sweep's ``index.html``);
 * ``full`` (Bandai-Namco-2, 500 iterations of batch 32 capped at 30 minutes): about 25-30
@@ -142,10 +143,10 @@ SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS}
 # replaced by the data set), and the variants run by default (None: all of them).
 SWEEP_PROFILES = {
     "tiny": {
-        "description": "synthetic data, 20 iterations of batch 8 per variant: checks that a sweep runs (~1 min a variant)",
+        "description": "synthetic data, 10 iterations of batch 4 per variant: checks that a sweep runs (~1 min a variant)",
         "dataset": "synthetic",
-        "parameters": {"manifold_checkpoint": "build/runs/{dataset}/manifold/checkpoint.pt", "iterations": 20,
-                       "batch_size": 8, "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
+        "parameters": {"manifold_checkpoint": "build/runs/{dataset}/manifold/checkpoint.pt", "iterations": 10,
+                       "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 2, "seed": 0},
         "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none"]},
     },
@@ -309,6 +310,53 @@ def prepare_run_dir(run_dir, parameters, inputs=None):
     return keep and (run_dir / "checkpoint.pt").exists()
 
 
+def _effective(parameters, defaults):
+    """The configuration a run gets: the notebook's defaults under its parameters, less the
+    paths that name the run (so equal configurations of two sweeps compare equal)."""
+    merged = {**defaults, **parameters}
+    for key in ("run_dir", "output_dir"):
+        merged.pop(key, None)
+    return _canonical(merged)
+
+
+def find_twin(sweep_name, parameters, inputs, dataset, reports_dir="reports", defaults=None):
+    """The data folder of a finished variant of *another* sweep of ``dataset`` that ran the
+    same configuration with the same inputs (the paper's configuration is in both sweeps), or None."""
+    defaults = notebook_defaults() if defaults is None else defaults
+    wanted = _effective(parameters, defaults)
+    ablations = sweep_dir(sweep_name, dataset, reports_dir).parent
+    for marker_path in sorted(ablations.glob(f"*/*_data/{DONE_MARKER}")):
+        if marker_path.parent.parent.name == sweep_name:
+            continue
+        marker = _read_json(marker_path)
+        if not marker or marker.get("inputs") != _canonical(inputs):
+            continue
+        if _effective(marker.get("parameters", {}), defaults) != wanted:
+            continue
+        if is_done(marker_path.parent, marker["parameters"], inputs):
+            return marker_path.parent
+    return None
+
+
+def _copy_twin(twin_data_dir, data_dir, name):
+    """Copy a twin's data folder and its report pages under ``name``; return (html, ipynb)."""
+    if data_dir.exists():
+        shutil.rmtree(data_dir)
+    shutil.copytree(twin_data_dir, data_dir)
+    (data_dir / DONE_MARKER).unlink(missing_ok=True)
+    twin_name = twin_data_dir.name[: -len("_data")]
+    pages = []
+    for suffix in (".html", ".ipynb"):
+        source = twin_data_dir.parent / f"{twin_name}{suffix}"
+        target = data_dir.parent / f"{name}{suffix}"
+        if source.is_file():
+            shutil.copyfile(source, target)
+            pages.append(target)
+        else:
+            pages.append(None)
+    return tuple(pages)
+
+
 # --------------------------------------------------------------------------- running
 
 
@@ -346,16 +394,18 @@ def _variant_source(sampler_py, target):
 
 
 def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="reports", build_dir="build", only=None,
-              force=False, notebooks_dir=None, runner=None):
+              force=False, notebooks_dir=None, runner=None, share=True):
     """Run (or reuse, or resume) every variant of a sweep; return one record per variant.
 
     ``variants``: :class:`Variant` objects (or their names in the sweep). Each gets
     ``base_parameters`` + its own, with ``dataset``, ``run_dir`` and ``output_dir`` set here.
     ``only``: names to keep of ``variants``. ``force``: rerun from scratch even when done.
     ``runner``: the execution function, :func:`motion_transition.study.run_notebook` by default
-    (tests pass a fake one with its signature).
+    (tests pass a fake one with its signature). ``share``: a variant not done here whose exact
+    configuration another sweep of the data set has finished (the paper's ``paper-s0`` is in
+    both sweeps) is copied from it instead of trained again; its marker says ``copied_from``.
 
-    Each record: ``variant``, ``group``, ``status`` ("reused", "ok" or "failed"), ``wall_s``,
+    Each record: ``variant``, ``group``, ``status`` ("reused", "copied", "ok" or "failed"), ``wall_s``,
     ``parameters``, ``data_dir``, ``html``, ``summary`` (paths as the notebooks see them, or None)
     and ``error`` (the runner's message for a failure). A failing variant does not stop the
     others; the executed notebook is kept in ``build/ablations/<dataset>/<sweep>/failed/``.
@@ -405,6 +455,24 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
             print(f"{label} ... reused ({marker.get('date', '?')})", flush=True)
             records.append(record)
             continue
+        twin = None if force or not share else find_twin(sweep_name, parameters, inputs, dataset, reports_dir, declared)
+        if twin is not None:
+            html, ipynb = _copy_twin(twin, data_dir, variant.name)
+            twin_marker = _read_json(twin / DONE_MARKER)
+            marker = {**twin_marker, "sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
+                      "copied_from": paths.for_notebook(twin)}
+            study._atomic_write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
+            record.update(status="copied", wall_s=marker.get("wall_s", 0.0),
+                          summary=paths.for_notebook(data_dir / "summary.json"),
+                          html=paths.for_notebook(html) if html else None)
+            result = study.NotebookResult(variant.name, "ok", float(marker.get("wall_s", 0.0)), marker.get("date", ""),
+                                          parameters.get("profile", "sweep"), parameters, html=html, ipynb=ipynb,
+                                          data_dir=data_dir)
+            if html is not None and ipynb is not None:
+                study.update_index(target_dir, f"{dataset} / ablations / {sweep_name}", result)
+            print(f"{label} ... copied from {paths.for_notebook(twin)} (the same configuration)", flush=True)
+            records.append(record)
+            continue
         if force and run_dir.exists():
             shutil.rmtree(run_dir)
         resumed = prepare_run_dir(run_dir, parameters, inputs)
@@ -442,7 +510,10 @@ TABLE_COLUMNS = ["variant", "group", "seed", "section", "method", "metric", "len
 def _summaries(sweep_name, dataset, reports_dir, variants):
     directory = sweep_dir(sweep_name, dataset, reports_dir)
     names = None if variants is None else [v.name if isinstance(v, Variant) else v for v in variants]
-    for path in sorted(directory.glob("*_data/summary.json")):
+    order = {variant.name: i for i, variant in enumerate(SWEEPS.get(sweep_name, ()))}
+    found = sorted(directory.glob("*_data/summary.json"),
+                   key=lambda p: (order.get(p.parent.name[: -len("_data")], len(order)), p.parent.name))
+    for path in found:
         name = path.parent.name[: -len("_data")]
         if names is not None and name not in names:
             continue
@@ -526,6 +597,13 @@ def collect_configs(sweep_name, dataset, reports_dir="reports", variants=None):
 # --------------------------------------------------------------------------- analysis
 
 
+def setting_label(table):
+    """A readable label of each row's setting: "30 frames" (a length) or "target 2x" (a condition)."""
+    length = table["length"].astype("string").fillna("")
+    condition = table["condition"].astype("string").fillna("")
+    return np.where(length != "", length + " frames", np.where(condition != "", "target " + condition, ""))
+
+
 def seed_spread(table, by=("section", "method", "metric", "length", "condition")):
     """Per group and measurement: mean, min, max, range (max − min) and number of seeds."""
     keys = ["group", *by]
@@ -575,9 +653,10 @@ def describe_comparison(comparison, reference="paper"):
     lines = []
     for group, rows in comparison.groupby("group", sort=False):
         def label(r):
-            where = f"{r['metric']}@{r['length']}" if r["length"] != "" else str(r["metric"])
-            if r["condition"] != "":
-                where += f" ({r['condition']})"
+            if r["length"] != "":
+                where = f"{r['metric']}@{r['length']}"
+            else:
+                where = f"{r['metric']} ({r['condition']})" if r["condition"] != "" else str(r["metric"])
             return f"{where} {r['difference']:+.3g}"
         judged = rows[rows["exceeds"].notna()]
         if judged.empty:
@@ -655,7 +734,7 @@ def spread_bars(ax, table, metric, section="benchmark", method="model", hue="len
         rows = spread[spread[hue] == h].set_index("group").reindex(groups)
         x = np.arange(len(groups)) + (j - (len(hues) - 1) / 2) * width
         err = np.vstack([rows["mean"] - rows["min"], rows["max"] - rows["mean"]]).clip(min=0)
-        ax.bar(x, rows["mean"], width, yerr=err, capsize=2, label=f"{hue} {h}")
+        ax.bar(x, rows["mean"], width, yerr=err, capsize=2, label=f"{h} frames" if hue == "length" else f"target {h}")
     ax.set_xticks(np.arange(len(groups)), groups, rotation=45, ha="right")
     ax.set_title(f"{metric} ({section}, {method})")
     ax.legend(fontsize=7)

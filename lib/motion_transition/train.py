@@ -31,7 +31,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import atomic
 from . import rotations as rot
 from .datasets import MotionData, load_motion_data
 from .features import MotionFrames, heading, motion_frames, rotation_to_character, to_character
@@ -212,18 +212,6 @@ def kl_loss(mu, logvar):
 
 
 # --- the trainer -----------------------------------------------------------------------------
-
-
-def _atomic_save(obj, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def file_sha256(path) -> str:
@@ -433,7 +421,7 @@ class Trainer:
         return ckpt
 
     def save_checkpoint(self):
-        _atomic_save(self.state_dict(), self.checkpoint_path)
+        atomic.torch_save(self.state_dict(), self.checkpoint_path)
 
     # Fields that may change between a run and its resumption without changing what is trained.
     BOOKKEEPING = {"run_dir", "data_path", "max_minutes", "stop_at_step", "checkpoint_every", "log_every", "threads",
@@ -466,7 +454,7 @@ class Trainer:
 
     def export(self, path, inference_only: bool = True) -> str:
         """Write a release checkpoint (weights, configs, statistics; no optimiser) and return its SHA-256."""
-        _atomic_save(self.state_dict(inference_only=inference_only), Path(path))
+        atomic.torch_save(self.state_dict(inference_only=inference_only), Path(path))
         return file_sha256(path)
 
     # --- logging ---
@@ -560,7 +548,7 @@ class Trainer:
                 self.save_checkpoint()
             if cfg.kind == "manifold" and self.step == cfg.stage1_iterations:
                 # Kept so that stage 2's effect (foot and bone losses) can be measured against it.
-                _atomic_save(self.state_dict(inference_only=True), self.run_dir / "stage1.pt")
+                atomic.torch_save(self.state_dict(inference_only=True), self.run_dir / "stage1.pt")
             if cfg.stop_at_step and self.step >= cfg.stop_at_step:
                 break
         if bar is not None:

@@ -1,0 +1,566 @@
+"""Per-frame inference speed of the transition sampler on this CPU, and what bounds it.
+
+Usage: python benchmarks/bench_inference.py [--checkpoint CKPT] [--frames N] [--batches 1,16,256,1024]
+                                            [--threads 1,ALL] [--json PATH] [--quick] [--no-compile]
+
+Prints a table and writes a JSON (default build/bench_inference.json):
+
+(a) latency of one character (batch 1) on one thread: median and 99th percentile over
+    ``--frames`` generated frames after warm-up, for the eager model (the
+    TransitionGenerator path: ``sampler.step`` + ``state_positions``), the fast path
+    (motion_transition.fast_inference.FastStepper), TorchScript (script and trace),
+    torch.compile (unless --no-compile; its compile time is reported) and onnxruntime (one
+    intra-op thread). Each frame is timed alone, wall clock and thread CPU time;
+(b) throughput in character-frames per second at each batch size, on one thread and on all
+    cores;
+(c) FLOPs per frame from the layer shapes (per component), the matrix-multiply rate of this
+    CPU at the model's largest shapes for each batch size (F.linear, i.e. addmm, hot in cache)
+    and for the whole sequence of the model's products with its own weights (what one frame's
+    GEMMs cost, caches as they are), and efficiency = achieved FLOP/s / attainable;
+(d) what bounds batch 1: bytes of weights per frame against the measured memory read and copy
+    rates, and the number of operator calls per frame (torch.profiler) against the cost of one
+    tiny operator call.
+
+``--checkpoint random`` benchmarks an untrained network of the paper's sizes on the synthetic
+22-joint skeleton (latency does not depend on training). The context is a rest pose walking
+forward, the target 90 cm ahead; transitions of 60 frames are generated back to back.
+
+The machine should be quiet: the load average is recorded at the start and the end, and the
+script warns when it is high.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from motion_transition import rotations as rot
+from motion_transition.features import motion_frames
+from motion_transition.fast_inference import (FastGenerator, FastStepper, OnnxStepper, compile_stepper, count_flops,
+                                              export_onnx, gemm_shapes, script_stepper, trace_stepper,
+                                              weight_bytes)
+from motion_transition.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
+from motion_transition.skeleton import Skeleton, forward_kinematics
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CHECKPOINT = REPO_ROOT / "checkpoints" / "bandai-namco-2" / "sampler.pt"
+TRANSITION = 60   # frames per generated transition in the timing loops
+
+
+# --- setup -------------------------------------------------------------------------------------
+
+
+def load_model(checkpoint: str) -> TransitionSampler:
+    if checkpoint == "random":
+        from motion_transition.synthetic import synthetic_skeleton
+
+        names, parents, offsets = synthetic_skeleton()
+        sk = Skeleton(names=list(names), parents=parents, offsets=offsets)
+        torch.manual_seed(0)
+        return TransitionSampler(sk, MotionManifold(sk, ManifoldConfig()), SamplerConfig()).eval()
+    from motion_transition.train import load_sampler
+
+    if not Path(checkpoint).exists():
+        sys.exit(f"error: no checkpoint at {checkpoint} (pass --checkpoint PATH, or --checkpoint random for an "
+                 f"untrained network of the paper's sizes)")
+    return load_sampler(checkpoint)
+
+
+def walking_context(skeleton: Skeleton, context: int, n_frames: int, speed: float = 1.5):
+    """A rest pose sliding forward (+Z) at ``speed`` cm/frame, and the rest pose as target."""
+    J = skeleton.num_joints
+    quats = torch.zeros(context, J, 4)
+    quats[..., 0] = 1.0
+    _, pos = forward_kinematics(rot.quat_to_matrix(quats[:1]), torch.zeros(1, 3), skeleton.offsets, skeleton.parents)
+    height = float(-pos[..., 1].min())
+    roots = torch.zeros(context, 3)
+    roots[:, 1] = height
+    roots[:, 2] = torch.arange(context, dtype=torch.float32) * speed
+    target_root = torch.tensor([0.0, height, float(roots[-1, 2]) + speed * (n_frames + 1)])
+    return (quats, roots), (quats[0], target_root)
+
+
+class Scenario:
+    """Start state, warm LSTM state and target of one transition, as tensors of batch ``B``."""
+
+    def __init__(self, sampler: TransitionSampler, batch: int):
+        gen = FastGenerator(sampler, backend="eager")
+        C = sampler.cfg.context_frames
+        ctx, tgt = walking_context(sampler.skeleton, C, TRANSITION)
+        ctx = (ctx[0][None].expand(batch, -1, -1, -1), ctx[1][None].expand(batch, -1, -1))
+        tgt = (tgt[0][None].expand(batch, -1, -1), tgt[1][None].expand(batch, -1))
+        states, target, B, _ = gen.prepare(ctx, tgt, TRANSITION)
+        frames = motion_frames(torch.cat((ctx[0], tgt[0][:, None]), 1), torch.cat((ctx[1], tgt[1][:, None]), 1),
+                               sampler.skeleton)
+        self.target_state = CharacterState.from_frames(frames, C)      # for the eager model
+        h, c = sampler.initial_hidden(B)
+        with torch.inference_mode():
+            for i in range(1, C - 1):
+                dt = torch.full((B,), float(C + TRANSITION - i))
+                h, c = gen.stepper.observe(*states[i - 1], *target, dt, h, c)
+        self.state = tuple(t.contiguous() for t in states[C - 2])
+        self.h, self.c = h.contiguous(), c.contiguous()
+        self.target = tuple(t.contiguous() for t in target)
+        self.dts = [torch.full((B,), float(TRANSITION + 1 - k)) for k in range(TRANSITION)]
+        self.batch = B
+
+
+# --- per-backend frame loops ----------------------------------------------------------------------
+# Each returns a function run(n_frames, record) that generates n_frames frames (transitions of
+# TRANSITION frames back to back) and, when record is a list, appends (wall_ns, cpu_ns) per frame.
+
+
+def eager_loop(sampler: TransitionSampler, sc: Scenario):
+    sk = sampler.skeleton
+    start = CharacterState(*sc.state)
+    tgt = sc.target_state
+
+    def run(n, record=None):
+        with torch.no_grad():
+            k, state, hidden = 0, start, (sc.h, sc.c)
+            for _ in range(n):
+                if k == TRANSITION:
+                    k, state, hidden = 0, start, (sc.h, sc.c)
+                t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+                state, hidden, _ = sampler.step(state, tgt, sc.dts[k], hidden)
+                state_positions(state, sk)
+                if record is not None:
+                    record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - c0))
+                k += 1
+
+    return run
+
+
+def torch_loop(step, sc: Scenario):
+    def run(n, record=None):
+        with torch.inference_mode():
+            k, state, h, c = 0, sc.state, sc.h, sc.c
+            for _ in range(n):
+                if k == TRANSITION:
+                    k, state, h, c = 0, sc.state, sc.h, sc.c
+                t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+                out = step(*state, *sc.target, sc.dts[k], h, c)
+                if record is not None:
+                    record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - c0))
+                state, h, c = out[:6], out[6], out[7]
+                k += 1
+
+    return run
+
+
+def onnx_loop(ort_step: OnnxStepper, sc: Scenario):
+    """The deployment loop of onnxruntime: NumPy in, NumPy out, outputs fed straight back."""
+    start = [t.numpy() for t in sc.state]
+    target = [t.numpy() for t in sc.target]
+    h0, c0_ = sc.h.numpy(), sc.c.numpy()
+    dts = [d.numpy() for d in sc.dts]
+    sess, names = ort_step.session, ort_step.output_names
+    inputs = ort_step.input_names
+
+    def run(n, record=None):
+        k, state, h, c = 0, start, h0, c0_
+        for _ in range(n):
+            if k == TRANSITION:
+                k, state, h, c = 0, start, h0, c0_
+            t0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
+            out = sess.run(names, dict(zip(inputs, (*state, *target, dts[k], h, c))))
+            if record is not None:
+                record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - cpu0))
+            state, h, c = out[:6], out[6], out[7]
+            k += 1
+
+    return run
+
+
+def latency(run, frames: int, warmup: int):
+    run(warmup)
+    rec = []
+    run(frames, rec)
+    wall = np.array([r[0] for r in rec]) / 1e6
+    cpu = np.array([r[1] for r in rec]) / 1e6
+    return {"frames": frames, "median_ms": float(np.median(wall)), "p99_ms": float(np.percentile(wall, 99)),
+            "mean_ms": float(wall.mean()), "min_ms": float(wall.min()),
+            "cpu_median_ms": float(np.median(cpu)), "cpu_p99_ms": float(np.percentile(cpu, 99))}
+
+
+def throughput(run, batch: int, min_seconds: float, min_frames: int = 3):
+    run(2)
+    n, elapsed = 0, 0.0
+    chunk = 1
+    while elapsed < min_seconds or n < min_frames:
+        t0 = time.perf_counter()
+        run(chunk)
+        elapsed += time.perf_counter() - t0
+        n += chunk
+        chunk = min(chunk * 2, 64)
+    return {"frames": n, "seconds": elapsed, "char_frames_per_s": batch * n / elapsed, "ms_per_frame": 1e3 * elapsed / n}
+
+
+# --- machine measurements ----------------------------------------------------------------------
+
+
+def time_call(fn, min_seconds: float, min_reps: int = 3) -> float:
+    """Median seconds per call over batches of calls lasting at least min_seconds in all."""
+    fn()
+    times, total = [], 0.0
+    reps = 1
+    while total < min_seconds or len(times) < min_reps:
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        dt = time.perf_counter() - t0
+        times.append(dt / reps)
+        total += dt
+        if dt < 0.01:
+            reps *= 2
+    return float(np.median(times))
+
+
+def matmul_rates(sampler, batches, min_seconds: float) -> dict:
+    """GFLOP/s of F.linear at the model's largest shapes (hot, same weights each call) and of
+    the sequence of all the model's products with distinct weights (one frame's GEMMs)."""
+    shapes = gemm_shapes(sampler)
+    largest = shapes[:2]
+    weights = [[torch.randn(o, i) * 0.01 for _ in range(n)] for i, o, n in shapes]
+    out = {}
+    for b in batches:
+        row = {}
+        for i, o, _ in largest:
+            x, w, bias = torch.randn(b, i), torch.randn(o, i) * 0.01, torch.zeros(o)
+            s = time_call(lambda: F.linear(x, w, bias), min_seconds)
+            row[f"linear_{b}x{i}x{o}_gflops"] = 2 * b * i * o / s / 1e9
+        xs = [torch.randn(b, i) for i, _, _ in shapes]
+        flops = sum(2 * b * i * o * n for i, o, n in shapes)
+
+        def sequence():
+            for x, ws in zip(xs, weights):
+                for w in ws:
+                    F.linear(x, w)
+
+        s = time_call(sequence, min_seconds)
+        row["largest_gflops"] = max(v for k, v in row.items() if k.startswith("linear_"))
+        row["model_sequence_gflops"] = flops / s / 1e9
+        row["model_sequence_ms"] = s * 1e3
+        out[b] = row
+    return out
+
+
+def memory_rates(working_set_bytes: int, min_seconds: float) -> dict:
+    """GB/s: reading (sum) a tensor of the model's weight size (as the weights are read at
+    batch 1: from cache if it fits) and of 512 MB (DRAM), and copying 256 MB (read + write)."""
+    out = {}
+    ws = torch.ones(max(1, working_set_bytes // 4))
+    s = time_call(lambda: ws.sum(), min_seconds)
+    out["read_weights_size_gbs"] = ws.numel() * 4 / s / 1e9
+    big = torch.ones(128 * 2 ** 20)            # 512 MiB
+    s = time_call(lambda: big.sum(), min_seconds)
+    out["read_dram_gbs"] = big.numel() * 4 / s / 1e9
+    src, dst = torch.ones(64 * 2 ** 20), torch.empty(64 * 2 ** 20)   # 256 MiB each
+    s = time_call(lambda: dst.copy_(src), min_seconds)
+    out["copy_gbs"] = 2 * src.numel() * 4 / s / 1e9
+    del big, src, dst
+    return out
+
+
+def op_counts(fns: dict) -> dict:
+    """Top-level operator calls of one frame of each function (torch.profiler)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    out = {}
+    for name, fn in fns.items():
+        try:
+            fn()
+            with profile(activities=[ProfilerActivity.CPU]) as prof:
+                fn()
+            events = [e for e in prof.events() if e.cpu_parent is None]
+            out[name] = {"top_level_ops": len(events), "all_ops": len(prof.events())}
+        except Exception as err:  # noqa: BLE001 - the profiler is optional
+            out[name] = {"error": f"{type(err).__name__}: {err}"}
+    return out
+
+
+def tiny_op_us(min_seconds: float) -> float:
+    a = torch.ones(1)
+    n = 1000
+
+    def loop():
+        for _ in range(n):
+            torch.add(a, a)
+
+    return time_call(loop, min_seconds) / n * 1e6
+
+
+# --- main ----------------------------------------------------------------------------------------
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def parse_ints(text: str, all_cores: int) -> list:
+    return [all_cores if t.strip().upper() == "ALL" else int(t) for t in text.split(",") if t.strip()]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="sampler checkpoint, or 'random'")
+    parser.add_argument("--frames", type=int, default=2000, help="timed frames for the latency (>= 1000 for the report)")
+    parser.add_argument("--batches", default="1,16,256,1024")
+    parser.add_argument("--threads", default="1,ALL", help="thread counts for the throughput; ALL = os.cpu_count()")
+    parser.add_argument("--json", default=str(REPO_ROOT / "build" / "bench_inference.json"))
+    parser.add_argument("--seconds", type=float, default=2.0, help="least seconds per throughput point")
+    parser.add_argument("--quick", action="store_true", help="a short run for testing (few frames, batches 1,16)")
+    parser.add_argument("--no-compile", action="store_true", help="skip torch.compile (minutes of compilation)")
+    parser.add_argument("--compile", action="store_true", help="try torch.compile even with --quick")
+    args = parser.parse_args(argv)
+
+    all_cores = os.cpu_count() or 1
+    if args.quick:
+        args.frames = min(args.frames, 200)
+        args.seconds = min(args.seconds, 0.2)
+        if args.batches == parser.get_default("batches"):
+            args.batches = "1,16"
+    batches = parse_ints(args.batches, all_cores)
+    threads = sorted(set(parse_ints(args.threads, all_cores)))
+    warmup = 20 if args.quick else 100
+    try_compile = (args.compile or not args.quick) and not args.no_compile
+    measure_s = 0.05 if args.quick else 0.5
+    load_start = os.getloadavg()
+    if load_start[0] > 0.5:
+        print(f"warning: load average {load_start[0]:.2f} at the start: other work shares this CPU, the "
+              f"timings are contaminated", file=sys.stderr)
+
+    torch.set_num_threads(1)
+    sampler = load_model(args.checkpoint)
+    sk = sampler.skeleton
+    result = {
+        "machine": {"cpu": cpu_name(), "cpu_count": all_cores, "platform": platform.platform(),
+                    "python": platform.python_version(), "torch": torch.__version__,
+                    "loadavg_start": load_start},
+        "checkpoint": args.checkpoint, "joints": sk.num_joints, "blend": sampler.manifold.cfg.blend,
+        "transition_frames": TRANSITION, "quick": args.quick,
+    }
+    try:
+        import onnxruntime as ort
+
+        result["machine"]["onnxruntime"] = ort.__version__
+    except ImportError:
+        ort = None
+
+    stepper = FastStepper(sampler).eval()
+    sc1 = Scenario(sampler, 1)
+
+    # --- backends ---
+    backends, notes = {}, {}
+    backends["eager"] = lambda sc: eager_loop(sampler, sc)
+    backends["fast"] = lambda sc: torch_loop(stepper, sc)
+    t0 = time.perf_counter()
+    try:
+        scripted = script_stepper(stepper)
+        notes["script_build_s"] = time.perf_counter() - t0
+        backends["script"] = lambda sc: torch_loop(scripted, sc)
+    except Exception as err:  # noqa: BLE001
+        notes["script_error"] = f"{type(err).__name__}: {err}"
+    traced = {}
+
+    def trace_backend(sc):
+        if sc.batch not in traced:
+            traced[sc.batch] = trace_stepper(stepper, sc.batch)
+        return torch_loop(traced[sc.batch], sc)
+
+    try:
+        trace_backend(sc1)
+        backends["trace"] = trace_backend
+    except Exception as err:  # noqa: BLE001
+        notes["trace_error"] = f"{type(err).__name__}: {err}"
+    onnx_path = Path(args.json).parent / "bench_inference_stepper.onnx"
+    onnx_steppers = {}
+    if ort is not None:
+        try:
+            t0 = time.perf_counter()
+            export_onnx(stepper, onnx_path)
+            notes["onnx_export_s"] = time.perf_counter() - t0
+
+            def onnx_backend(sc, n_threads=1):
+                if n_threads not in onnx_steppers:
+                    onnx_steppers[n_threads] = OnnxStepper(onnx_path, threads=n_threads)
+                return onnx_loop(onnx_steppers[n_threads], sc)
+
+            backends["onnx"] = onnx_backend
+        except Exception as err:  # noqa: BLE001
+            notes["onnx_error"] = f"{type(err).__name__}: {err}"
+    else:
+        notes["onnx_error"] = "onnxruntime is not installed"
+
+    # --- (a) latency at batch 1, one thread ---
+    print(f"checkpoint {args.checkpoint}: {sk.num_joints} joints, blend by {sampler.manifold.cfg.blend}; "
+          f"{all_cores} CPU(s): {cpu_name()}")
+    lat = {}
+    for name, make in backends.items():
+        lat[name] = latency(make(sc1), args.frames, warmup)
+    if try_compile:
+        try:
+            compiled = compile_stepper(stepper)
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                compiled(*sc1.state, *sc1.target, sc1.dts[0], sc1.h, sc1.c)
+            notes["compile_s"] = time.perf_counter() - t0
+            lat["compile"] = latency(torch_loop(compiled, sc1), args.frames, warmup)
+        except Exception as err:  # noqa: BLE001
+            notes["compile_error"] = f"{type(err).__name__}: {err}"[:500]
+    else:
+        notes["compile_skipped"] = True
+    # the whole TransitionGenerator call, amortised per frame (input conversion, warm-up, FK, quats)
+    from motion_transition.transition import TransitionGenerator
+
+    gen_e, gen_f = TransitionGenerator(sampler), FastGenerator(sampler, backend="eager")
+    ctx, tgt = walking_context(sk, sampler.cfg.context_frames, TRANSITION)
+    amort = {
+        "eager_generate_transition_ms_per_frame": time_call(lambda: gen_e.generate_transition(ctx, tgt, TRANSITION),
+                                                            measure_s) / TRANSITION * 1e3,
+        "fast_generate_ms_per_frame": time_call(lambda: gen_f.generate(ctx, tgt, TRANSITION), measure_s) / TRANSITION * 1e3,
+    }
+    result["latency_batch1_1thread"] = lat
+    result["amortised_generate"] = amort
+    print(f"\n(a) latency per frame, batch 1, 1 thread ({args.frames} frames after {warmup} warm-up; wall clock, "
+          f"thread CPU time in brackets)")
+    print(f"  {'backend':10s} {'median ms':>10s} {'p99 ms':>10s}   {'(cpu median':>12s} {'cpu p99)':>9s}")
+    for name, r in lat.items():
+        print(f"  {name:10s} {r['median_ms']:10.3f} {r['p99_ms']:10.3f}   ({r['cpu_median_ms']:11.3f} {r['cpu_p99_ms']:8.3f})")
+    print(f"  whole generate_transition, per frame: eager {amort['eager_generate_transition_ms_per_frame']:.3f} ms, "
+          f"fast {amort['fast_generate_ms_per_frame']:.3f} ms ({TRANSITION}-frame transitions)")
+    torch_variants = {k: v["median_ms"] for k, v in lat.items() if k in ("fast", "script", "trace", "compile")}
+    kept = min(torch_variants, key=torch_variants.get)
+    result["kept_torch_variant"] = kept
+    print(f"  fastest PyTorch variant: {kept}" + (f"; torch.compile took {notes['compile_s']:.0f} s to compile"
+                                                 if "compile_s" in notes else ""))
+
+    # --- (b) throughput ---
+    thr = {}
+    tp_backends = [b for b in ("eager", "fast", "script", "trace", "onnx") if b in backends]
+    scenarios = {b: (sc1 if b == 1 else Scenario(sampler, b)) for b in batches}
+    for n_threads in threads:
+        torch.set_num_threads(n_threads)
+        for name in tp_backends:
+            for b, sc in scenarios.items():
+                make = backends[name]
+                run = make(sc, n_threads) if name == "onnx" else make(sc)
+                thr.setdefault(str(n_threads), {}).setdefault(name, {})[b] = throughput(run, b, args.seconds)
+    torch.set_num_threads(1)
+    result["throughput"] = thr
+    print("\n(b) throughput, character-frames per second")
+    header = "".join(f"{'B=' + str(b):>12s}" for b in batches)
+    print(f"  {'threads':>7s} {'backend':8s}{header}")
+    for n_threads, per in thr.items():
+        for name, row in per.items():
+            print(f"  {n_threads:>7s} {name:8s}" + "".join(f"{row[b]['char_frames_per_s']:12.0f}" for b in batches))
+
+    # --- (c) FLOPs, matmul rate, efficiency ---
+    flops = count_flops(sampler)
+    result["flops_per_frame"] = flops
+    print("\n(c) floating-point operations per character-frame (matrix products; element-wise work not counted)")
+    for k, v in flops.items():
+        print(f"  {k:18s} {v / 1e6:10.3f} MFLOP" + (f"   {100 * v / flops['total']:5.1f} %" if k != "total" else ""))
+    rates = {}
+    for n_threads in threads:
+        torch.set_num_threads(n_threads)
+        rates[str(n_threads)] = matmul_rates(sampler, batches, measure_s)
+    torch.set_num_threads(1)
+    result["matmul_gflops"] = rates
+    eff = {}
+    print("\n  matrix-multiply rate (GFLOP/s): F.linear at the largest shapes (hot) | the model's product sequence")
+    print(f"  {'threads':>7s} {'B':>6s} {'largest':>9s} {'sequence':>9s} {'seq ms':>8s}   best achieved (backend)   "
+          f"eff. vs largest  vs sequence")
+    for n_threads in map(str, threads):
+        for b in batches:
+            r = rates[n_threads][b]
+            best_name, best = max(((name, row[b]["char_frames_per_s"]) for name, row in thr[n_threads].items()),
+                                  key=lambda t: t[1])
+            achieved = best * flops["total"] / 1e9
+            e = {"best_backend": best_name, "achieved_gflops": achieved,
+                 "efficiency_vs_largest": achieved / r["largest_gflops"],
+                 "efficiency_vs_sequence": achieved / r["model_sequence_gflops"]}
+            eff.setdefault(n_threads, {})[b] = e
+            print(f"  {n_threads:>7s} {b:6d} {r['largest_gflops']:9.1f} {r['model_sequence_gflops']:9.1f} "
+                  f"{r['model_sequence_ms']:8.3f}   {achieved:8.2f} GFLOP/s ({best_name:6s})   "
+                  f"{100 * e['efficiency_vs_largest']:6.1f} %      {100 * e['efficiency_vs_sequence']:6.1f} %")
+    result["efficiency"] = eff
+
+    # --- (d) what bounds batch 1 ---
+    wbytes = weight_bytes(sampler)
+    mem = {}
+    for n_threads in threads:
+        torch.set_num_threads(n_threads)
+        mem[str(n_threads)] = memory_rates(wbytes["total"], measure_s)
+    torch.set_num_threads(1)
+    overhead = tiny_op_us(measure_s)
+    with torch.inference_mode():
+        ops = op_counts({
+            "eager": lambda: state_positions(sampler.step(CharacterState(*sc1.state), sc1.target_state, sc1.dts[0],
+                                                          (sc1.h, sc1.c))[0], sk),
+            "fast": lambda: stepper(*sc1.state, *sc1.target, sc1.dts[0], sc1.h, sc1.c),
+        })
+    one = mem[str(min(threads))]
+    fast_ms = lat["fast"]["median_ms"]
+    seq_ms = rates[str(min(threads))][1]["model_sequence_ms"]
+    floor_cache = wbytes["total"] / (one["read_weights_size_gbs"] * 1e9) * 1e3
+    floor_dram = wbytes["total"] / (one["read_dram_gbs"] * 1e9) * 1e3
+    dispatch = {k: v.get("top_level_ops", 0) * overhead / 1e3 for k, v in ops.items()}
+    best_b1 = min(lat, key=lambda k: lat[k]["median_ms"])
+    bound = {
+        "weight_bytes": wbytes, "memory_gbs": mem, "tiny_op_us": overhead, "ops_per_frame": ops,
+        "weights_read_ms_at_weight_size_rate": floor_cache, "weights_read_ms_at_dram_rate": floor_dram,
+        "gemm_sequence_ms_batch1": seq_ms, "dispatch_ms_estimate": dispatch,
+    }
+    result["batch1_bound"] = bound
+    print("\n(d) what bounds batch 1 (one thread)")
+    print(f"  weights read per frame: {wbytes['total'] / 1e6:.1f} MB (LSTM {wbytes['lstm'] / 1e6:.1f} MB = "
+          f"4·H·(in+H)·4 B + biases)")
+    for n_threads, m in mem.items():
+        print(f"  memory, {n_threads} thread(s): read {m['read_weights_size_gbs']:.1f} GB/s at the weights' size, "
+              f"{m['read_dram_gbs']:.1f} GB/s at 512 MiB; copy {m['copy_gbs']:.1f} GB/s (read + write)")
+    print(f"  -> reading the weights once takes {floor_cache:.3f} ms at the weight-size rate, {floor_dram:.3f} ms from DRAM")
+    print(f"  the model's GEMMs alone (batch 1, its own shapes and weights): {seq_ms:.3f} ms")
+    for k, v in ops.items():
+        if "top_level_ops" in v:
+            print(f"  {k}: {v['top_level_ops']} top-level operator calls per frame x {overhead:.2f} us (one tiny op) "
+                  f"~ {dispatch[k]:.3f} ms of dispatch")
+    rest = fast_ms - seq_ms
+    verdict = ("memory: the frame is dominated by streaming the weights (the LSTM's above all) through the GEMVs"
+               if seq_ms >= 0.5 * fast_ms else
+               "overhead: operator dispatch and small element-wise kernels cost more than the weights' GEMVs")
+    note = (f"batch 1, fast path: {fast_ms:.3f} ms/frame (best backend {best_b1}: {lat[best_b1]['median_ms']:.3f} ms); "
+            f"its GEMVs take {seq_ms:.3f} ms (weights {wbytes['total'] / 1e6:.1f} MB: {floor_cache:.3f} ms at the measured "
+            f"read rate), the remaining {rest:.3f} ms is the ~{ops.get('fast', {}).get('top_level_ops', '?')} other "
+            f"operator calls (dispatch ~{dispatch.get('fast', 0):.3f} ms). Bound by {verdict}.")
+    result["note"] = note
+    print("  " + note)
+    result["notes"] = notes
+    result["machine"]["loadavg_end"] = os.getloadavg()
+    if result["machine"]["loadavg_end"][0] > 0.5:
+        print(f"warning: load average {result['machine']['loadavg_end'][0]:.2f} at the end: timings contaminated",
+              file=sys.stderr)
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=str))
+    print(f"\nwrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

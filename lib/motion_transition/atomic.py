@@ -1,0 +1,34 @@
+"""Atomic writes: a file is either its old self or complete, never half-written.
+
+Each writer writes a temporary file in the destination's folder and renames it over the
+destination (``os.replace`` is atomic on one file system).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+
+def _replace_with(path, write):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def torch_save(obj, path) -> None:
+    import torch
+
+    _replace_with(path, lambda tmp: torch.save(obj, tmp))
+
+
+def write_text(path, text: str) -> None:
+    _replace_with(path, lambda tmp: Path(tmp).write_text(text))

@@ -1,0 +1,28 @@
+"""CI executes every notebook of the study on the tiny profile (synthetic data, token budgets).
+
+This is the slow test of the suite (minutes): it runs the same command as the README's first
+one, into a temporary reports folder, and checks that each notebook rendered without error.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_tiny_study_executes_every_notebook(tmp_path):
+    reports = tmp_path / "reports"
+    proc = subprocess.run([sys.executable, "-m", "motion_transition.study", "--profile", "tiny",
+                           "--reports-dir", str(reports)], cwd=ROOT, capture_output=True, text=True, timeout=3600)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    notebooks = sorted(p.stem for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.py"))
+    rows = json.loads((reports / "synthetic" / "index.json").read_text())["notebooks"]
+    assert len(notebooks) >= 4
+    for name in notebooks:
+        html = reports / "synthetic" / f"{name}.html"
+        assert html.exists(), f"{name} was not rendered"
+        text = html.read_text()
+        assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
+        assert rows[name]["status"] == "ok"
