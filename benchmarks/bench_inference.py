@@ -255,19 +255,19 @@ def matmul_rates(sampler, batches, min_seconds: float) -> dict:
 
 
 def memory_rates(working_set_bytes: int, min_seconds: float) -> dict:
-    """GB/s: reading (sum) a tensor of the model's weight size (as the weights are read at
-    batch 1: from cache if it fits) and of 512 MB (DRAM), and copying 256 MB (read + write)."""
+    """GB/s of reading (``torch.dot`` of a tensor with itself: MKL, memory-bound) a tensor of
+    the model's weight size — as the weights are read at batch 1, from cache where they fit —
+    and one of 512 MiB (DRAM); and of copying (read + write) at both sizes."""
     out = {}
-    ws = torch.ones(max(1, working_set_bytes // 4))
-    s = time_call(lambda: ws.sum(), min_seconds)
-    out["read_weights_size_gbs"] = ws.numel() * 4 / s / 1e9
-    big = torch.ones(128 * 2 ** 20)            # 512 MiB
-    s = time_call(lambda: big.sum(), min_seconds)
-    out["read_dram_gbs"] = big.numel() * 4 / s / 1e9
-    src, dst = torch.ones(64 * 2 ** 20), torch.empty(64 * 2 ** 20)   # 256 MiB each
-    s = time_call(lambda: dst.copy_(src), min_seconds)
-    out["copy_gbs"] = 2 * src.numel() * 4 / s / 1e9
-    del big, src, dst
+    for label, n in (("weights_size", max(1024, working_set_bytes // 4)), ("dram", 128 * 2 ** 20)):
+        a = torch.ones(n)
+        s = time_call(lambda: torch.dot(a, a), min_seconds)
+        out[f"read_{label}_gbs"] = n * 4 / s / 1e9
+        n_copy = n if label == "weights_size" else n // 2      # 2 x 256 MiB for DRAM
+        src, dst = a[:n_copy], torch.empty(n_copy)
+        s = time_call(lambda: dst.copy_(src), min_seconds)
+        out[f"copy_{label}_gbs"] = 2 * n_copy * 4 / s / 1e9
+        del a, src, dst
     return out
 
 
@@ -533,7 +533,8 @@ def main(argv=None) -> int:
           f"4·H·(in+H)·4 B + biases)")
     for n_threads, m in mem.items():
         print(f"  memory, {n_threads} thread(s): read {m['read_weights_size_gbs']:.1f} GB/s at the weights' size, "
-              f"{m['read_dram_gbs']:.1f} GB/s at 512 MiB; copy {m['copy_gbs']:.1f} GB/s (read + write)")
+              f"{m['read_dram_gbs']:.1f} GB/s at 512 MiB; copy (read + write) {m['copy_weights_size_gbs']:.1f} and "
+              f"{m['copy_dram_gbs']:.1f} GB/s")
     print(f"  -> reading the weights once takes {floor_cache:.3f} ms at the weight-size rate, {floor_dram:.3f} ms from DRAM")
     print(f"  the model's GEMMs alone (batch 1, its own shapes and weights): {seq_ms:.3f} ms")
     for k, v in ops.items():
@@ -548,6 +549,10 @@ def main(argv=None) -> int:
             f"its GEMVs take {seq_ms:.3f} ms (weights {wbytes['total'] / 1e6:.1f} MB: {floor_cache:.3f} ms at the measured "
             f"read rate), the remaining {rest:.3f} ms is the ~{ops.get('fast', {}).get('top_level_ops', '?')} other "
             f"operator calls (dispatch ~{dispatch.get('fast', 0):.3f} ms). Bound by {verdict}.")
+    note += (f" The paper reports 2.1 ms per frame on an RTX 2080 GPU + AMD 3950X; this CPU at batch 1: "
+             f"{lat[best_b1]['median_ms']:.3f} ms ({best_b1}), and it amortises a frame over a batch: "
+             f"{max(r[max(batches)]['char_frames_per_s'] for per in thr.values() for r in per.values()):.0f} "
+             f"character-frames/s at batch {max(batches)}.")
     result["note"] = note
     print("  " + note)
     result["notes"] = notes
