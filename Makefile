@@ -32,3 +32,6 @@ benchmark-bvh: setup
 
 clean-build:
 	rm -rf build
+
+benchmark-inference: setup
+	$(PY) benchmarks/bench_inference.py $(ARGS)

@@ -25,8 +25,14 @@ Prints a table and writes a JSON (default build/bench_inference.json):
 22-joint skeleton (latency does not depend on training). The context is a rest pose walking
 forward, the target 90 cm ahead; transitions of 60 frames are generated back to back.
 
+Before timing, each path generates a 100-frame transition and its largest difference in
+global joint positions from the eager model is printed (PyTorch paths: 0, bit-equal; ONNX:
+last-bit differences grown over the transition).
+
 The machine should be quiet: the load average is recorded at the start and the end, and the
-script warns when it is high.
+script warns when it is high. A full run takes about five minutes on a quiet machine (about
+one of them compiling with torch.compile; --no-compile skips it); the exported ONNX step is
+left next to the JSON (bench_inference_stepper.onnx).
 """
 
 from __future__ import annotations
@@ -289,6 +295,7 @@ def op_counts(fns: dict) -> dict:
 
 
 def tiny_op_us(min_seconds: float) -> float:
+    """Microseconds of one tiny operator called from Python (dispatch + interpreter)."""
     a = torch.ones(1)
     n = 1000
 
@@ -407,6 +414,24 @@ def main(argv=None) -> int:
     else:
         notes["onnx_error"] = "onnxruntime is not installed"
 
+    # --- equivalence on this checkpoint: a 100-frame transition of each path against the eager one ---
+    from motion_transition.transition import TransitionGenerator
+
+    ctx100, tgt100 = walking_context(sk, sampler.cfg.context_frames, 100)
+    eager100 = TransitionGenerator(sampler).generate_transition(ctx100, tgt100, 100)["global_positions"]
+    equivalence = {}
+    for name in ("eager", "trace", "script", "onnx"):
+        try:
+            kw = {"onnx_path": onnx_path} if name == "onnx" else {}
+            if name == "onnx" and "onnx" not in backends:
+                continue
+            out = FastGenerator(sampler, backend=name, **kw).generate(ctx100, tgt100, 100)["global_positions"]
+            equivalence["fast" if name == "eager" else name] = float(np.abs(out - eager100).max())
+        except Exception as err:  # noqa: BLE001
+            equivalence[name] = f"{type(err).__name__}: {err}"
+    result["equivalence_max_abs_position_difference_cm"] = equivalence
+    result["equivalence_max_abs_position_cm"] = float(np.abs(eager100).max())
+
     # --- (a) latency at batch 1, one thread ---
     print(f"checkpoint {args.checkpoint}: {sk.num_joints} joints, blend by {sampler.manifold.cfg.blend}; "
           f"{all_cores} CPU(s): {cpu_name()}")
@@ -426,8 +451,6 @@ def main(argv=None) -> int:
     else:
         notes["compile_skipped"] = True
     # the whole TransitionGenerator call, amortised per frame (input conversion, warm-up, FK, quats)
-    from motion_transition.transition import TransitionGenerator
-
     gen_e, gen_f = TransitionGenerator(sampler), FastGenerator(sampler, backend="eager")
     ctx, tgt = walking_context(sk, sampler.cfg.context_frames, TRANSITION)
     amort = {
@@ -437,6 +460,9 @@ def main(argv=None) -> int:
     }
     result["latency_batch1_1thread"] = lat
     result["amortised_generate"] = amort
+    print("  largest |global position| difference from the eager model over a 100-frame transition (cm): "
+          + ", ".join(f"{k} {v:.2e}" if isinstance(v, float) else f"{k} {v}" for k, v in equivalence.items())
+          + f"  (positions up to {result['equivalence_max_abs_position_cm']:.0f} cm)")
     print(f"\n(a) latency per frame, batch 1, 1 thread ({args.frames} frames after {warmup} warm-up; wall clock, "
           f"thread CPU time in brackets)")
     print(f"  {'backend':10s} {'median ms':>10s} {'p99 ms':>10s}   {'(cpu median':>12s} {'cpu p99)':>9s}")
@@ -475,7 +501,7 @@ def main(argv=None) -> int:
     result["flops_per_frame"] = flops
     print("\n(c) floating-point operations per character-frame (matrix products; element-wise work not counted)")
     for k, v in flops.items():
-        print(f"  {k:18s} {v / 1e6:10.3f} MFLOP" + (f"   {100 * v / flops['total']:5.1f} %" if k != "total" else ""))
+        print(f"  {k:18s} {v:12,d} FLOP  {v / 1e6:9.3f} M" + (f"   {100 * v / flops['total']:5.1f} %" if k != "total" else ""))
     rates = {}
     for n_threads in threads:
         torch.set_num_threads(n_threads)
@@ -515,6 +541,13 @@ def main(argv=None) -> int:
                                                           (sc1.h, sc1.c))[0], sk),
             "fast": lambda: stepper(*sc1.state, *sc1.target, sc1.dts[0], sc1.h, sc1.c),
         })
+    graph_nodes = {}
+    if 1 in traced:
+        graph_nodes["trace"] = sum(1 for _ in traced[1].graph.nodes())
+    if "onnx" in backends:
+        import onnx
+
+        graph_nodes["onnx"] = len(onnx.load(str(onnx_path)).graph.node)
     one = mem[str(min(threads))]
     fast_ms = lat["fast"]["median_ms"]
     seq_ms = rates[str(min(threads))][1]["model_sequence_ms"]
@@ -525,7 +558,7 @@ def main(argv=None) -> int:
     bound = {
         "weight_bytes": wbytes, "memory_gbs": mem, "tiny_op_us": overhead, "ops_per_frame": ops,
         "weights_read_ms_at_weight_size_rate": floor_cache, "weights_read_ms_at_dram_rate": floor_dram,
-        "gemm_sequence_ms_batch1": seq_ms, "dispatch_ms_estimate": dispatch,
+        "gemm_sequence_ms_batch1": seq_ms, "dispatch_ms_estimate": dispatch, "graph_nodes": graph_nodes,
     }
     result["batch1_bound"] = bound
     print("\n(d) what bounds batch 1 (one thread)")
@@ -541,6 +574,8 @@ def main(argv=None) -> int:
         if "top_level_ops" in v:
             print(f"  {k}: {v['top_level_ops']} top-level operator calls per frame x {overhead:.2f} us (one tiny op) "
                   f"~ {dispatch[k]:.3f} ms of dispatch")
+    if graph_nodes:
+        print("  graph nodes per frame: " + ", ".join(f"{k} {v}" for k, v in graph_nodes.items()))
     rest = fast_ms - seq_ms
     verdict = ("memory: the frame is dominated by streaming the weights (the LSTM's above all) through the GEMVs"
                if seq_ms >= 0.5 * fast_ms else

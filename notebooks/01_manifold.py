@@ -34,6 +34,9 @@ latent_size = 32
 experts = 6
 # Empty: do not export; else a path such as checkpoints/bandai-namco-2/manifold.pt.
 release_checkpoint = ""
+# Frames per test sequence for the reconstruction checks: 27 gives horizons 1..25 (frame 0
+# gives the first velocity, frame 1 is the ground-truth start).
+eval_sequence_length = 27
 
 # %%
 import dataclasses
@@ -213,10 +216,11 @@ plt.show()
 # %% [markdown]
 # ## Reconstruction of the test split
 #
-# The test split's 50-frame windows (offset 25) are cut into two 25-frame sequences, as in
-# training. From the ground-truth frame 1 (frame 0 gives the first velocity) the decoder is
-# rolled out over frames 2–24, feeding back its own predictions, with the hip taken from the
-# ground truth. So horizon `k` is `k` frames ahead and the last horizon is 23. The latent is
+# The test split is cut into sequences of `eval_sequence_length` frames (windows of twice
+# that length, cut in two, as in training). From the ground-truth frame 1 (frame 0 gives the
+# first velocity) the decoder is rolled out over the following frames, feeding back its own
+# predictions, with the hip taken from the ground truth. So horizon `k` is `k` frames ahead and
+# the last horizon is `eval_sequence_length − 2` (25 by default, the paper's rollout length). The latent is
 # either the encoder's mean on the ground truth (**posterior**: can the decoder reproduce a
 # motion it is told about?) or drawn from the prior `N(0, I)` (**prior**: a plausible motion
 # of its own, not the recorded one). The baseline keeps each leg joint's last ground-truth
@@ -231,10 +235,12 @@ final_model = load_manifold(checkpoint_path)
 stage1_path = run_dir / "stage1.pt"
 stage1_model = load_manifold(stage1_path) if stage1_path.exists() else None
 toe_height = manifold_eval.toe_ground_height(data)
-evaluation = manifold_eval.evaluate_manifold(final_model, data, toe_height=toe_height, seed=seed)
-stage1_eval = (manifold_eval.evaluate_manifold(stage1_model, data, toe_height=toe_height, seed=seed)
+sequence_cut = dict(window=2 * eval_sequence_length, offset=eval_sequence_length, length=eval_sequence_length)
+evaluation = manifold_eval.evaluate_manifold(final_model, data, toe_height=toe_height, seed=seed, **sequence_cut)
+stage1_eval = (manifold_eval.evaluate_manifold(stage1_model, data, toe_height=toe_height, seed=seed, **sequence_cut)
                if stage1_model is not None else None)
-print(f"{evaluation.num_sequences} test sequences of 25 frames; planted toe height {toe_height:.2f} cm")
+print(f"{evaluation.num_sequences} test sequences of {eval_sequence_length} frames; "
+      f"planted toe height {toe_height:.2f} cm")
 if stage1_model is None:
     print(f"no {stage1_path}: the stage 1 vs stage 2 comparison is skipped")
 
@@ -262,7 +268,7 @@ display(Markdown(
     f"**Posterior z {'beats' if verdict['all'] else 'does NOT beat'} constant velocity at every horizon "
     f"{verdict['from']}–{verdict['to']}**"
     + ("." if verdict["all"] else f": it is no better at horizons {verdict['horizons_not']}.")
-    + f" (A 25-frame sequence has horizons up to {verdict['to']}.)"))
+    + f" (Sequences of {eval_sequence_length} frames have horizons up to {verdict['to']}.)"))
 
 # %% [markdown]
 # ## Bone lengths and foot skate

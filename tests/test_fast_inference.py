@@ -150,6 +150,29 @@ def test_unbatched_request_and_elementwise_small_products(sampler, request_frame
     assert largest_position_difference(gen.generate(context, target, N_FRAMES), eager) < TOLERANCE_CM
 
 
+def test_auto_backend_is_the_traced_step(sampler):
+    assert FastGenerator(sampler).backend == "trace"
+
+
+@pytest.mark.parametrize("sampler_overrides, manifold_overrides", [
+    (dict(time_embedding_size=5), {}),                          # odd size, zeros beyond it
+    (dict(time_embedding=False, target_noise=False), {}),
+    (dict(noise_on=("offset",), noise_decay=False, time_embedding_clamp=0.0), {}),
+    ({}, dict(gate_input="condition", blend="weights")),
+])
+def test_other_configurations_equal_the_eager_generator(sampler, request_frames, sampler_overrides, manifold_overrides):
+    """Untrained toy models of the other configuration branches, with seeded noise."""
+    torch.manual_seed(5)
+    sk = sampler.skeleton
+    manifold = MotionManifold(sk, ManifoldConfig(**{**TINY_MANIFOLD, **manifold_overrides})).eval()
+    model = TransitionSampler(sk, manifold, SamplerConfig(**{**TINY_SAMPLER, **sampler_overrides})).eval()
+    context, target = request_frames
+    eager = TransitionGenerator(model).generate_transition(context, target, 30, seed=3)
+    for backend in ("eager", "script"):
+        fast = FastGenerator(model, backend=backend).generate(context, target, 30, seed=3)
+        assert largest_position_difference(fast, eager) < TOLERANCE_CM, backend
+
+
 def test_one_step_outputs_match_the_eager_step(sampler):
     """Every output of one FastStepper frame against sampler.step + state_positions."""
     from motion_transition.model import CharacterState, state_positions

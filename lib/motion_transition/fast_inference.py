@@ -6,8 +6,10 @@ sampler and again for the manifold, the sinusoid table rebuilt every frame, a cl
 indexed writes to assemble the pose, FK with Python bookkeeping. :class:`FastStepper` does one
 whole frame — sampler step, frozen manifold decoder, pose assembly and FK of every joint — on
 plain tensors with precomputed index tensors, and repeats the eager model's floating-point
-operations one for one (same kernels at the same shapes), so its frames equal the eager ones
-to the last few bits rather than to a tolerance that drifts over a long transition.
+operations one for one (the same kernels at the same shapes; work is only merged where the
+operation is exact element by element), so at the same batch size its frames equal the eager
+ones bit for bit (as measured here) rather than to a tolerance that would drift over a long
+transition.
 
 API::
 
@@ -27,6 +29,18 @@ hip_velocity (B, 3), lower_velocity (B, 6, 3)``); the target is three tensors fr
 upper_rot6 (B, 6|U|)``); ``dt (B,)`` is the number of frames to the target; ``h, c (B, H)`` the
 LSTM state.
 
+The weights are buffers that need no gradient, so no autograd graph is recorded; call the
+stepper under ``torch.inference_mode()`` (as :meth:`FastGenerator.generate` does) to skip the
+remaining version-counter bookkeeping.
+
+Equality. At the same batch size the PyTorch paths (eager FastStepper, TorchScript script and
+trace) give the eager model's frames bit for bit. onnxruntime computes its GEMMs, tanh, exp and
+atan its own way: one frame agrees to about a unit in the last place, and over a free-running
+transition the recurrent model lets such differences grow, as the eager model's own do between
+two batch sizes (its batch-1 and batch-4 runs of the same request differ by up to ~3e-4 cm
+after 100 frames at the paper's sizes, characters 500 cm from the origin). The ONNX graph
+writes the 3x3/4x4 products out element-wise so that FK itself rounds exactly as PyTorch's.
+
 Experts are blended the way the model was trained (``ManifoldConfig.blend``): by outputs
 (all ``E`` experts evaluated, then mixed) or by weights (weights mixed, then one product).
 The two are different functions, so the fast path never swaps one for the other. (At batch 1
@@ -38,8 +52,6 @@ multiply-adds, as many as evaluating every expert, plus the ``in·out`` of the p
 
 from __future__ import annotations
 
-import math
-import time
 import warnings
 from pathlib import Path
 from typing import List, Optional, Tuple
@@ -611,16 +623,22 @@ BACKENDS = ("eager", "script", "trace", "compile", "onnx")
 
 class FastGenerator:
     """:class:`~motion_transition.transition.TransitionGenerator`'s ``generate_transition`` on
-    the fast stepper. ``backend``: ``"eager"`` (the FastStepper as Python), ``"script"``
-    (TorchScript), ``"compile"`` (torch.compile), ``"onnx"`` (onnxruntime; no seeded noise)
-    or ``"auto"`` (the eager FastStepper, which measured as fast as TorchScript at batch 1
-    here; see benchmarks/bench_inference.py)."""
+    the fast stepper. ``backend``: ``"eager"`` (the FastStepper run as Python), ``"script"``
+    (``torch.jit.script``), ``"trace"`` (``torch.jit.trace``, one trace per batch size),
+    ``"compile"`` (``torch.compile``: minutes of compilation, no faster here and not
+    bit-equal), ``"onnx"`` (onnxruntime, ``threads`` intra-op threads; no seeded noise) or
+    ``"auto"``: trace, else script, else eager — the order of their batch-1 speed in
+    benchmarks/bench_inference.py; all three are bit-equal to the eager model.
+    :attr:`backend` names the one in use."""
 
     def __init__(self, sampler: TransitionSampler, backend: str = "auto", onnx_path=None, threads: int = 1):
         self.sampler = sampler.eval()
         self.skeleton = sampler.skeleton
         self.stepper = FastStepper(self.sampler).eval()
-        backend = "eager" if backend == "auto" else backend
+        if backend == "auto":
+            backend, self.step = self._auto()
+            self.backend = backend
+            return
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
         self.backend = backend
@@ -639,6 +657,19 @@ class FastGenerator:
                 onnx_path = Path(tempfile.mkdtemp(prefix="fast_inference_")) / "stepper.onnx"
                 export_onnx(self.stepper, onnx_path)
             self.step = OnnxStepper(onnx_path, threads=threads)
+
+    def _auto(self):
+        try:
+            traced = TracedStepper(self.stepper)
+            traced.traced[1] = trace_stepper(self.stepper, 1)
+            return "trace", traced
+        except Exception as err:  # noqa: BLE001 - fall back cleanly
+            warnings.warn(f"torch.jit.trace failed ({type(err).__name__}: {err}); trying torch.jit.script")
+        try:
+            return "script", script_stepper(self.stepper)
+        except Exception as err:  # noqa: BLE001
+            warnings.warn(f"torch.jit.script failed ({type(err).__name__}: {err}); using the eager FastStepper")
+        return "eager", self.stepper
 
     @classmethod
     def from_checkpoint(cls, path, **kwargs) -> "FastGenerator":
@@ -716,7 +747,8 @@ class FastGenerator:
 
 
 def generate(sampler: TransitionSampler, context, target, n_frames: int, seed: int | None = None, backend: str = "auto"):
-    """One-shot :meth:`FastGenerator.generate` (builds the stepper each call)."""
+    """One-shot :meth:`FastGenerator.generate` (builds the stepper each call; keep a
+    :class:`FastGenerator` to generate many)."""
     return FastGenerator(sampler, backend=backend).generate(context, target, n_frames, seed=seed)
 
 

@@ -70,6 +70,12 @@ class TrainConfig:
     ss_epochs: float = 5.0            # [paper] k = 5 on LaFAN1
     warmup_epochs: float = 10.0       # [paper]
     sequence_length: int = 25         # [paper] each window split into two 25-frame rollouts
+    # The paper divides every term by its untrained value. An untrained encoder outputs mu ~ 0
+    # and log-variance ~ 0, so L_kl's value is small (0.44 nats on Bandai-Namco-2), which makes
+    # every nat of information in z expensive next to the normalised L_rec: the posterior of
+    # the committed run collapsed (all 32 dimensions). kl_weight < 1 (a beta-VAE weight) is
+    # the knob against it; 1.0 is the paper's setting.
+    kl_weight: float = 1.0
     # sampler
     iterations: int = 2000
     manifold_checkpoint: str = ""
@@ -382,7 +388,9 @@ class Trainer:
                "sampler": {"rot": 1.0, "leg": 1.0, "pos": 0.5, "bone": 0.5, "foot": 0.5}}
 
     def total_loss(self, terms: dict):
-        weights = self.WEIGHTS[self.config.kind]
+        weights = dict(self.WEIGHTS[self.config.kind])
+        if self.config.kind == "manifold":
+            weights["kl"] = self.config.kl_weight
         return sum(weights[k] * v / self.loss_scales[k] for k, v in terms.items())
 
     def measure_loss_scales(self):
@@ -436,7 +444,8 @@ class Trainer:
         # Model settings compare with their defaults filled in: {} and the defaults are the same run.
         current["model"] = json.loads(json.dumps(dataclasses.asdict(self.config.model_config())))
         stored["model"] = json.loads(json.dumps(ckpt["model_config"]))
-        differ = sorted(k for k in current if k not in self.BOOKKEEPING and current.get(k) != stored.get(k))
+        # A field the checkpoint does not know was added later, at its default: not a difference.
+        differ = sorted(k for k in current if k not in self.BOOKKEEPING and k in stored and current[k] != stored[k])
         if differ:
             raise TrainingError(f"{self.checkpoint_path} was trained with other settings ({', '.join(differ)}); "
                                 f"use another run_dir or the same settings")
