@@ -85,7 +85,7 @@ def test_profiles_and_selection():
             sweeps.select_variants(name, profile=profile)  # the default lists name real variants
     assert len(sweeps.select_variants("z_target", profile="tiny")) == 2
     assert len(sweeps.select_variants("z_dt", profile="full")) == len(sweeps.Z_DT_VARIANTS)
-    assert sweeps.base_parameters("tiny", overrides={"iterations": None, "batch_size": 4})["iterations"] == 20
+    assert sweeps.base_parameters("tiny", overrides={"iterations": None, "batch_size": 4})["iterations"] == sweeps.SWEEP_PROFILES["tiny"]["parameters"]["iterations"]
     assert sweeps.base_parameters("tiny", overrides={"batch_size": 4})["batch_size"] == 4
     full = sweeps.base_parameters("full")
     assert full["manifold_checkpoint"] == "checkpoints/bandai-namco-2/manifold.pt"
@@ -196,7 +196,7 @@ def test_done_variants_are_reused_and_changed_ones_rerun(sandbox):
     records = _run(runner)  # same parameters: nothing runs
     assert len(runner.calls) == 2 and [r["status"] for r in records] == ["reused", "reused"]
 
-    changed = {**sweeps.base_parameters("tiny"), "batch_size": 4}  # a training parameter
+    changed = {**sweeps.base_parameters("tiny"), "batch_size": 2}  # a training parameter (tiny uses 4)
     records = _run(runner, base=changed)
     assert len(runner.calls) == 4 and [r["status"] for r in records] == ["ok", "ok"]
     summary = json.loads((sandbox / "reports/synthetic/ablations/z_target/paper-s0_data/summary.json").read_text())
