@@ -30,7 +30,7 @@ iterations = 30
 lr = 1e-3
 max_minutes = 0.0
 checkpoint_every = 50
-threads = 0  # torch threads for training (0 = torch's default)
+threads = 0  # torch threads for training; 0 leaves the default
 # Sampler configuration (model.SamplerConfig); the defaults are the paper's.
 lstm_size = 1024
 target_noise = True

@@ -65,6 +65,7 @@ from . import rotations as rot
 from .features import motion_frames
 from .model import PLU, CharacterState, ExpertLayer, TransitionSampler
 from .skeleton import _depth_levels
+from .transition import continue_signs
 
 Tensor = torch.Tensor
 
@@ -727,7 +728,8 @@ class FastGenerator:
             state, h, c = tuple(res[:6]), res[6], res[7]
             out_states.append(state)
             positions.append(res[8])
-        out = self.arrays(out_states, positions)
+        previous = np.asarray(context[0], dtype=np.float32)[..., -1, :, :]
+        out = self.arrays(out_states, positions, previous[None] if unbatched else previous)
         if unbatched:
             out = {k: v[0] for k, v in out.items()}
         if return_states:
@@ -735,12 +737,12 @@ class FastGenerator:
         return out
 
     @staticmethod
-    def arrays(states, positions):
+    def arrays(states, positions, previous_quats=None):
         """TransitionGenerator.states_to_arrays, with the positions already computed."""
         local = rot.sixd_to_matrix(torch.stack([s[2] for s in states], dim=1))
         hip = torch.stack([s[1] for s in states], dim=1)
         local = torch.cat((hip[:, :, None], local[:, :, 1:]), dim=2)
-        quats = rot.quat_fix_sign(rot.matrix_to_quat(local), 1)
+        quats = continue_signs(rot.matrix_to_quat(local), previous_quats)
         roots = torch.stack([s[0] for s in states], dim=1)
         return {"local_quats": quats.numpy(), "root_positions": roots.numpy(),
                 "global_positions": torch.stack(positions, dim=1).numpy()}

@@ -76,7 +76,7 @@ PROFILES = {
                             "stage2_iterations": 450, "ss_epochs": 2, "warmup_epochs": 2, "lr": 1e-3,
                             "lr_final": 1e-4, "max_minutes": 50, "release_checkpoint": f"{_RELEASE}/manifold.pt"},
             "02_sampler": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_dir": f"{_RUNS}/sampler",
-                           "batch_size": 32, "iterations": 1500, "max_minutes": 75, "checkpoint_every": 50,
+                           "batch_size": 32, "iterations": 2000, "max_minutes": 0.0, "checkpoint_every": 50,
                            "release_checkpoint": f"{_RELEASE}/sampler.pt"},
             "03_evaluation": {"sampler_checkpoint": f"{_RELEASE}/sampler.pt"},
             "04_ablation_z_target": {"profile_budget": "full"},

@@ -35,6 +35,15 @@ class TransitionError(ValueError):
     """A request the generator cannot serve (skeleton mismatch, too few context frames, ...)."""
 
 
+def continue_signs(quats, previous_quats=None):
+    """Quaternions (B, n, J, 4) made sign-continuous along time and, when ``previous_quats``
+    (B, J, 4) is given, with the frame before them."""
+    if previous_quats is None:
+        return rot.quat_fix_sign(quats, 1)
+    previous = torch.as_tensor(np.asarray(previous_quats), dtype=quats.dtype)[:, None]
+    return rot.quat_fix_sign(torch.cat((previous, quats), dim=1), 1)[:, 1:]
+
+
 class TransitionGenerator:
     def __init__(self, sampler: TransitionSampler):
         self.sampler = sampler.eval()
@@ -92,16 +101,19 @@ class TransitionGenerator:
         if seed is not None:
             noise = self.sampler.draw_noise(quats.shape[0], torch.Generator().manual_seed(seed))
         states = self.sampler.rollout(frames, n_frames, C + n_frames, noise=noise, include_target=False)
-        out = self.states_to_arrays(states)
+        out = self.states_to_arrays(states, previous_quats=cq[:, -1].numpy())
         if unbatched:
             out = {k: v[0] for k, v in out.items()}
         return out
 
-    def states_to_arrays(self, states):
+    def states_to_arrays(self, states, previous_quats=None):
+        """Stack rollout states into arrays; ``previous_quats`` (B, J, 4), the last context
+        frame, fixes the quaternion signs so the transition continues the context's (q and -q
+        are one rotation, but the benchmark's L2Q compares components)."""
         local = torch.stack([rot.sixd_to_matrix(s.rot6) for s in states], dim=1)
         hip = torch.stack([s.hip_rotation for s in states], dim=1)
         local = torch.cat((hip[:, :, None], local[:, :, 1:]), dim=2)
-        quats = rot.quat_fix_sign(rot.matrix_to_quat(local), 1)
+        quats = continue_signs(rot.matrix_to_quat(local), previous_quats)
         roots = torch.stack([s.hip_position for s in states], dim=1)
         positions = torch.stack([state_positions(s, self.skeleton) for s in states], dim=1)
         return {"local_quats": quats.numpy(), "root_positions": roots.numpy(), "global_positions": positions.numpy()}
