@@ -19,13 +19,11 @@ import pytest
 import torch
 import torch.nn as nn
 
-from motion_transition.datasets import load_motion_data
 from motion_transition.fast_inference import (FastGenerator, FastStepper, OnnxStepper, count_flops, example_inputs,
                                               expert_flops, export_onnx, fk_flops, gemm_shapes, linear_flops,
                                               lstm_cell_flops, module_flops, STEP_INPUTS, STEP_OUTPUTS)
 from motion_transition.model import ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler
 from motion_transition.skeleton import _depth_levels
-from motion_transition.synthetic import generate_synthetic
 from motion_transition.train import TrainConfig, Trainer, load_sampler
 from motion_transition.transition import TransitionGenerator
 
@@ -33,22 +31,6 @@ TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=3, gate_hidden=8)
 TINY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
 N_FRAMES = 100
 TOLERANCE_CM = 1e-4
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Toy networks gain nothing from threads, and the tests may share the CPU."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    base = tmp_path_factory.mktemp("synthetic")
-    generate_synthetic(base / "set", clips_per_subject=1, frames_per_clip=200)
-    return load_motion_data("synthetic", base / "set", cache_dir=base / "cache")
 
 
 def train_sampler(data, run_dir, blend: str) -> TransitionSampler:

@@ -26,15 +26,6 @@ TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=3, gate_hidden=8)
 TINY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Toy networks gain nothing from threads, and the tests may share the CPU."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def skeleton():
     names, parents, offsets = synthetic_skeleton()

@@ -13,29 +13,11 @@ import dataclasses
 import pytest
 import torch
 
-from motion_transition.datasets import load_motion_data
 from motion_transition.model import ManifoldConfig
-from motion_transition.synthetic import generate_synthetic
 from motion_transition.train import TrainConfig, Trainer, TrainingError, file_sha256, load_manifold
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 STEPS = 8   # N: stage 1 is 3 steps, so both halves of an interrupted run span a stage boundary or stage 2
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Toy networks gain nothing from threads, and the tests may share the CPU."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    base = tmp_path_factory.mktemp("synthetic")
-    generate_synthetic(base / "set", clips_per_subject=1, frames_per_clip=200)
-    return load_motion_data("synthetic", base / "set", cache_dir=base / "cache")
 
 
 def manifold_config(run_dir, **overrides):
