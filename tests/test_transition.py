@@ -1,0 +1,84 @@
+"""The transition API and its command line, on a toy sampler trained for two steps."""
+
+import numpy as np
+import pytest
+
+from motion_transition import bvh as bvh_io
+from motion_transition.train import TrainConfig, Trainer
+from motion_transition.transition import TransitionGenerator, main, write_clip_bvh
+
+TOY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
+TOY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(data, tmp_path_factory):
+    base = tmp_path_factory.mktemp("runs")
+    Trainer(TrainConfig(kind="manifold", run_dir=str(base / "m"), stage1_iterations=2, stage2_iterations=1, batch_size=4,
+                        progress=False, model=TOY_MANIFOLD), data).run()
+    sampler = Trainer(TrainConfig(kind="sampler", run_dir=str(base / "s"), iterations=2, batch_size=2, progress=False,
+                                  manifold_checkpoint=str(base / "m" / "checkpoint.pt"), model=TOY_SAMPLER), data)
+    sampler.run()
+    path = base / "sampler.pt"
+    sampler.export(path)
+    return path
+
+
+def test_generated_transition_has_the_requested_length_and_starts_from_the_context(data, checkpoint):
+    gen = TransitionGenerator.from_checkpoint(checkpoint)
+    quats, roots = data.clip_frames(0)
+    quats, roots = quats.numpy()[None], roots.numpy()[None]
+    out = gen.generate_transition((quats[:, :10], roots[:, :10]), (quats[:, 30], roots[:, 30]), 17)
+    J = data.skeleton.num_joints
+    assert out["local_quats"].shape == (1, 17, J, 4)
+    assert out["root_positions"].shape == (1, 17, 3)
+    assert out["global_positions"].shape == (1, 17, J, 3)
+    # One frame after the context: the hip has moved by one step, not jumped.
+    assert np.linalg.norm(out["root_positions"][0, 0] - roots[0, 9]) < 30.0
+    # Quaternion signs continue the context's (the benchmark compares components).
+    assert (np.sum(out["local_quats"][0, 0] * quats[0, 9], axis=-1) > 0).all()
+    # Unbatched input gives unbatched output.
+    single = gen.generate_transition((quats[0, :10], roots[0, :10]), (quats[0, 30], roots[0, 30]), 5)
+    assert single["local_quats"].shape == (5, J, 4)
+
+
+def _write_clip(data, path, frames):
+    quats, roots = data.clip_frames(0)
+    write_clip_bvh(path, data.skeleton, quats.numpy()[:frames], roots.numpy()[:frames])
+
+
+def test_command_line_writes_a_bvh_that_reads_back_with_the_input_skeleton(data, checkpoint, tmp_path):
+    _write_clip(data, tmp_path / "a.bvh", 40)
+    _write_clip(data, tmp_path / "b.bvh", 5)
+    out = tmp_path / "out.bvh"
+    rc = main(["--checkpoint", str(checkpoint), "--context", str(tmp_path / "a.bvh"), "--target",
+               str(tmp_path / "b.bvh"), "--frames", "12", "--out", str(out)])
+    assert rc == 0
+    back = bvh_io.read_bvh(out)
+    assert back.names == data.skeleton.names
+    assert np.array_equal(back.parents, data.skeleton.parents)
+    np.testing.assert_allclose(back.offsets[1:], data.skeleton.offsets[1:], atol=1e-4)
+    assert back.motion.shape[0] == 10 + 12 + 1
+
+
+def test_command_line_rejects_bad_requests(data, checkpoint, tmp_path, capsys):
+    _write_clip(data, tmp_path / "a.bvh", 40)
+    _write_clip(data, tmp_path / "short.bvh", 5)
+    base = ["--checkpoint", str(checkpoint), "--target", str(tmp_path / "a.bvh"), "--out", str(tmp_path / "o.bvh")]
+    assert main(base + ["--context", str(tmp_path / "a.bvh"), "--frames", "0"]) == 1
+    assert "at least 1" in capsys.readouterr().err
+    assert main(base + ["--context", str(tmp_path / "short.bvh"), "--frames", "10"]) == 1
+    assert "context frames" in capsys.readouterr().err
+    # A skeleton with one joint fewer (the right hand dropped).
+    clip = bvh_io.read_bvh(tmp_path / "a.bvh")
+    keep = [j for j, n in enumerate(clip.names) if n != "RightHand"]
+    columns = np.concatenate([np.arange(sum(len(c) for c in clip.channels[:j]),
+                                        sum(len(c) for c in clip.channels[:j + 1])) for j in keep])
+    parents = [keep.index(p) if p >= 0 else -1 for p in clip.parents[keep]]
+    other = bvh_io.BVH(names=[clip.names[j] for j in keep], parents=np.asarray(parents), offsets=clip.offsets[keep],
+                       channels=[clip.channels[j] for j in keep], end_sites={}, frame_time=clip.frame_time,
+                       motion=clip.motion[:, columns])
+    bvh_io.write_bvh(other, tmp_path / "other.bvh")
+    assert main(base + ["--context", str(tmp_path / "other.bvh"), "--frames", "10"]) == 1
+    assert "skeleton" in capsys.readouterr().err
+    assert not (tmp_path / "o.bvh").exists()
