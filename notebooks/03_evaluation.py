@@ -23,6 +23,8 @@ lengths = [5, 15, 30, 45]
 slow_factor = 100
 slow_windows = 8
 timing_repeats = 5
+# JSON written by benchmarks/bench_inference.py on this data set's checkpoint ("" = none).
+inference_benchmark = ""
 
 # %%
 import json
@@ -178,3 +180,23 @@ tmp = out / "summary.json.tmp"
 tmp.write_text(json.dumps(summary, indent=1))
 os.replace(tmp, out / "summary.json")
 pd.Series(timing)
+
+# %% [markdown]
+# ## Inference benchmark
+#
+# The figures of `benchmarks/bench_inference.py` (run separately on a quiet machine, since it
+# times to the microsecond): batch-1 latency on one thread for each inference path, and
+# throughput against the matrix-multiply rate this CPU reaches at the model's shapes.
+
+# %%
+if inference_benchmark and Path(inference_benchmark).exists():
+    bench_json = json.loads(Path(inference_benchmark).read_text())
+    display(pd.DataFrame(bench_json["latency_batch1_1thread"]).T.round(3))
+    throughput = pd.DataFrame({(f"{threads} thread(s)", f"batch {batch}"): {name: r[batch]["char_frames_per_s"]
+                                                                           for name, r in per.items() if batch in r}
+                               for threads, per in bench_json["throughput"].items() for batch in next(iter(per.values()))})
+    display(Markdown("Character-frames per second:"))
+    display(throughput.round(0))
+    display(Markdown(bench_json["note"]))
+else:
+    print("no inference benchmark given: run benchmarks/bench_inference.py and pass its JSON as inference_benchmark")
