@@ -113,20 +113,22 @@ def training_frames(data: MotionData, window: int, offset: int) -> MotionFrames:
     return motion_frames(q, p, data.skeleton)
 
 
-def _states(frames: MotionFrames, index) -> CharacterState:
-    """CharacterState of frames[:, index] for a slice ``index`` of time, flattened to a batch."""
+def states_at(frames: MotionFrames, t, w=None) -> CharacterState:
+    """Ground-truth states at time indices ``t`` (>= 1; frame ``t - 1`` gives the velocities).
+
+    With ``w`` (window index per element, same shape as ``t``) one state per (w, t) pair;
+    without it, every window at every ``t``, flattened to one batch (windows first).
+    """
+    if w is None:
+        def pick(x, i):
+            return x[:, i].flatten(0, 1)
+    else:
+        def pick(x, i):
+            return x[w, i]
     f = frames
-    t = torch.arange(f.hip_position.shape[1])[index]
-
-    def take(x):
-        return x[:, t].flatten(0, 1)
-
-    return CharacterState(take(f.hip_position), take(f.hip_rotation), take(f.rot6), take(f.lower_positions),
-                          take(f.hip_position) - x_prev(f.hip_position, t), take(f.lower_positions) - x_prev(f.lower_positions, t))
-
-
-def x_prev(x, t):
-    return x[:, t - 1].flatten(0, 1)
+    return CharacterState(pick(f.hip_position, t), pick(f.hip_rotation, t), pick(f.rot6, t), pick(f.lower_positions, t),
+                          pick(f.hip_position, t) - pick(f.hip_position, t - 1),
+                          pick(f.lower_positions, t) - pick(f.lower_positions, t - 1))
 
 
 def next_hip_in_current_axes(current: CharacterState, nxt: CharacterState, skeleton: Skeleton):
@@ -141,8 +143,9 @@ def manifold_statistics(model: MotionManifold, frames: MotionFrames):
     """Set the manifold's z-scoring buffers from ground-truth steps of the training windows."""
     sk = model.skeleton
     with torch.no_grad():
-        cur = _states(frames, slice(1, -1))
-        nxt = _states(frames, slice(2, None))
+        T = frames.hip_position.shape[1]
+        cur = states_at(frames, torch.arange(1, T - 1))
+        nxt = states_at(frames, torch.arange(2, T))
         cond, psi = condition_inputs(cur, sk)
         v_h, _ = next_hip_in_current_axes(cur, nxt, sk)
         v_l = to_character(nxt.lower_velocity, psi).flatten(1)
@@ -164,15 +167,7 @@ def sampler_statistics(model: TransitionSampler, frames: MotionFrames, generator
         gap = torch.randint(1, max_gap + 1, (samples,), generator=generator)
         t = (i + gap).clamp(max=T - 1)
 
-        def at(x, idx):
-            return x[w, idx]
-
-        def state(idx):
-            return CharacterState(at(frames.hip_position, idx), at(frames.hip_rotation, idx), at(frames.rot6, idx),
-                                  at(frames.lower_positions, idx), at(frames.hip_position, idx) - at(frames.hip_position, idx - 1),
-                                  at(frames.lower_positions, idx) - at(frames.lower_positions, idx - 1))
-
-        cur, tgt, nxt = state(i), state(t), state((i + 1).clamp(max=T - 1))
+        cur, tgt, nxt = states_at(frames, i, w), states_at(frames, t, w), states_at(frames, (i + 1).clamp(max=T - 1), w)
         psi = heading(cur.hip_rotation, sk)
         p_l = to_character(cur.lower_positions, psi).flatten(1)
         model.lower_position_norm.set(p_l.mean(0), p_l.std(0))
