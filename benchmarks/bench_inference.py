@@ -9,8 +9,12 @@ Prints a table and writes a JSON (default build/bench_inference.json):
     ``--frames`` generated frames after warm-up, for the eager model (the
     TransitionGenerator path: ``sampler.step`` + ``state_positions``), the fast path
     (motion_transition.fast_inference.FastStepper), TorchScript (script and trace),
-    torch.compile (unless --no-compile; its compile time is reported) and onnxruntime (one
-    intra-op thread). Each frame is timed alone, wall clock and thread CPU time;
+    torch.compile (unless --no-compile; its compile time is reported), the compact graph of
+    motion_transition.realtime in PyTorch, and onnxruntime (one intra-op thread, buffers
+    bound once: realtime.BoundLoop) on four graphs: ``onnx`` (the exact mirror of the eager
+    model), ``compact-onnx`` (the compact graph, float32), ``compact-int8`` (int8 weights, the
+    products reading input features float32: the default) and ``compact-int8-all``. Each frame
+    is timed alone, wall clock and thread CPU time;
 (b) throughput in character-frames per second at each batch size, on one thread and on all
     cores;
 (c) FLOPs per frame from the layer shapes (per component), the matrix-multiply rate of this
@@ -18,21 +22,24 @@ Prints a table and writes a JSON (default build/bench_inference.json):
     and for the whole sequence of the model's products with its own weights (what one frame's
     GEMMs cost, caches as they are), and efficiency = achieved FLOP/s / attainable;
 (d) what bounds batch 1: bytes of weights per frame against the measured memory read and copy
-    rates, and the number of operator calls per frame (torch.profiler) against the cost of one
-    tiny operator call.
+    rates, the number of operator calls per frame (torch.profiler) against the cost of one
+    tiny operator call, and for each ONNX graph the bytes of its initializers and the time of
+    the same compact graph with 16-wide layers (its operator calls without the weights).
 
 ``--checkpoint random`` benchmarks an untrained network of the paper's sizes on the synthetic
 22-joint skeleton (latency does not depend on training). The context is a rest pose walking
 forward, the target 90 cm ahead; transitions of 60 frames are generated back to back.
 
 Before timing, each path generates a 100-frame transition and its largest difference in
-global joint positions from the eager model is printed (PyTorch paths: 0, bit-equal; ONNX:
-last-bit differences grown over the transition).
+global joint positions from the eager model is printed (PyTorch paths: 0, bit-equal; the
+compact graph and ONNX: rounding grown over the transition; int8: the quantization), beside
+the eager model's own difference between batch 4 and batch 1 of the same request (its float32
+reproducibility).
 
 The machine should be quiet: the load average is recorded at the start and the end, and the
 script warns when it is high. A full run takes about five minutes on a quiet machine (about
 one of them compiling with torch.compile; --no-compile skips it); the exported ONNX step is
-left next to the JSON (bench_inference_stepper.onnx).
+left next to the JSON (bench_inference_*.onnx).
 """
 
 from __future__ import annotations
@@ -51,10 +58,11 @@ import torch.nn.functional as F
 
 from motion_transition import rotations as rot
 from motion_transition.features import motion_frames
-from motion_transition.fast_inference import (FastGenerator, FastStepper, OnnxStepper, compile_stepper, count_flops,
+from motion_transition.fast_inference import (FastGenerator, FastStepper, compile_stepper, count_flops,
                                               export_onnx, gemm_shapes, script_stepper, trace_stepper,
                                               weight_bytes)
 from motion_transition.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
+from motion_transition.realtime import BoundLoop, CompactStepper, export_compact_onnx
 from motion_transition.skeleton import Skeleton, forward_kinematics
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -163,28 +171,58 @@ def torch_loop(step, sc: Scenario):
     return run
 
 
-def onnx_loop(ort_step: OnnxStepper, sc: Scenario):
-    """The deployment loop of onnxruntime: NumPy in, NumPy out, outputs fed straight back."""
+def onnx_loop(path, sc: Scenario, n_threads: int = 1):
+    """The deployment loop of onnxruntime (:class:`~motion_transition.realtime.BoundLoop`):
+    buffers bound once, each frame's recurrent outputs written into the next frame's inputs."""
+    loop = BoundLoop(path, sc.batch, threads=n_threads)
     start = [t.numpy() for t in sc.state]
     target = [t.numpy() for t in sc.target]
     h0, c0_ = sc.h.numpy(), sc.c.numpy()
-    dts = [d.numpy() for d in sc.dts]
-    sess, names = ort_step.session, ort_step.output_names
-    inputs = ort_step.input_names
+    dts = [float(d[0]) for d in sc.dts]
 
     def run(n, record=None):
-        k, state, h, c = 0, start, h0, c0_
+        k = 0
+        loop.start(start, target, h0, c0_)
         for _ in range(n):
             if k == TRANSITION:
-                k, state, h, c = 0, start, h0, c0_
+                k = 0
+                loop.start(start, target, h0, c0_)
             t0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
-            out = sess.run(names, dict(zip(inputs, (*state, *target, dts[k], h, c))))
+            loop.step(dts[k])
             if record is not None:
                 record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - cpu0))
-            state, h, c = out[:6], out[6], out[7]
             k += 1
 
     return run
+
+
+def toy_sized(sampler: TransitionSampler) -> TransitionSampler:
+    """An untrained sampler of the same skeleton and graph with 16-wide layers: the compact
+    graph's cost apart from its weights (operator calls, small kernels, the run call)."""
+    torch.manual_seed(0)
+    manifold = MotionManifold(sampler.skeleton, ManifoldConfig(latent_size=sampler.manifold.cfg.latent_size,
+                                                               hidden_size=16, gate_hidden=16,
+                                                               experts=sampler.manifold.cfg.experts))
+    cfg = SamplerConfig(encoder_hidden=16, encoding_size=16, lstm_size=16, decoder_hidden=(16, 16),
+                        time_embedding_size=16)
+    return TransitionSampler(sampler.skeleton, manifold, cfg).eval()
+
+
+def initializer_bytes(path) -> dict:
+    """Bytes of an ONNX graph's initializers (what a frame reads besides its activations), by
+    element type."""
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(path))
+    tensors = list(model.graph.initializer)
+    tensors += [a.t for n in model.graph.node if n.op_type == "Constant" for a in n.attribute if a.name == "value"]
+    out = {}
+    for t in tensors:
+        a = numpy_helper.to_array(t)
+        out[str(a.dtype)] = out.get(str(a.dtype), 0) + a.nbytes
+    out["total"] = sum(out.values())
+    return out
 
 
 def latency(run, frames: int, warmup: int):
@@ -395,24 +433,33 @@ def main(argv=None) -> int:
         backends["trace"] = trace_backend
     except Exception as err:  # noqa: BLE001
         notes["trace_error"] = f"{type(err).__name__}: {err}"
-    onnx_path = Path(args.json).parent / "bench_inference_stepper.onnx"
-    onnx_steppers = {}
+    compact = CompactStepper(sampler).eval()
+    backends["compact"] = lambda sc: torch_loop(compact, sc)
+    # ONNX graphs, run by onnxruntime in the bound loop: the exact mirror of the eager model,
+    # the compact graph in float32, in int8 with the feature products float32 (the default)
+    # and all in int8
+    folder = Path(args.json).parent
+    onnx_path = folder / "bench_inference_stepper.onnx"
+    onnx_graphs = {"onnx": onnx_path, "compact-onnx": folder / "bench_inference_compact.onnx",
+                   "compact-int8": folder / "bench_inference_compact_int8.onnx",
+                   "compact-int8-all": folder / "bench_inference_compact_int8_all.onnx"}
+    exporters = {"onnx": lambda p: export_onnx(stepper, p),
+                 "compact-onnx": lambda p: export_compact_onnx(compact, p),
+                 "compact-int8": lambda p: export_compact_onnx(compact, p, weights="int8"),
+                 "compact-int8-all": lambda p: export_compact_onnx(compact, p, weights="int8", keep_float=())}
     if ort is not None:
-        try:
-            t0 = time.perf_counter()
-            export_onnx(stepper, onnx_path)
-            notes["onnx_export_s"] = time.perf_counter() - t0
-
-            def onnx_backend(sc, n_threads=1):
-                if n_threads not in onnx_steppers:
-                    onnx_steppers[n_threads] = OnnxStepper(onnx_path, threads=n_threads)
-                return onnx_loop(onnx_steppers[n_threads], sc)
-
-            backends["onnx"] = onnx_backend
-        except Exception as err:  # noqa: BLE001
-            notes["onnx_error"] = f"{type(err).__name__}: {err}"
+        for name, path in list(onnx_graphs.items()):
+            try:
+                t0 = time.perf_counter()
+                exporters[name](path)
+                notes[f"{name}_export_s"] = time.perf_counter() - t0
+                backends[name] = lambda sc, n_threads=1, path=path: onnx_loop(path, sc, n_threads)
+            except Exception as err:  # noqa: BLE001
+                notes[f"{name}_error"] = f"{type(err).__name__}: {err}"
+                del onnx_graphs[name]
     else:
         notes["onnx_error"] = "onnxruntime is not installed"
+        onnx_graphs = {}
 
     # --- equivalence on this checkpoint: a 100-frame transition of each path against the eager one ---
     from motion_transition.transition import TransitionGenerator
@@ -420,15 +467,20 @@ def main(argv=None) -> int:
     ctx100, tgt100 = walking_context(sk, sampler.cfg.context_frames, 100)
     eager100 = TransitionGenerator(sampler).generate_transition(ctx100, tgt100, 100)["global_positions"]
     equivalence = {}
-    for name in ("eager", "trace", "script", "onnx"):
+    for name in ("eager", "trace", "script", "compact") + tuple(onnx_graphs):
         try:
-            kw = {"onnx_path": onnx_path} if name == "onnx" else {}
-            if name == "onnx" and "onnx" not in backends:
-                continue
-            out = FastGenerator(sampler, backend=name, **kw).generate(ctx100, tgt100, 100)["global_positions"]
+            backend = {"eager": "eager", "compact-int8-all": "compact-int8"}.get(name, name)
+            kw = {"onnx_path": onnx_graphs[name]} if name in onnx_graphs else {}
+            out = FastGenerator(sampler, backend=backend, **kw).generate(ctx100, tgt100, 100)["global_positions"]
             equivalence["fast" if name == "eager" else name] = float(np.abs(out - eager100).max())
         except Exception as err:  # noqa: BLE001
             equivalence[name] = f"{type(err).__name__}: {err}"
+    # the eager model's own float32 reproducibility: the same request at batch 4 (its GEMMs
+    # round differently at another batch size) against batch 1, over the same 100 frames
+    ctx4 = tuple(np.repeat(np.asarray(a)[None], 4, 0) for a in ctx100)
+    tgt4 = tuple(np.repeat(np.asarray(a)[None], 4, 0) for a in tgt100)
+    batch4 = TransitionGenerator(sampler).generate_transition(ctx4, tgt4, 100)["global_positions"]
+    equivalence["eager_batch4_vs_batch1"] = float(np.abs(batch4 - eager100[None]).max())
     result["equivalence_max_abs_position_difference_cm"] = equivalence
     result["equivalence_max_abs_position_cm"] = float(np.abs(eager100).max())
 
@@ -465,9 +517,9 @@ def main(argv=None) -> int:
           + f"  (positions up to {result['equivalence_max_abs_position_cm']:.0f} cm)")
     print(f"\n(a) latency per frame, batch 1, 1 thread ({args.frames} frames after {warmup} warm-up; wall clock, "
           f"thread CPU time in brackets)")
-    print(f"  {'backend':10s} {'median ms':>10s} {'p99 ms':>10s}   {'(cpu median':>12s} {'cpu p99)':>9s}")
+    print(f"  {'backend':16s} {'median ms':>10s} {'p99 ms':>10s}   {'(cpu median':>12s} {'cpu p99)':>9s}")
     for name, r in lat.items():
-        print(f"  {name:10s} {r['median_ms']:10.3f} {r['p99_ms']:10.3f}   ({r['cpu_median_ms']:11.3f} {r['cpu_p99_ms']:8.3f})")
+        print(f"  {name:16s} {r['median_ms']:10.3f} {r['p99_ms']:10.3f}   ({r['cpu_median_ms']:11.3f} {r['cpu_p99_ms']:8.3f})")
     print(f"  whole generate_transition, per frame: eager {amort['eager_generate_transition_ms_per_frame']:.3f} ms, "
           f"fast {amort['fast_generate_ms_per_frame']:.3f} ms ({TRANSITION}-frame transitions)")
     torch_variants = {k: v["median_ms"] for k, v in lat.items() if k in ("fast", "script", "trace", "compile")}
@@ -478,23 +530,23 @@ def main(argv=None) -> int:
 
     # --- (b) throughput ---
     thr = {}
-    tp_backends = [b for b in ("eager", "fast", "script", "trace", "onnx") if b in backends]
+    tp_backends = [b for b in ("eager", "fast", "script", "trace", "compact") + tuple(onnx_graphs) if b in backends]
     scenarios = {b: (sc1 if b == 1 else Scenario(sampler, b)) for b in batches}
     for n_threads in threads:
         torch.set_num_threads(n_threads)
         for name in tp_backends:
             for b, sc in scenarios.items():
                 make = backends[name]
-                run = make(sc, n_threads) if name == "onnx" else make(sc)
+                run = make(sc, n_threads) if name in onnx_graphs else make(sc)
                 thr.setdefault(str(n_threads), {}).setdefault(name, {})[b] = throughput(run, b, args.seconds)
     torch.set_num_threads(1)
     result["throughput"] = thr
     print("\n(b) throughput, character-frames per second")
     header = "".join(f"{'B=' + str(b):>12s}" for b in batches)
-    print(f"  {'threads':>7s} {'backend':8s}{header}")
+    print(f"  {'threads':>7s} {'backend':16s}{header}")
     for n_threads, per in thr.items():
         for name, row in per.items():
-            print(f"  {n_threads:>7s} {name:8s}" + "".join(f"{row[b]['char_frames_per_s']:12.0f}" for b in batches))
+            print(f"  {n_threads:>7s} {name:16s}" + "".join(f"{row[b]['char_frames_per_s']:12.0f}" for b in batches))
 
     # --- (c) FLOPs, matmul rate, efficiency ---
     flops = count_flops(sampler)
@@ -509,21 +561,23 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     result["matmul_gflops"] = rates
     eff = {}
-    print("\n  matrix-multiply rate (GFLOP/s): F.linear at the largest shapes (hot) | the model's product sequence")
+    print("\n  matrix-multiply rate (GFLOP/s): F.linear at the largest shapes (hot) | the model's product sequence;"
+          " achieved by the fastest float32 path")
     print(f"  {'threads':>7s} {'B':>6s} {'largest':>9s} {'sequence':>9s} {'seq ms':>8s}   best achieved (backend)   "
           f"eff. vs largest  vs sequence")
     for n_threads in map(str, threads):
         for b in batches:
             r = rates[n_threads][b]
-            best_name, best = max(((name, row[b]["char_frames_per_s"]) for name, row in thr[n_threads].items()),
-                                  key=lambda t: t[1])
+            # float32 paths only: the int8 graphs do other arithmetic (their rates are in (b))
+            best_name, best = max(((name, row[b]["char_frames_per_s"]) for name, row in thr[n_threads].items()
+                                   if "int8" not in name), key=lambda t: t[1])
             achieved = best * flops["total"] / 1e9
             e = {"best_backend": best_name, "achieved_gflops": achieved,
                  "efficiency_vs_largest": achieved / r["largest_gflops"],
                  "efficiency_vs_sequence": achieved / r["model_sequence_gflops"]}
             eff.setdefault(n_threads, {})[b] = e
             print(f"  {n_threads:>7s} {b:6d} {r['largest_gflops']:9.1f} {r['model_sequence_gflops']:9.1f} "
-                  f"{r['model_sequence_ms']:8.3f}   {achieved:8.2f} GFLOP/s ({best_name:6s})   "
+                  f"{r['model_sequence_ms']:8.3f}   {achieved:8.2f} GFLOP/s ({best_name:16s})   "
                   f"{100 * e['efficiency_vs_largest']:6.1f} %      {100 * e['efficiency_vs_sequence']:6.1f} %")
     result["efficiency"] = eff
 
@@ -544,10 +598,18 @@ def main(argv=None) -> int:
     graph_nodes = {}
     if 1 in traced:
         graph_nodes["trace"] = sum(1 for _ in traced[1].graph.nodes())
-    if "onnx" in backends:
+    graph_bytes, toy_ms = {}, None
+    if onnx_graphs:
         import onnx
 
-        graph_nodes["onnx"] = len(onnx.load(str(onnx_path)).graph.node)
+        for name, path in onnx_graphs.items():
+            graph_nodes[name] = len(onnx.load(str(path)).graph.node)
+            graph_bytes[name] = initializer_bytes(path)
+        toy = toy_sized(sampler)
+        toy_path = folder / "bench_inference_toy_int8.onnx"
+        export_compact_onnx(CompactStepper(toy).eval(), toy_path, weights="int8", min_quantized_weights=0)
+        toy_ms = latency(onnx_loop(toy_path, Scenario(toy, 1)), args.frames, warmup)["median_ms"]
+        toy_path.unlink()
     one = mem[str(min(threads))]
     fast_ms = lat["fast"]["median_ms"]
     seq_ms = rates[str(min(threads))][1]["model_sequence_ms"]
@@ -559,6 +621,7 @@ def main(argv=None) -> int:
         "weight_bytes": wbytes, "memory_gbs": mem, "tiny_op_us": overhead, "ops_per_frame": ops,
         "weights_read_ms_at_weight_size_rate": floor_cache, "weights_read_ms_at_dram_rate": floor_dram,
         "gemm_sequence_ms_batch1": seq_ms, "dispatch_ms_estimate": dispatch, "graph_nodes": graph_nodes,
+        "graph_initializer_bytes": graph_bytes, "compact_graph_16_wide_ms": toy_ms,
     }
     result["batch1_bound"] = bound
     print("\n(d) what bounds batch 1 (one thread)")
@@ -576,6 +639,12 @@ def main(argv=None) -> int:
                   f"~ {dispatch[k]:.3f} ms of dispatch")
     if graph_nodes:
         print("  graph nodes per frame: " + ", ".join(f"{k} {v}" for k, v in graph_nodes.items()))
+    for name, b in graph_bytes.items():
+        print(f"  {name}: {b['total'] / 1e6:.1f} MB of initializers per frame ("
+              + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in b.items() if k != "total")
+              + f") = {b['total'] / (one['read_dram_gbs'] * 1e9) * 1e3:.3f} ms at the DRAM read rate")
+    if toy_ms is not None:
+        print(f"  the compact graph with 16-wide layers (its operator calls, no weights to speak of): {toy_ms:.3f} ms")
     rest = fast_ms - seq_ms
     verdict = ("memory: the frame is dominated by streaming the weights (the LSTM's above all) through the GEMVs"
                if seq_ms >= 0.5 * fast_ms else
@@ -584,6 +653,15 @@ def main(argv=None) -> int:
             f"its GEMVs take {seq_ms:.3f} ms (weights {wbytes['total'] / 1e6:.1f} MB: {floor_cache:.3f} ms at the measured "
             f"read rate), the remaining {rest:.3f} ms is the ~{ops.get('fast', {}).get('top_level_ops', '?')} other "
             f"operator calls (dispatch ~{dispatch.get('fast', 0):.3f} ms). Bound by {verdict}.")
+    if best_b1 in graph_bytes and toy_ms is not None:
+        b = graph_bytes[best_b1]["total"]
+        stream = b / (one["read_dram_gbs"] * 1e9) * 1e3
+        note += (f" Fastest: {best_b1}, {lat[best_b1]['median_ms']:.3f} ms, {'within' if lat[best_b1]['median_ms'] <= 1.0 else 'above'}"
+                 f" the 1 ms goal: its graph reads {b / 1e6:.1f} MB of weights a frame ({stream:.3f} ms at the "
+                 f"{one['read_dram_gbs']:.1f} GB/s this core reads from memory) and the same graph with 16-wide layers "
+                 f"takes {toy_ms:.3f} ms (operator calls); {stream + toy_ms:.3f} ms together, the remaining "
+                 f"{lat[best_b1]['median_ms'] - stream - toy_ms:.3f} ms is the int8 kernels' own work beyond streaming "
+                 f"their weights (quantizing each activation, the integer products, rescaling).")
     note += (f" The paper reports 2.1 ms per frame on an RTX 2080 GPU + AMD 3950X; this CPU at batch 1: "
              f"{lat[best_b1]['median_ms']:.3f} ms ({best_b1}), and it amortises a frame over a batch: "
              f"{max(r[max(batches)]['char_frames_per_s'] for per in thr.values() for r in per.values()):.0f} "

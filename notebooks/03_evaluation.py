@@ -25,6 +25,10 @@ slow_windows = 8
 timing_repeats = 5
 # JSON written by benchmarks/bench_inference.py on this data set's checkpoint ("" = none).
 inference_benchmark = ""
+# Faster inference paths scored like the model (fast_inference.BACKENDS), and the batch they
+# run at: the int8 graphs quantize each product's input per call, over the whole batch
+inference_paths = ["compact-onnx", "compact-int8", "compact-int8-all"]
+inference_batch = 256
 
 # %%
 import json
@@ -187,6 +191,27 @@ pd.Series(timing)
 # The figures of `benchmarks/bench_inference.py` (run separately on a quiet machine, since it
 # times to the microsecond): batch-1 latency on one thread for each inference path, and
 # throughput against the matrix-multiply rate this CPU reaches at the model's shapes.
+
+# %% [markdown]
+# ### What the faster paths cost in quality
+#
+# The compact graph (`motion_transition.realtime`) computes the same function as the model
+# in fewer operations, so in float32 it differs only by rounding. Its int8 forms do not: every
+# large weight product runs with int8 weights and per-call int8 activations. By default the
+# products that read the input features stay float32 (`compact-int8`); `compact-int8-all`
+# quantizes those too. Both are scored on the test windows exactly like the model.
+
+# %%
+path_methods = {"model": methods["model"],
+                **{f"model:{b}": benchmark_method(sampler_checkpoint, backend=b, batch_size=inference_batch)
+                   for b in inference_paths}}
+path_results = benchmark.evaluate(bench, path_methods, lengths)
+(out / "inference_paths.json").write_text(json.dumps(path_results, indent=1))
+path_table = benchmark.results_table(path_results).drop(index="ground_truth", errors="ignore")
+path_table.to_csv(out / "inference_paths.csv")
+display(path_table.round(4))
+display(Markdown(f"Change against the model (eager float32), in percent, at batch {inference_batch}:"))
+(100 * (path_table / path_table.loc["model"] - 1)).drop(index="model").round(2)
 
 # %%
 if inference_benchmark and Path(inference_benchmark).exists():

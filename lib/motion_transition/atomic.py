@@ -24,6 +24,11 @@ def _replace_with(path, write):
             os.remove(tmp)
 
 
+def write_with(path, write) -> None:
+    """``write(tmp)`` writes the file at the temporary path ``tmp``; it then replaces ``path``."""
+    _replace_with(path, write)
+
+
 def torch_save(obj, path) -> None:
     import torch
 

@@ -207,14 +207,19 @@ def make_methods(names: list[str], checkpoint: str | None = None, device: str = 
     for name in names:
         if name in BASELINES:
             methods[name] = BASELINES[name]
-        elif name == "model":
+        elif name == "model" or name.startswith("model:"):
+            # "model" is the eager sampler; "model:BACKEND" the same checkpoint on a fast_inference backend
             if not checkpoint:
-                raise SystemExit("--methods model needs --checkpoint CKPT (a sampler checkpoint)")
+                raise SystemExit(f"--methods {name} needs --checkpoint CKPT (a sampler checkpoint)")
+            from .fast_inference import BACKENDS
             from .transition import benchmark_method
 
-            methods[name] = benchmark_method(checkpoint, device=device)
+            backend = name.partition(":")[2] or "eager"
+            if backend not in ("eager",) + BACKENDS:
+                raise SystemExit(f"unknown backend in {name!r}; choose from {', '.join(('eager',) + BACKENDS)}")
+            methods[name] = benchmark_method(checkpoint, device=device, backend=backend)
         else:
-            raise SystemExit(f"unknown method {name!r}; choose from {', '.join([*BASELINES, 'model'])}")
+            raise SystemExit(f"unknown method {name!r}; choose from {', '.join([*BASELINES, 'model', 'model:BACKEND'])}")
     return methods
 
 

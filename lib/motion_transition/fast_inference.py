@@ -332,11 +332,14 @@ class FastStepper(nn.Module):
         offset_in = torch.cat((p_h_t - p_h_i, p_l[:, 0] - p_l[:, 1], target_upper_rot6 - r_u), -1)
         enc = (torch.stack((state_in, target_in, offset_in)) - self.enc_mean[:, None]) / self.enc_std[:, None]
         a, pc = self.plu_alpha, self.plu_c
-        h1 = torch.cat((F.linear(enc[0], self.se1_w, self.se1_b), F.linear(enc[1], self.te1_w, self.te1_b),
-                        F.linear(enc[2], self.oe1_w, self.oe1_b)), -1)
+        # Each product reads a fresh (allocator-aligned) tensor, as in the eager model: on some
+        # CPUs (seen on an AMD EPYC with AVX2, not on an AVX-512 Xeon) the GEMM kernel rounds
+        # differently when its input starts at an unaligned address inside a larger tensor.
+        h1 = torch.cat((F.linear(enc[0].clone(), self.se1_w, self.se1_b), F.linear(enc[1].clone(), self.te1_w, self.te1_b),
+                        F.linear(enc[2].clone(), self.oe1_w, self.oe1_b)), -1)
         h1 = _plu(h1, a, pc).reshape(B, 3, -1)
-        h2 = torch.cat((F.linear(h1[:, 0], self.se2_w, self.se2_b), F.linear(h1[:, 1], self.te2_w, self.te2_b),
-                        F.linear(h1[:, 2], self.oe2_w, self.oe2_b)), -1)
+        h2 = torch.cat((F.linear(h1[:, 0].contiguous(), self.se2_w, self.se2_b), F.linear(h1[:, 1].contiguous(), self.te2_w, self.te2_b),
+                        F.linear(h1[:, 2].contiguous(), self.oe2_w, self.oe2_b)), -1)
         h2 = _plu(h2, a, pc)
         if self.time_embedding:
             h2 = (h2.reshape(B, 3, -1) + self._time_embedding(dt)[:, None]).reshape(B, -1)
@@ -619,7 +622,9 @@ def compile_stepper(stepper: FastStepper, **options):
     return torch.compile(stepper, dynamic=False, fullgraph=True, **options)
 
 
-BACKENDS = ("eager", "script", "trace", "compile", "onnx")
+BACKENDS = ("eager", "script", "trace", "compile", "onnx", "compact", "compact-onnx", "compact-int8", "compact-int8-all")
+# backends whose step takes no noise input (evaluation-mode inference only)
+NOISELESS_BACKENDS = ("onnx", "compact", "compact-onnx", "compact-int8", "compact-int8-all")
 
 
 class FastGenerator:
@@ -630,6 +635,11 @@ class FastGenerator:
     bit-equal), ``"onnx"`` (onnxruntime, ``threads`` intra-op threads; no seeded noise) or
     ``"auto"``: trace, else script, else eager — the order of their batch-1 speed in
     benchmarks/bench_inference.py; all three are bit-equal to the eager model.
+    The compact graph of :mod:`motion_transition.realtime` (equal to float32 rounding, no
+    seeded noise): ``"compact"`` (run by PyTorch), ``"compact-onnx"`` (float32 weights in
+    onnxruntime), ``"compact-int8"`` (int8 weights in onnxruntime but for the products that
+    read input features: approximate, the fastest at batch 1 without a measurable cost in the
+    benchmark metrics) and ``"compact-int8-all"`` (every large product int8).
     :attr:`backend` names the one in use."""
 
     def __init__(self, sampler: TransitionSampler, backend: str = "auto", onnx_path=None, threads: int = 1):
@@ -651,13 +661,24 @@ class FastGenerator:
             self.step = compile_stepper(self.stepper)
         elif backend == "trace":
             self.step = TracedStepper(self.stepper)
-        else:
+        elif backend == "onnx":
             if onnx_path is None:
-                import tempfile
-
-                onnx_path = Path(tempfile.mkdtemp(prefix="fast_inference_")) / "stepper.onnx"
+                onnx_path = _temporary_onnx_path()
                 export_onnx(self.stepper, onnx_path)
             self.step = OnnxStepper(onnx_path, threads=threads)
+        else:
+            from .realtime import CompactStepper, export_compact_onnx
+
+            compact = CompactStepper(self.sampler).eval()
+            if backend == "compact":
+                self.step = compact
+            else:
+                if onnx_path is None:
+                    onnx_path = _temporary_onnx_path()
+                    options = {"compact-onnx": dict(weights="float32"), "compact-int8": dict(weights="int8"),
+                               "compact-int8-all": dict(weights="int8", keep_float=())}[backend]
+                    export_compact_onnx(compact, onnx_path, **options)
+                self.step = OnnxStepper(onnx_path, threads=threads)
 
     def _auto(self):
         try:
@@ -711,8 +732,8 @@ class FastGenerator:
         target_index = C + n_frames
         noise = None
         if seed is not None:
-            if self.backend == "onnx":
-                raise ValueError("the ONNX step has no noise input: seeded transitions need another backend")
+            if self.backend in NOISELESS_BACKENDS:
+                raise ValueError(f"the {self.backend} step has no noise input: seeded transitions need another backend")
             noise = self.sampler.draw_noise(B, torch.Generator().manual_seed(seed))
         h, c = self.sampler.initial_hidden(B)
         kw = {} if noise is None else {"noise": noise}
@@ -746,6 +767,12 @@ class FastGenerator:
         roots = torch.stack([s[0] for s in states], dim=1)
         return {"local_quats": quats.numpy(), "root_positions": roots.numpy(),
                 "global_positions": torch.stack(positions, dim=1).numpy()}
+
+
+def _temporary_onnx_path() -> Path:
+    import tempfile
+
+    return Path(tempfile.mkdtemp(prefix="fast_inference_")) / "stepper.onnx"
 
 
 def generate(sampler: TransitionSampler, context, target, n_frames: int, seed: int | None = None, backend: str = "auto"):

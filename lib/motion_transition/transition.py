@@ -119,17 +119,27 @@ class TransitionGenerator:
         return {"local_quats": quats.numpy(), "root_positions": roots.numpy(), "global_positions": positions.numpy()}
 
 
-def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256):
-    """The sampler as a benchmark method (see :data:`motion_transition.benchmark.TransitionMethod`)."""
-    gen = TransitionGenerator.from_checkpoint(checkpoint)
+def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, backend: str = "eager"):
+    """The sampler as a benchmark method (see :data:`motion_transition.benchmark.TransitionMethod`).
+    ``backend``: ``"eager"`` (:class:`TransitionGenerator`) or one of
+    :data:`motion_transition.fast_inference.BACKENDS` (CPU only)."""
+    if backend == "eager":
+        gen = TransitionGenerator.from_checkpoint(checkpoint)
+        generate = gen.generate_transition
+    else:
+        from .fast_inference import FastGenerator
+
+        if device != "cpu":
+            raise ValueError(f"backend {backend!r} runs on the CPU only")
+        generate = FastGenerator.from_checkpoint(checkpoint, backend=backend).generate
 
     def method(local_quats, root_positions, n_context, n_transition):
         qs, ps = [], []
         for s in range(0, len(local_quats), batch_size):
             q = local_quats[s:s + batch_size]
             p = root_positions[s:s + batch_size]
-            out = gen.generate_transition((q[:, :n_context], p[:, :n_context]),
-                                          (q[:, n_context + n_transition], p[:, n_context + n_transition]), n_transition)
+            out = generate((q[:, :n_context], p[:, :n_context]),
+                           (q[:, n_context + n_transition], p[:, n_context + n_transition]), n_transition)
             qs.append(out["local_quats"].astype(np.float64))
             ps.append(out["root_positions"].astype(np.float64))
         return np.concatenate(qs), np.concatenate(ps)
