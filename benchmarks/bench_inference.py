@@ -62,7 +62,7 @@ from motion_transition.fast_inference import (FastGenerator, FastStepper, compil
                                               export_onnx, gemm_shapes, script_stepper, trace_stepper,
                                               weight_bytes)
 from motion_transition.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
-from motion_transition.realtime import BoundLoop, CompactStepper, export_compact_onnx
+from motion_transition.realtime import MIN_QUANTIZED_WEIGHTS, BoundLoop, CompactStepper, export_compact_onnx
 from motion_transition.skeleton import Skeleton, forward_kinematics
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -196,16 +196,23 @@ def onnx_loop(path, sc: Scenario, n_threads: int = 1):
     return run
 
 
-def toy_sized(sampler: TransitionSampler) -> TransitionSampler:
-    """An untrained sampler of the same skeleton and graph with 16-wide layers: the compact
-    graph's cost apart from its weights (operator calls, small kernels, the run call)."""
+def resized(sampler: TransitionSampler, lstm: bool = False, rest: bool = False) -> TransitionSampler:
+    """An untrained sampler of the same skeleton and graph whose LSTM (``lstm``) and/or all
+    other layers (``rest``) have the trained model's sizes and the others are 16 wide: with
+    neither, the compact graph's cost apart from its weights (operator calls, small kernels,
+    the run call); with one, what that part adds."""
     torch.manual_seed(0)
-    manifold = MotionManifold(sampler.skeleton, ManifoldConfig(latent_size=sampler.manifold.cfg.latent_size,
-                                                               hidden_size=16, gate_hidden=16,
-                                                               experts=sampler.manifold.cfg.experts))
-    cfg = SamplerConfig(encoder_hidden=16, encoding_size=16, lstm_size=16, decoder_hidden=(16, 16),
-                        time_embedding_size=16)
-    return TransitionSampler(sampler.skeleton, manifold, cfg).eval()
+    cfg, mcfg = sampler.cfg, sampler.manifold.cfg
+    small = 16
+    manifold = MotionManifold(sampler.skeleton, ManifoldConfig(
+        latent_size=mcfg.latent_size, experts=mcfg.experts,
+        hidden_size=mcfg.hidden_size if rest else small, gate_hidden=mcfg.gate_hidden if rest else small))
+    encoding = cfg.encoding_size if (rest or lstm) else small     # the LSTM's input is 3 encodings
+    sampler_cfg = SamplerConfig(encoder_hidden=cfg.encoder_hidden if rest else small, encoding_size=encoding,
+                                lstm_size=cfg.lstm_size if lstm else small,
+                                decoder_hidden=tuple(cfg.decoder_hidden) if rest else (small, small),
+                                time_embedding_size=encoding)
+    return TransitionSampler(sampler.skeleton, manifold, sampler_cfg).eval()
 
 
 def initializer_bytes(path) -> dict:
@@ -598,18 +605,21 @@ def main(argv=None) -> int:
     graph_nodes = {}
     if 1 in traced:
         graph_nodes["trace"] = sum(1 for _ in traced[1].graph.nodes())
-    graph_bytes, toy_ms = {}, None
+    graph_bytes, toy_ms, parts_ms = {}, None, {}
     if onnx_graphs:
         import onnx
 
         for name, path in onnx_graphs.items():
             graph_nodes[name] = len(onnx.load(str(path)).graph.node)
             graph_bytes[name] = initializer_bytes(path)
-        toy = toy_sized(sampler)
-        toy_path = folder / "bench_inference_toy_int8.onnx"
-        export_compact_onnx(CompactStepper(toy).eval(), toy_path, weights="int8", min_quantized_weights=0)
-        toy_ms = latency(onnx_loop(toy_path, Scenario(toy, 1)), args.frames, warmup)["median_ms"]
-        toy_path.unlink()
+        for part, sizes in (("16_wide", {}), ("lstm_only", {"lstm": True}), ("all_but_lstm", {"rest": True})):
+            model = resized(sampler, **sizes)
+            part_path = folder / f"bench_inference_{part}_int8.onnx"
+            export_compact_onnx(CompactStepper(model).eval(), part_path, weights="int8",
+                                min_quantized_weights=0 if part == "16_wide" else MIN_QUANTIZED_WEIGHTS)
+            parts_ms[part] = latency(onnx_loop(part_path, Scenario(model, 1)), args.frames, warmup)["median_ms"]
+            part_path.unlink()
+        toy_ms = parts_ms["16_wide"]
     one = mem[str(min(threads))]
     fast_ms = lat["fast"]["median_ms"]
     seq_ms = rates[str(min(threads))][1]["model_sequence_ms"]
@@ -622,6 +632,7 @@ def main(argv=None) -> int:
         "weights_read_ms_at_weight_size_rate": floor_cache, "weights_read_ms_at_dram_rate": floor_dram,
         "gemm_sequence_ms_batch1": seq_ms, "dispatch_ms_estimate": dispatch, "graph_nodes": graph_nodes,
         "graph_initializer_bytes": graph_bytes, "compact_graph_16_wide_ms": toy_ms,
+        "compact_int8_by_part_ms": parts_ms,
     }
     result["batch1_bound"] = bound
     print("\n(d) what bounds batch 1 (one thread)")
@@ -644,7 +655,9 @@ def main(argv=None) -> int:
               + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in b.items() if k != "total")
               + f") = {b['total'] / (one['read_dram_gbs'] * 1e9) * 1e3:.3f} ms at the DRAM read rate")
     if toy_ms is not None:
-        print(f"  the compact graph with 16-wide layers (its operator calls, no weights to speak of): {toy_ms:.3f} ms")
+        print(f"  the compact int8 graph with 16-wide layers (its operator calls, no weights to speak of): {toy_ms:.3f} ms;"
+              f" with only the LSTM at the model's size {parts_ms['lstm_only']:.3f} ms, with all but the LSTM "
+              f"{parts_ms['all_but_lstm']:.3f} ms")
     rest = fast_ms - seq_ms
     verdict = ("memory: the frame is dominated by streaming the weights (the LSTM's above all) through the GEMVs"
                if seq_ms >= 0.5 * fast_ms else

@@ -205,13 +205,17 @@ pd.Series(timing)
 path_methods = {"model": methods["model"],
                 **{f"model:{b}": benchmark_method(sampler_checkpoint, backend=b, batch_size=inference_batch)
                    for b in inference_paths}}
-path_results = benchmark.evaluate(bench, path_methods, lengths)
+path_results, divergence = evaluation.compare_paths(bench, path_methods, "model", lengths)
 (out / "inference_paths.json").write_text(json.dumps(path_results, indent=1))
 path_table = benchmark.results_table(path_results).drop(index="ground_truth", errors="ignore")
 path_table.to_csv(out / "inference_paths.csv")
+divergence.to_csv(out / "inference_paths_divergence.csv")
 display(path_table.round(4))
 display(Markdown(f"Change against the model (eager float32), in percent, at batch {inference_batch}:"))
-(100 * (path_table / path_table.loc["model"] - 1)).drop(index="model").round(2)
+display((100 * (path_table / path_table.loc["model"] - 1)).drop(index="model").round(2))
+display(Markdown("How far each path's transitions are from the model's, window by window: the largest "
+                 "joint-position distance in a window (cm), its mean and maximum over the windows:"))
+divergence.round(3)
 
 # %%
 if inference_benchmark and Path(inference_benchmark).exists():

@@ -52,20 +52,24 @@ def sampler(request, data, tmp_path_factory):
     return train_sampler(data, tmp_path_factory.mktemp(f"run_{request.param}"), request.param)
 
 
-@pytest.fixture(scope="module")
-def request_frames(data, sampler):
-    """Context (B=2, C frames) and target of a 100-frame transition, centred in XZ on the last
-    context frame's root."""
+def centred_request(data, context_frames: int, n_frames: int = N_FRAMES):
+    """Context (B=2, C frames) and target of an n-frame transition from the data, centred in XZ
+    on the last context frame's root."""
     q, p = data.local_quats, data.root_positions
-    C = sampler.cfg.context_frames
+    C = context_frames
     starts = [0, 250]
     cq = torch.stack([q[s: s + C] for s in starts])
     cp = torch.stack([p[s: s + C] for s in starts])
-    tq = torch.stack([q[s + C + N_FRAMES] for s in starts])
-    tp = torch.stack([p[s + C + N_FRAMES] for s in starts])
+    tq = torch.stack([q[s + C + n_frames] for s in starts])
+    tp = torch.stack([p[s + C + n_frames] for s in starts])
     centre = cp[:, -1:].clone()
     centre[..., 1] = 0.0
     return (cq.numpy(), (cp - centre).numpy()), (tq.numpy(), (tp - centre[:, 0]).numpy())
+
+
+@pytest.fixture(scope="module")
+def request_frames(data, sampler):
+    return centred_request(data, sampler.cfg.context_frames)
 
 
 @pytest.fixture(scope="module")

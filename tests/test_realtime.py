@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from test_fast_inference import TINY_MANIFOLD, TINY_SAMPLER, largest_position_difference, train_sampler
+from test_fast_inference import TINY_MANIFOLD, TINY_SAMPLER, centred_request, largest_position_difference, train_sampler
 
 from motion_transition.fast_inference import STEP_INPUTS, STEP_OUTPUTS, FastGenerator, OnnxStepper, example_inputs
 from motion_transition.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
@@ -36,17 +36,7 @@ def sampler(data, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def request_frames(data, sampler):
-    """Context and target (B=2) of a 100-frame transition, centred in XZ on the last context root."""
-    q, p = data.local_quats, data.root_positions
-    C = sampler.cfg.context_frames
-    starts = [0, 250]
-    cq = torch.stack([q[s: s + C] for s in starts])
-    cp = torch.stack([p[s: s + C] for s in starts])
-    tq = torch.stack([q[s + C + N_FRAMES] for s in starts])
-    tp = torch.stack([p[s + C + N_FRAMES] for s in starts])
-    centre = cp[:, -1:].clone()
-    centre[..., 1] = 0.0
-    return (cq.numpy(), (cp - centre).numpy()), (tq.numpy(), (tp - centre[:, 0]).numpy())
+    return centred_request(data, sampler.cfg.context_frames, N_FRAMES)
 
 
 def eager_step(model, x):

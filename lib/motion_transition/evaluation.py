@@ -11,6 +11,8 @@ by the same code.
 * :func:`far_targets` — the target moved further forward or behind the character; foot skate
   and how far from the target the last generated frame lands.
 * :func:`time_per_frame` — wall time per generated frame.
+* :func:`compare_paths` — the benchmark for other implementations of one model (the fast or
+  int8 inference paths), with how far each one's transitions are from the reference's.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from . import metrics
-from .benchmark import BenchmarkSet, _lift, evaluate
+from .benchmark import BenchmarkSet, _lift, evaluate, ground_truth_foot_skate, score
 from .skeleton import forward_kinematics_quat
 
 # Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
@@ -160,3 +162,35 @@ def time_per_frame(generate_fn, repeats: int = 5) -> dict:
         times.append(time.perf_counter() - t0)
     median = float(np.median(times))
     return {"seconds_per_call": median, "frames": frames, "ms_per_frame": 1000.0 * median / max(1, frames)}
+
+
+def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", lengths=(5, 15, 30, 45)):
+    """Score implementations of one model and measure how far they drift from the reference.
+
+    ``methods`` includes ``reference``. Returns ``(results, divergence)``: ``results`` as
+    :func:`~motion_transition.benchmark.evaluate` gives them; ``divergence`` a table (method x
+    length) of the largest joint-position distance (cm, over the frames and joints of a
+    window) from the reference's transition of the same window: its mean and its maximum over
+    the windows. Each method runs once per length."""
+    results, outputs = {}, {}
+    for n in lengths:
+        for name, method in methods.items():
+            pq, pp = method(bench.local_quats, bench.root_positions, bench.context, n)
+            for metric, value in score(bench, pq, pp, n).items():
+                results.setdefault(name, {}).setdefault(metric, {})[str(n)] = value
+            outputs[name] = _generated_globals(bench, pq, pp)[1]
+        for name, positions in outputs.items():
+            if name == reference:
+                continue
+            largest = np.linalg.norm(positions - outputs[reference], axis=-1).max(axis=(1, 2))
+            results.setdefault(name, {}).setdefault("_divergence", {})[str(n)] = (float(largest.mean()),
+                                                                                   float(largest.max()))
+    results["ground_truth"] = {"foot_skate": {str(n): ground_truth_foot_skate(bench, n) for n in lengths}}
+    results["n_windows"] = bench.num_windows
+    rows = {}
+    for name, per in results.items():
+        if isinstance(per, dict) and "_divergence" in per:
+            d = per.pop("_divergence")
+            rows[name] = {**{("mean cm", int(n)): v[0] for n, v in d.items()},
+                          **{("max cm", int(n)): v[1] for n, v in d.items()}}
+    return results, pd.DataFrame.from_dict(rows, orient="index").sort_index(axis=1)
