@@ -683,7 +683,8 @@ def main(argv=None) -> int:
     print("  " + note)
     result["notes"] = notes
     result["machine"]["loadavg_end"] = os.getloadavg()
-    if result["machine"]["loadavg_end"][0] > 0.5:
+    # the run's own multi-threaded phases raise the 1-minute load to about their thread count
+    if result["machine"]["loadavg_end"][0] > max(threads) + 0.5:
         print(f"warning: load average {result['machine']['loadavg_end'][0]:.2f} at the end: timings contaminated",
               file=sys.stderr)
     out = Path(args.json)

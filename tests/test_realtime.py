@@ -224,3 +224,14 @@ def test_bound_loop_refuses_a_graph_that_is_not_a_step(tmp_path):
     onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
     with pytest.raises(ValueError, match="identity.onnx.*not a step graph"):
         BoundLoop(path, batch=1)
+
+
+def test_start_loop_gives_the_frames_of_generate(sampler, request_frames, exported):
+    context, target = request_frames
+    gen = FastGenerator(sampler, backend="compact-int8", onnx_path=exported["int8"])
+    whole = gen.generate(context, target, 12)["global_positions"]
+    loop = gen.start_loop(context, target, 12)
+    frames = np.stack([loop.step(12 + 1 - k).copy() for k in range(12)], axis=1)
+    assert np.array_equal(frames, whole)
+    with pytest.raises(ValueError, match="ONNX backend"):
+        FastGenerator(sampler, backend="compact").start_loop(context, target, 12)

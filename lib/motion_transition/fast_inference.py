@@ -646,6 +646,7 @@ class FastGenerator:
         self.sampler = sampler.eval()
         self.skeleton = sampler.skeleton
         self.stepper = FastStepper(self.sampler).eval()
+        self.onnx_path, self.threads = None, int(threads)
         if backend == "auto":
             backend, self.step = self._auto()
             self.backend = backend
@@ -666,6 +667,7 @@ class FastGenerator:
                 onnx_path = _temporary_onnx_path()
                 export_onnx(self.stepper, onnx_path)
             self.step = OnnxStepper(onnx_path, threads=threads)
+            self.onnx_path = onnx_path
         else:
             from .realtime import CompactStepper, export_compact_onnx
 
@@ -679,6 +681,7 @@ class FastGenerator:
                                "compact-int8-all": dict(weights="int8", keep_float=())}[backend]
                     export_compact_onnx(compact, onnx_path, **options)
                 self.step = OnnxStepper(onnx_path, threads=threads)
+                self.onnx_path = onnx_path
 
     def _auto(self):
         try:
@@ -735,12 +738,8 @@ class FastGenerator:
             if self.backend in NOISELESS_BACKENDS:
                 raise ValueError(f"the {self.backend} step has no noise input: seeded transitions need another backend")
             noise = self.sampler.draw_noise(B, torch.Generator().manual_seed(seed))
-        h, c = self.sampler.initial_hidden(B)
         kw = {} if noise is None else {"noise": noise}
-        observe = self.stepper.observe if self.backend == "compile" else self.step.observe
-        for i in range(1, C - 1):
-            dt = torch.full((B,), float(target_index - i))
-            h, c = observe(*states[i - 1], *tgt, dt, h, c, **kw)
+        h, c = self._warm_up(states, tgt, B, target_index, kw)
         state = states[C - 2]
         out_states, positions = [], []
         for k in range(n_frames):
@@ -756,6 +755,33 @@ class FastGenerator:
         if return_states:
             return out, out_states
         return out
+
+    def _warm_up(self, states, tgt, B: int, target_index: int, kw: dict):
+        """The LSTM state after reading context frames 1 .. C-2 (frame C-1 is the first step's)."""
+        h, c = self.sampler.initial_hidden(B)
+        observe = self.stepper.observe if self.backend == "compile" else self.step.observe
+        for i in range(1, self.context_frames - 1):
+            dt = torch.full((B,), float(target_index - i))
+            h, c = observe(*states[i - 1], *tgt, dt, h, c, **kw)
+        return h, c
+
+    @torch.inference_mode()
+    def start_loop(self, context, target, n_frames: int):
+        """A :class:`~motion_transition.realtime.BoundLoop` (ONNX backends only) at the start of
+        a transition: context read, buffers bound. Call ``loop.step(n_frames + 1 - k)`` for
+        frame ``k = 0 .. n_frames - 1`` (the argument is the number of frames from the current
+        frame to the target); each returns the joint positions (B, J, 3) of the new frame, the
+        frames of :meth:`generate` one by one. ``loop.state()`` gives the full state."""
+        from .realtime import BoundLoop
+
+        if self.onnx_path is None:
+            raise ValueError(f"start_loop runs an exported step: use an ONNX backend, not {self.backend!r}")
+        states, tgt, B, _ = self.prepare(context, target, n_frames)
+        h, c = self._warm_up(states, tgt, B, self.context_frames + n_frames, {})
+        loop = BoundLoop(self.onnx_path, batch=B, threads=self.threads)
+        loop.start([t.numpy() for t in states[self.context_frames - 2]], [t.numpy() for t in tgt],
+                   np.asarray(h), np.asarray(c))
+        return loop
 
     @staticmethod
     def arrays(states, positions, previous_quats=None):

@@ -61,8 +61,9 @@ Tensor = torch.Tensor
 WEIGHT_FORMATS = ("float32", "int8")
 # The products that read the networks' input features (z-scored, but heterogeneous: a few
 # elements far out in the tails widen the one activation scale an int8 product takes per call)
-# stay float32 in the int8 graph by default; quantizing them too raised the foot skate on the
-# Bandai-Namco-2 test split by up to 15 % (README, "Real-time inference"), the rest by < 1 %.
+# stay float32 in the int8 graph by default: quantizing them too raised the foot skate on the
+# Bandai-Namco-2 test split by up to 20 %, the rest changes the metrics by < 0.3 % (README,
+# "Inference speed and the real-time path"; notebook 03).
 FEATURE_PRODUCTS = ("enc1", "gate1", "exp0", "exp_shared")
 # Products with fewer weights than this stay float32 in the int8 graph: quantizing them saves
 # a few kB of traffic but adds two operators (quantize, rescale) each.
