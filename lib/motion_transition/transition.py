@@ -121,7 +121,8 @@ class TransitionGenerator:
 
 def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, backend: str = "eager"):
     """The sampler as a benchmark method (see :data:`motion_transition.benchmark.TransitionMethod`).
-    ``backend``: ``"eager"`` (:class:`TransitionGenerator`) or one of
+    ``backend``: ``"eager"`` (:class:`TransitionGenerator`; FastGenerator's own ``"eager"``
+    gives the same frames bit for bit) or another of
     :data:`motion_transition.fast_inference.BACKENDS` (CPU only)."""
     if backend == "eager":
         gen = TransitionGenerator.from_checkpoint(checkpoint)
