@@ -540,19 +540,25 @@ def export_onnx(stepper: FastStepper, path, opset: int = 17) -> str:
     return str(path)
 
 
+def onnx_session(path, threads: int = 1):
+    """An onnxruntime CPU session of ``path`` with ``threads`` intra-op threads, operators run
+    one after another, every graph optimisation on."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = int(threads)
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
 class OnnxStepper:
     """The exported step run by onnxruntime; called like :class:`FastStepper` (without noise),
     on tensors or arrays, returning torch tensors (views of onnxruntime's NumPy outputs)."""
 
     def __init__(self, path, threads: int = 1):
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.session = onnx_session(path, threads)
         self.input_names = [i.name for i in self.session.get_inputs()]
         self.output_names = [o.name for o in self.session.get_outputs()]
         self.threads = threads

@@ -52,7 +52,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .fast_inference import STEP_INPUTS, STEP_OUTPUTS, example_inputs
+from .fast_inference import STEP_INPUTS, STEP_OUTPUTS, example_inputs, onnx_session
 from .model import PLU, TransitionSampler
 from .skeleton import _depth_levels
 
@@ -501,13 +501,7 @@ class BoundLoop:
     """
 
     def __init__(self, path, batch: int, threads: int = 1):
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.session = onnx_session(path, threads)
         inputs = {i.name: i for i in self.session.get_inputs()}
         if list(inputs) != list(STEP_INPUTS):
             raise ValueError(f"{path}: not a step graph (inputs {list(inputs)}, expected {list(STEP_INPUTS)})")
