@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 PROFILE ?= tiny
 ARGS ?=
 
-.PHONY: setup study full test benchmark-bvh benchmark-inference clean-build
+.PHONY: setup study full test benchmark-bvh benchmark-inference benchmark-train clean-build
 
 setup: $(VENV)/.installed
 
@@ -35,3 +35,6 @@ clean-build:
 
 benchmark-inference: setup
 	$(PY) benchmarks/bench_inference.py $(ARGS)
+
+benchmark-train: setup
+	$(PY) benchmarks/bench_train.py $(ARGS)

@@ -30,6 +30,16 @@ lr_final = 1e-4
 max_minutes = 2.0
 # Torch threads; 0: leave torch's default.
 threads = 0
+# Speed (train.py): "auto" is CUDA when present / bfloat16 products where the hardware has them.
+device = "auto"
+precision = "auto"
+# The KL term (train.TrainConfig): nats per latent dimension with free bits, or the paper's
+# division by its untrained value ("untrained"), which collapsed the first committed posterior.
+kl_weight = 1.0
+kl_normalisation = "per_dimension"
+kl_free_bits = 0.25
+# Left-right mirror images of the training windows (mirror.py).
+mirror = True
 latent_size = 32
 experts = 6
 # Empty: do not export; else a path such as checkpoints/bandai-namco-2/manifold.pt.
@@ -86,8 +96,23 @@ print(f"dataset {dataset} from {data_path}; run folder {run_dir}; figure data in
 #   ground, turned by the facing angle from the line between the upper legs (so it depends on
 #   the hip rotation only); `p_L` is hip-relative, so a foot's ground speed is `v_L + v_h`.
 #
-# Each loss term is divided by its value for the untrained network on a fixed batch — the
-# paper's normalisation instead of weights.
+# * **The KL term** — the paper divides every term by its untrained value. For `L_kl` that
+#   value is near zero (an untrained encoder outputs `μ ≈ 0`, `log σ² ≈ 0`), so the rule makes
+#   every nat of information in `z` expensive, and the first committed run's posterior
+#   collapsed (all 32 dimensions under 0.01 nats). Here `L_kl` is the KL in **nats per latent
+#   dimension** (`kl_normalisation="per_dimension"`), times `kl_weight`, and each dimension's
+#   batch-mean KL below `kl_free_bits` nats costs nothing (free bits, Kingma et al. 2016), so no
+#   dimension is pushed to zero. `kl_normalisation="untrained"` is the paper's rule. Free bits
+#   rather than a KL warm-up: a warm-up only delays the pressure that collapsed the first run,
+#   free bits remove it below a floor.
+# * **The encoder's `c^i`** — under scheduled sampling the decoder is given the fed-back frame;
+#   the encoder `q(z | c^i, c^{i+1})` is given the same one, so `z` encodes the step from the
+#   frame the decoder actually starts from.
+# * **Mirroring** — the training windows and their left-right mirror images (`mirror=True`;
+#   partners from the joint names, `mirror.py`): twice the data for the same clips.
+#
+# The other loss terms are divided by their values for the untrained network on a fixed batch
+# — the paper's normalisation instead of weights.
 
 # %%
 data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
@@ -95,7 +120,8 @@ config = TrainConfig(
     kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed,
     batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
     ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final,
-    max_minutes=max_minutes or 0.0, threads=threads, progress=False,
+    max_minutes=max_minutes or 0.0, threads=threads, progress=False, device=device, precision=precision,
+    kl_weight=kl_weight, kl_normalisation=kl_normalisation, kl_free_bits=kl_free_bits, mirror=mirror,
     model={"latent_size": latent_size, "experts": experts},
 )
 
@@ -357,7 +383,9 @@ ax.legend(fontsize=8)
 fig.tight_layout()
 plt.show()
 collapsed = evaluation.collapsed_dimensions()
-display(Markdown(f"{len(collapsed)} of {len(kl)} latent dimensions are collapsed (KL < 0.01)"
+active = evaluation.active_dimensions()
+display(Markdown(f"{len(active)} of {len(kl)} latent dimensions are active (KL > {manifold_eval.ACTIVE_KL} nats); "
+                 f"{len(collapsed)} are collapsed (KL < {manifold_eval.COLLAPSED_KL})"
                  + (f": {collapsed}." if collapsed else ".")))
 
 # %% [markdown]

@@ -31,6 +31,17 @@ lr = 1e-3
 max_minutes = 0.0
 checkpoint_every = 50
 threads = 0  # torch threads for training; 0 leaves the default
+# Speed (train.py): CUDA when present / bfloat16 products where native, the batch-size rule of
+# the learning rate (sqrt: lr * sqrt(batch_size / lr_reference_batch)), the fused step.
+device = "auto"
+precision = "auto"
+lr_batch_rule = "none"
+lr_reference_batch = 32
+fused_step = True
+# The recipe: loss terms in SI units under the paper's weights ("untrained": each term divided
+# by its untrained value, the first recipe), and mirrored training windows.
+loss_units = "si"
+mirror = True
 # Sampler configuration (model.SamplerConfig); the defaults are the paper's.
 lstm_size = 1024
 target_noise = True
@@ -65,9 +76,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import torch
-from IPython.display import display
+from IPython.display import Markdown, display
 
 from motion_transition import benchmark, evaluation, plots
+from motion_transition.hardware import hardware_record
 from motion_transition.datasets import load_motion_data
 from motion_transition.model import SamplerConfig, target_noise_scale
 from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer, file_sha256
@@ -86,8 +98,14 @@ print(data.summary())
 # step inside the 50-frame training windows (random crop), 10 context frames on which the LSTM is
 # warmed. Choices the paper leaves **[open]**, made here and exposed as parameters above:
 #
-# * each loss term is divided by its value for the untrained network (as the paper does for
-#   the manifold), so centimetres and 6-D differences share one scale;
+# * the loss terms are in SI units — positions in metres, 6-D rotation differences as they
+#   are — under the paper's weights, so `0.5 L_pos,rot` weighs half of `L_rot` as the paper
+#   writes (`loss_units="si"`). The first recipe divided each term by its untrained value,
+#   which made the rotation term weigh ~190× the FK position term (`loss_units="untrained"`).
+#   The effective weight of each raw term is printed below;
+# * the training windows are joined by their left-right mirror images (`mirror=True`);
+# * a batch larger than the paper's 32 scales the learning rate by `lr_batch_rule`
+#   (`sqrt`: × √(batch / 32), the square-root rule for Adam; notebook 06 measures it);
 # * the generated frames include the target frame itself (its error is in the loss), so the
 #   sampler is taught to arrive; the benchmark scores only the frames before it;
 # * `z_target` has standard deviation `target_noise_std` (the paper says "variance 0.5"),
@@ -105,13 +123,17 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
                      batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
-                     threads=threads, progress=False, model=sampler_fields)
+                     threads=threads, progress=False, device=device, precision=precision, lr_batch_rule=lr_batch_rule,
+                     lr_reference_batch=lr_reference_batch, fused_step=fused_step, loss_units=loss_units,
+                     mirror=mirror, model=sampler_fields)
 trainer = Trainer(config, data)
+print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "
+      f"precision {trainer.precision} on {trainer.device}")
 t0 = time.perf_counter()
 run = trainer.run()
 print(run, f"(this call: {time.perf_counter() - t0:.0f} s)")
-hardware = {"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
-            "torch_threads": torch.get_num_threads(), "torch": torch.__version__}
+hardware = hardware_record(trainer.device)
+display(pd.Series(trainer.effective_weights(), name="effective weight of each raw term").to_frame())
 schedule = {"iterations_done": trainer.step, "iterations_planned": iterations,
             "paper_iterations": PAPER_SAMPLER_ITERATIONS,
             "fraction_of_paper": trainer.step / PAPER_SAMPLER_ITERATIONS,
@@ -129,8 +151,8 @@ log.to_csv(out / "losses.csv", index=False)
 terms = [c for c in ("rot", "leg", "pos", "bone", "foot") if c in log]
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 for term in terms:
-    axes[0].plot(log["step"], log[term] / trainer.loss_scales[term], label=term)
-axes[0].set(yscale="log", xlabel="iteration", ylabel="term / untrained value", title="loss terms (normalised)")
+    axes[0].plot(log["step"], log[term] * trainer.effective_weights()[term], label=term)
+axes[0].set(yscale="log", xlabel="iteration", ylabel="weighted term", title="loss terms as weighted in the total")
 axes[0].legend()
 axes[1].plot(log["step"], log["loss"])
 axes[1].set(yscale="log", xlabel="iteration", ylabel="weighted total", title="total loss")
@@ -166,7 +188,7 @@ plt.show()
 # %%
 ckpt_for_eval = Path(run_dir) / "inference.pt"
 trainer.export(ckpt_for_eval)
-generator = TransitionGenerator.from_checkpoint(ckpt_for_eval)
+generator = TransitionGenerator.from_checkpoint(ckpt_for_eval, device)
 bench = benchmark.load_benchmark(data)
 C = bench.context
 n_show = 30
@@ -228,7 +250,7 @@ pd.DataFrame({name: np.linalg.norm(r[:, [0, 2]] - samples["seed 0"][:, [0, 2]], 
 summary = {"dataset": dataset, "profile": profile, "seed": seed, "config": dataclasses.asdict(trainer.model.cfg),
            "schedule": schedule, "run": run}
 if evaluate:
-    methods = {"interp": benchmark.BASELINES["interp"], "model": benchmark_method(ckpt_for_eval)}
+    methods = {"interp": benchmark.BASELINES["interp"], "model": benchmark_method(ckpt_for_eval, device=str(trainer.device))}
     results = benchmark.evaluate(bench, methods, (5, 15, 30, 45))
     summary["benchmark"] = results
     display(benchmark.results_table(results).round(4))
@@ -239,6 +261,41 @@ if evaluate:
         summary["changed_duration"] = dur.to_dict(orient="records")
         display(far.round(3))
         display(dur.round(3))
+
+# %% [markdown]
+# ## Does the sampler's `z` matter?
+#
+# The sampler steers the frozen manifold decoder through `z`. If the manifold's latent is live,
+# replacing the chosen `z` by zeros (the prior's mean) or by draws from the prior `N(0, I)`
+# must change the legs, and with them the scores. Below: the benchmark with the sampler's own
+# `z`, with `z = 0` and with prior draws (seeded), and the mean distance of the leg joints from
+# the sampler's own transitions.
+
+# %%
+if evaluate:
+    torch.manual_seed(seed)
+    overrides = {"sampler z": None, "z = 0": "zeros", "z ~ N(0, I)": "prior"}
+    latent_methods = {name: benchmark_method(ckpt_for_eval, device=str(trainer.device), latent_override=o)
+                      for name, o in overrides.items()}
+    latent_results = benchmark.evaluate(bench, latent_methods, (15, 30))
+    display(benchmark.results_table(latent_results).round(4))
+    C = bench.context
+    legs = data.skeleton.lower
+    own = latent_methods["sampler z"](bench.local_quats, bench.root_positions, C, 30)
+    from motion_transition.skeleton import forward_kinematics_quat
+
+    _, own_positions = forward_kinematics_quat(own[0], own[1], data.skeleton.offsets, data.skeleton.parents)
+    leg_shift = {}
+    for name in ("z = 0", "z ~ N(0, I)"):
+        q_other, p_other = latent_methods[name](bench.local_quats, bench.root_positions, C, 30)
+        _, positions = forward_kinematics_quat(q_other, p_other, data.skeleton.offsets, data.skeleton.parents)
+        relative = (positions - positions[..., :1, :])[..., legs, :] - (own_positions - own_positions[..., :1, :])[..., legs, :]
+        leg_shift[name] = float(np.linalg.norm(relative, axis=-1).mean())
+    summary["latent_matters"] = {"benchmark": latent_results, "leg_shift_cm": leg_shift}
+    display(Markdown(", ".join(f"{k}: the legs (hip-relative) move {v:.2f} cm on average from the sampler's own"
+                               for k, v in leg_shift.items()) + " (30-frame transitions, test windows)."))
+
+# %%
 if release_checkpoint:
     sha = trainer.export(release_checkpoint)
     summary["release"] = {"path": release_checkpoint, "sha256": sha}

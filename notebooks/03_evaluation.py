@@ -23,6 +23,8 @@ lengths = [5, 15, 30, 45]
 slow_factor = 100
 slow_windows = 8
 timing_repeats = 5
+# Where the eager model is scored: "auto" is CUDA when present (the timing below is on the CPU).
+device = "auto"
 # JSON written by benchmarks/bench_inference.py on this data set's checkpoint ("" = none).
 inference_benchmark = ""
 # Faster inference paths scored like the model (fast_inference.BACKENDS), and the batch they
@@ -65,7 +67,7 @@ display(Markdown(
 # ## The benchmark table
 
 # %%
-methods = {**benchmark.BASELINES, "model": benchmark_method(sampler_checkpoint)}
+methods = {**benchmark.BASELINES, "model": benchmark_method(sampler_checkpoint, device=device)}
 results = benchmark.evaluate(bench, methods, lengths)
 (out / "benchmark.json").write_text(json.dumps(results, indent=1))
 table = benchmark.results_table(results)

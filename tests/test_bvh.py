@@ -693,3 +693,23 @@ def test_damage_is_never_parsed_silently(damage):
     damaged = replace_line(text, n, damage(text.split("\n")[n - 1]))
     with pytest.raises(BVHError, match=f"^{re.escape(NAME)}, line {n}: "):
         parse_bvh(damaged, source=NAME)
+
+
+def test_error_nan_in_a_frame_names_the_line_frame_and_channel():
+    text = good_text()
+    n = line_of(text, "Frame Time") + 3   # the third frame: frame 2
+    values = text.split("\n")[n - 1].split()
+    values[4] = "nan"                     # the root's second rotation channel
+    joints = lafan_joints()
+    channel = f"{joints[0][0]} {LAFAN_ROOT[4]}"
+    expect_error(replace_line(text, n, " ".join(values)), f"non-finite value 'nan' in frame 2, channel {channel}", line=n)
+    values[4] = "-inf"
+    expect_error(replace_line(text, n, " ".join(values)), "non-finite value '-inf' in frame 2", line=n)
+
+
+def test_error_infinite_frame_time_and_offset():
+    text = good_text()
+    n = line_of(text, "Frame Time")
+    expect_error(replace_line(text, n, "Frame Time: inf"), "Frame Time must be a positive finite number", line=n)
+    m = line_of(text, "OFFSET", nth=2)
+    expect_error(replace_line(text, m, "\t\tOFFSET 1.0 nan 2.0"), "non-finite value 'nan' in OFFSET", line=m)

@@ -366,3 +366,25 @@ def test_build_dataset_command_line(tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "walk1_subject5.bvh" in lines[0] and "non-numeric value 'abc'" in lines[0]
     assert cache_files(tmp_path / "cache2") == []
+
+
+def test_heldout_content_split_holds_whole_classes_out_of_training(tmp_path):
+    from motion_transition.datasets import HELDOUT_CONTENT, DataError, load_motion_data, with_heldout_content
+    from motion_transition.synthetic import generate_synthetic
+
+    generate_synthetic(tmp_path / "set", clips_per_subject=2, frames_per_clip=120)
+    data = load_motion_data("synthetic", tmp_path / "set", cache_dir=tmp_path / "cache")
+    contents = sorted({c["content"] for c in data.clips})
+    held = contents[:1]
+    split = with_heldout_content(data, held)
+    for before, after in zip(data.clips, split.clips):
+        if before["content"] in held:
+            assert after["split"] == "test"
+        else:
+            assert after["split"] == {"train": "train", "test": "unused"}[before["split"]]
+    assert split.clip_indices("test") and all(split.clips[c]["content"] in held for c in split.clip_indices("test"))
+    assert with_heldout_content(split, held).clips == split.clips          # idempotent
+    assert [c["split"] for c in data.clips].count("unused") == 0              # the original is untouched
+    with pytest.raises(DataError, match="not in the data set"):
+        with_heldout_content(data, ["moonwalk"])
+    assert HELDOUT_CONTENT["bandai-namco-2"] == ("run", "walk-turn-left", "wave-both-hands")

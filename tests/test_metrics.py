@@ -335,3 +335,14 @@ def test_reference_constant_ordering():
     assert LAFAN1_REFERENCE["zerovel"]["L2P"][45] == 9.3289
     assert LAFAN1_REFERENCE["interp"]["NPSS"][5] == 0.0023
     assert "0.3729" in metrics.__doc__
+
+
+def test_arrival_error_by_hand():
+    from motion_transition.metrics import arrival_error
+
+    true = np.zeros((2, 3, 2, 3))
+    pred = np.zeros((2, 3, 2, 3))
+    pred[0, -1, 0] = [3.0, 4.0, 0.0]   # window 0: joints 5 cm and 0 cm off at the last frame -> 2.5
+    pred[1, -1, 1] = [0.0, 0.0, 1.0]   # window 1: 0 and 1 cm -> 0.5
+    pred[1, 0, 0] = [100.0, 0.0, 0.0]  # an earlier frame does not count
+    assert arrival_error(pred, true) == pytest.approx((2.5 + 0.5) / 2)

@@ -279,6 +279,26 @@ def test_sampler_rollout_shapes_and_gradients(sampler, skeleton):
         assert_all_have_gradients(module)
 
 
+def test_the_legs_depend_on_the_latent_and_the_override_replaces_it(sampler, skeleton):
+    # The mechanism the sampler steers by: the decoder feeds z to every expert layer, so a
+    # different z gives other legs; the analysis override must really replace the chosen z.
+    frames = random_frames(skeleton, batch=2, length=12)
+    state, target = CharacterState.from_frames(frames, 2), CharacterState.from_frames(frames, 10)
+    hidden = sampler.initial_hidden(2)
+    with torch.no_grad():
+        own, _, z = sampler.step(state, target, 8.0, hidden)
+        sampler.latent_override = "zeros"
+        zeroed, _, z0 = sampler.step(state, target, 8.0, hidden)
+        sampler.latent_override = "prior"
+        torch.manual_seed(1)
+        drawn, _, zp = sampler.step(state, target, 8.0, hidden)
+    sampler.latent_override = None
+    assert torch.equal(z0, torch.zeros_like(z)) and not torch.allclose(zp, z)
+    for other in (zeroed, drawn):
+        assert not torch.allclose(other.lower_positions, own.lower_positions)
+        assert torch.equal(other.rot6[:, skeleton.upper], own.rot6[:, skeleton.upper])  # z moves the legs only
+
+
 def test_sampler_train_mode_keeps_the_manifold_in_eval(sampler):
     sampler.train()
     assert sampler.training and not sampler.manifold.training

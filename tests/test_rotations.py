@@ -287,3 +287,12 @@ def test_quat_between_opposite_directions_is_a_half_turn():
     u = np.array([1.0, 0.0, 0.0])
     q = rot.quat_between(u, -u)
     np.testing.assert_allclose(rot.quat_rotate(q, u), -u, atol=1e-12)
+
+
+def test_fix_sign_keeps_a_single_frame():
+    from motion_transition import rotations as rot
+
+    q = torch.tensor([[[0.0, 0.0, 0.0, -1.0], [1.0, 0.0, 0.0, 0.0]]])   # (T=1, J=2, 4)
+    assert torch.equal(rot.quat_fix_sign(q, 0), q)
+    two = torch.tensor([[[1.0, 0.0, 0.0, 0.0]], [[-1.0, 0.0, 0.0, 0.0]]])
+    assert torch.equal(rot.quat_fix_sign(two, 0), torch.tensor([[[1.0, 0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0, 0.0]]]))

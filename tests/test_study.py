@@ -87,6 +87,23 @@ def test_failed_notebook_goes_to_build_not_reports(cli_run):
     assert not (reports / "02_never.html").exists()
 
 
+def test_a_failed_run_leaves_the_published_report_data_alone(cli_run, tmp_path):
+    _, first_reports, _ = cli_run
+    reports, build = tmp_path / "reports" / "synthetic", tmp_path / "build"
+    shutil.copytree(first_reports.parent, reports.parent)
+    base = tmp_path
+    published = reports / "00_hello_data" / "hello.json"
+    before = published.read_text()
+    command = [sys.executable, "-m", "motion_transition.study", "--notebooks-dir", str(FIXTURES),
+               "--reports-dir", str(reports.parent), "--build-dir", str(build), "--notebooks", "00_hello",
+               "-p", "greeting=second", "-p", "fail=true"]
+    done = subprocess.run(command, cwd=base, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1
+    assert published.read_text() == before   # the failed run wrote its data into staging only
+    assert json.loads(before)["greeting"] == "hi there"
+    assert json.loads((build / "staging" / "synthetic" / "00_hello_data" / "hello.json").read_text())["greeting"] == "second"
+
+
 def test_index_lists_each_notebook_run(cli_run):
     _, reports, _ = cli_run
     rows = json.loads((reports / "index.json").read_text())["notebooks"]
@@ -192,7 +209,7 @@ def test_select_notebooks_by_stem_or_number_in_name_order():
 def test_declared_parameters_come_from_the_tagged_cell(tmp_path):
     converted = study.convert_notebook(FIXTURES / "00_hello.py", tmp_path)
     declared = study.declared_parameters(converted)
-    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting"}
+    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail"}
 
 
 def test_a_failure_keeps_the_last_good_report_link():

@@ -182,3 +182,25 @@ def test_export_writes_no_optimiser_state(data, tmp_path):
     model = load_manifold(path)
     for k, v in trainer.model.state_dict().items():
         assert torch.equal(model.state_dict()[k], v), k
+
+
+def test_a_non_finite_gradient_stops_training_before_it_reaches_weights_or_a_checkpoint(data, tmp_path, monkeypatch):
+    # The loss stays finite; one gradient does not (as an overflow in backward would give).
+    run_dir = tmp_path / "nan-grad"
+    trainer = Trainer(manifold_config(run_dir, checkpoint_every=2), data)
+    first = next(p for p in trainer.model.parameters() if p.requires_grad)
+    first.register_hook(lambda g: g * float("nan") if trainer.step == 3 else g)
+    with pytest.raises(TrainingError, match="non-finite gradient at step 3"):
+        trainer.run()
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"] == 2
+    assert all(torch.isfinite(p).all() for p in trainer.model.parameters())
+
+
+def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
+    run_dir = tmp_path / "stages"
+    trainer = Trainer(manifold_config(run_dir, stop_at_step=3), data)   # stage 1 is 3 steps
+    trainer.run()
+    stage1 = torch.load(run_dir / "stage1.pt", weights_only=False)
+    assert stage1["step"] == 3 and "optimizer" not in stage1
+    for k, v in trainer.model.state_dict().items():
+        assert torch.equal(stage1["model"][k], v), k

@@ -1,5 +1,7 @@
 """The transition API and its command line, on a toy sampler trained for two steps."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -66,7 +68,9 @@ def test_command_line_rejects_bad_requests(data, checkpoint, tmp_path, capsys):
     _write_clip(data, tmp_path / "short.bvh", 5)
     base = ["--checkpoint", str(checkpoint), "--target", str(tmp_path / "a.bvh"), "--out", str(tmp_path / "o.bvh")]
     assert main(base + ["--context", str(tmp_path / "a.bvh"), "--frames", "0"]) == 1
-    assert "at least 1" in capsys.readouterr().err
+    assert "from 1 to 1800" in capsys.readouterr().err
+    assert main(base + ["--context", str(tmp_path / "a.bvh"), "--frames", "100000"]) == 1
+    assert "from 1 to 1800" in capsys.readouterr().err
     assert main(base + ["--context", str(tmp_path / "short.bvh"), "--frames", "10"]) == 1
     assert "context frames" in capsys.readouterr().err
     # A skeleton with one joint fewer (the right hand dropped).
@@ -80,5 +84,48 @@ def test_command_line_rejects_bad_requests(data, checkpoint, tmp_path, capsys):
                        motion=clip.motion[:, columns])
     bvh_io.write_bvh(other, tmp_path / "other.bvh")
     assert main(base + ["--context", str(tmp_path / "other.bvh"), "--frames", "10"]) == 1
-    assert "skeleton" in capsys.readouterr().err
+    assert "skeleton differs" in capsys.readouterr().err
     assert not (tmp_path / "o.bvh").exists()
+
+
+def test_command_line_refuses_to_overwrite_an_input_and_checks_the_output_path(data, checkpoint, tmp_path, capsys):
+    _write_clip(data, tmp_path / "a.bvh", 40)
+    before = (tmp_path / "a.bvh").read_bytes()
+    args = ["--checkpoint", str(checkpoint), "--context", str(tmp_path / "a.bvh"), "--target", str(tmp_path / "a.bvh"),
+            "--frames", "10"]
+    assert main(args + ["--out", str(tmp_path / "a.bvh")]) == 1
+    assert "refusing to overwrite an input" in capsys.readouterr().err
+    assert (tmp_path / "a.bvh").read_bytes() == before
+    assert main(args + ["--out", str(tmp_path / "missing" / "o.bvh")]) == 1
+    assert f"the folder {tmp_path / 'missing'} does not exist" in capsys.readouterr().err
+    assert main(args + ["--out", str(tmp_path)]) == 1
+    assert "is a folder" in capsys.readouterr().err
+
+
+def test_command_line_names_every_checkpoint_problem_in_one_line(data, checkpoint, tmp_path, capsys):
+    _write_clip(data, tmp_path / "a.bvh", 40)
+    (tmp_path / "empty.pt").write_bytes(b"")
+    (tmp_path / "garbage.pt").write_bytes(b"not a checkpoint at all")
+    (tmp_path / "truncated.pt").write_bytes(Path(checkpoint).read_bytes()[:1000])
+    manifold = Path(checkpoint).parent / "m" / "checkpoint.pt"
+    cases = {"empty.pt": "cannot be read", "garbage.pt": "cannot be read", "truncated.pt": "cannot be read",
+             ".": "is a folder", "nothing.pt": "does not exist", str(manifold): "not a sampler checkpoint"}
+    for name, message in cases.items():
+        path = tmp_path / name if not name.startswith("/") else Path(name)
+        code = main(["--checkpoint", str(path), "--context", str(tmp_path / "a.bvh"), "--target", str(tmp_path / "a.bvh"),
+                     "--frames", "10", "--out", str(tmp_path / "o.bvh")])
+        err = capsys.readouterr().err
+        assert code == 1 and message in err and len(err.strip().splitlines()) == 1, (name, err)
+
+
+def test_a_single_pose_target_and_another_frame_rate(data, checkpoint, tmp_path, capsys):
+    _write_clip(data, tmp_path / "a.bvh", 40)
+    _write_clip(data, tmp_path / "pose.bvh", 1)
+    args = ["--checkpoint", str(checkpoint), "--context", str(tmp_path / "a.bvh"), "--frames", "8"]
+    assert main(args + ["--target", str(tmp_path / "pose.bvh"), "--out", str(tmp_path / "o.bvh")]) == 0
+    assert bvh_io.read_bvh(tmp_path / "o.bvh").motion.shape[0] == 10 + 8 + 1
+    clip = bvh_io.read_bvh(tmp_path / "a.bvh")
+    clip.frame_time = 1.0 / 120
+    bvh_io.write_bvh(clip, tmp_path / "fast.bvh")
+    assert main(args + ["--target", str(tmp_path / "fast.bvh"), "--out", str(tmp_path / "p.bvh")]) == 1
+    assert "120 fps" in capsys.readouterr().err and not (tmp_path / "p.bvh").exists()

@@ -152,7 +152,7 @@ def load_benchmark(data: MotionData, split: str = "test", window: int = 65, offs
 
 
 def score(bench: BenchmarkSet, pred_quats: np.ndarray, pred_roots: np.ndarray, n: int) -> dict:
-    """L2Q, L2P, NPSS and foot skate of predicted frames ``[context, context + n)``."""
+    """L2Q, L2P, NPSS, foot skate and arrival (cm) of predicted frames ``[context, context + n)``."""
     c = bench.context
     gq, gp = forward_kinematics_quat(np.asarray(pred_quats, dtype=np.float64), np.asarray(pred_roots, dtype=np.float64),
                                      bench.skeleton.offsets, bench.skeleton.parents)
@@ -164,6 +164,7 @@ def score(bench: BenchmarkSet, pred_quats: np.ndarray, pred_roots: np.ndarray, n
         "L2P": float(metrics.l2p(gp, true_p, bench.position_mean, bench.position_std)),
         "NPSS": float(metrics.npss(true_q, gq)),
         "foot_skate": float(metrics.foot_skate(_lift(with_previous, bench.toe_ground_height), bench.skeleton.toes)),
+        "arrival_cm": metrics.arrival_error(gp, true_p),
     }
 
 

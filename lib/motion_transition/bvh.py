@@ -206,10 +206,14 @@ def _parse_skeleton(header: bytes) -> _Skeleton:
 
 def _parse_floats(tokens: list[str], what: str, line: int) -> np.ndarray:
     try:
-        return np.array([float(t) for t in tokens], dtype=np.float64)
+        values = np.array([float(t) for t in tokens], dtype=np.float64)
     except ValueError:
         bad = next(t for t in tokens if not _is_float(t))
         raise _HeaderError(f"non-numeric value {bad!r} in {what}", line) from None
+    if not np.isfinite(values).all():
+        bad = next(t for t, v in zip(tokens, values) if not np.isfinite(v))
+        raise _HeaderError(f"non-finite value {bad!r} in {what}", line)
+    return values
 
 
 def _is_float(token: str) -> bool:
@@ -391,8 +395,9 @@ def _parse_frame_header(data: bytes, pos: int, source: str) -> tuple[int, float,
         frame_time = float(value)
     except ValueError:
         raise _fail(source, f"non-numeric Frame Time {value.strip()!r}", _line_number(data, start)) from None
-    if not frame_time > 0:
-        raise _fail(source, f"Frame Time must be positive, found {frame_time}", _line_number(data, start))
+    if not (frame_time > 0 and np.isfinite(frame_time)):
+        raise _fail(source, f"Frame Time must be a positive finite number, found {value.strip()!r}",
+                    _line_number(data, start))
     return frames, frame_time, pos
 
 
@@ -479,10 +484,12 @@ def _parse_any_numbers(block: bytes, frames: int, width: int) -> np.ndarray | No
     return values.reshape(frames, width)
 
 
-def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, source: str) -> np.ndarray:
+def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, source: str,
+                       channel_names=None) -> np.ndarray:
     """Slow, line-by-line parse of the motion block: raises a :class:`BVHError` at the first
-    bad line, or returns ``(frames, width)`` when the block is fine after all (blank lines
-    between frames, number formats the fast paths leave alone)."""
+    bad line (a non-finite value named by its frame and channel), or returns ``(frames, width)``
+    when the block is fine after all (blank lines between frames, number formats the fast paths
+    leave alone)."""
     rows = []
     last_line = first_line - 1  # the last non-blank line seen
     for line_no, line in enumerate(block.decode("utf-8", errors="replace").split("\n"), start=first_line):
@@ -495,10 +502,15 @@ def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, s
         if len(tokens) != width:
             raise _fail(source, f"expected {width} values, found {len(tokens)}", line_no)
         try:
-            rows.append([float(t) for t in tokens])
+            row = [float(t) for t in tokens]
         except ValueError:
             bad = next(t for t in tokens if not _is_float(t))
             raise _fail(source, f"non-numeric value {bad!r} in motion", line_no) from None
+        if not np.isfinite(row).all():
+            column = int(np.flatnonzero(~np.isfinite(row))[0])
+            channel = channel_names[column] if channel_names else f"column {column + 1}"
+            raise _fail(source, f"non-finite value {tokens[column]!r} in frame {len(rows)}, channel {channel}", line_no)
+        rows.append(row)
     if len(rows) < frames:
         raise _fail(
             source,
@@ -508,8 +520,9 @@ def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, s
     return np.array(rows, dtype=np.float64).reshape(frames, width)
 
 
-def _parse_motion(data: bytes, start: int, frames: int, width: int, source: str) -> np.ndarray:
-    """Parse the motion block ``data[start:]`` into ``(frames, width)`` float64."""
+def _parse_motion(data: bytes, start: int, frames: int, width: int, source: str, channel_names=None) -> np.ndarray:
+    """Parse the motion block ``data[start:]`` into ``(frames, width)`` float64; a non-finite
+    value (nan, inf) is an error naming its line, frame and channel."""
     if width == 0:
         # No channels: a frame is an empty line, which no one can count; trust Frames:.
         return np.zeros((frames, 0), dtype=np.float64)
@@ -518,10 +531,12 @@ def _parse_motion(data: bytes, start: int, frames: int, width: int, source: str)
     if frames > 0 and block:
         for fast_path in (_parse_fixed_decimals, _parse_any_numbers):
             values = fast_path(block, frames, width)
-            if values is not None:
+            if values is not None and np.isfinite(values).all():
                 return values
+            if values is not None:
+                break  # the line scan below names the first non-finite value
     first_line = _line_number(data, start)
-    return _scan_motion_lines(raw, frames, width, first_line, source)
+    return _scan_motion_lines(raw, frames, width, first_line, source, channel_names)
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -545,7 +560,8 @@ def read_bvh_bytes(data: bytes, source: str = "<memory>") -> BVH:
         raise _fail(source, e.message, e.line) from None
     frames, frame_time, start = _parse_frame_header(data, motion_line.end(), source)
     width = sum(len(c) for c in skeleton.channels)
-    motion = _parse_motion(data, start, frames, width, source)
+    channel_names = [f"{name} {channel}" for name, channels in zip(skeleton.names, skeleton.channels) for channel in channels]
+    motion = _parse_motion(data, start, frames, width, source, channel_names)
     # Copies: the skeleton is shared through the cache, the BVH is the caller's to change.
     return BVH(
         names=list(skeleton.names),

@@ -15,6 +15,8 @@ Windows use the LaFAN1 reference rule: a window starts at every multiple of ``of
 
 from __future__ import annotations
 
+import dataclasses
+
 import hashlib
 import json
 import os
@@ -155,6 +157,35 @@ def _bandai_info(name: str, labels: dict | None) -> dict:
         info["content_id"] = labels.get("content")
         info["style_id"] = labels.get("style")
     return info
+
+
+# The held-out-content split: whole content classes the model never trains on (a gait, a turn
+# and a gesture of Bandai-Namco-2's ten), to tell users how it does on motion unlike its
+# training set. The standard split stays the headline.
+HELDOUT_CONTENT = {"bandai-namco-2": ("run", "walk-turn-left", "wave-both-hands")}
+
+
+def with_heldout_content(data: "MotionData", classes=None) -> "MotionData":
+    """The data set with the held-out-content split: ``train`` is the standard training clips
+    of the other classes, ``test`` every clip (of either standard split) of ``classes``; the
+    standard test clips of the other classes become ``unused``. ``classes`` defaults to
+    :data:`HELDOUT_CONTENT` of the data set."""
+    classes = tuple(classes if classes is not None else HELDOUT_CONTENT.get(data.name, ()))
+    if not classes:
+        raise DataError(f"{data.name}: no held-out content classes are defined (HELDOUT_CONTENT)")
+    known = {c["content"] for c in data.clips}
+    missing = sorted(set(classes) - known)
+    if missing:
+        raise DataError(f"{data.name}: held-out content classes {missing} are not in the data set ({sorted(known)})")
+    clips = []
+    for info in data.clips:
+        info = dict(info)
+        if info["content"] in classes:
+            info["split"] = "test"
+        elif info["split"] == "test":
+            info["split"] = "unused"
+        clips.append(info)
+    return dataclasses.replace(data, clips=clips)
 
 
 # --- building and caching --------------------------------------------------------------------

@@ -37,6 +37,9 @@ class MotionFrames:
     def __getitem__(self, index) -> "MotionFrames":
         return MotionFrames(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
 
+    def to(self, device) -> "MotionFrames":
+        return MotionFrames(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
+
 
 def motion_frames(local_quats, root_positions, skeleton: Skeleton,
                   contact_speed: float = conventions.CONTACT_SPEED_CM_PER_FRAME) -> MotionFrames:

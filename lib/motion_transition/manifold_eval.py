@@ -45,6 +45,7 @@ METHODS = ("posterior", "prior", "constant_velocity")
 TOES_IN_LOWER_POSITIONS = [2, 5]
 # Below this KL (nats, averaged over test steps) a latent dimension carries no information.
 COLLAPSED_KL = 0.01
+ACTIVE_KL = 0.1   # nats: a latent dimension above it is active
 
 
 # --- the test sequences ----------------------------------------------------------------------
@@ -316,6 +317,11 @@ class ManifoldEvaluation:
     def collapsed_dimensions(self, threshold: float = COLLAPSED_KL) -> list[int]:
         return [int(d) for d in np.flatnonzero(self.kl_per_dim < threshold)]
 
+    def active_dimensions(self, threshold: float = ACTIVE_KL) -> list[int]:
+        """The latent dimensions that carry more than ``threshold`` nats (0.1: the usual
+        "active unit" cut of Burda et al. 2016 is on variance; this is its KL counterpart)."""
+        return [int(d) for d in np.flatnonzero(self.kl_per_dim > threshold)]
+
     def summary(self) -> dict:
         """JSON-friendly headline numbers."""
         return {
@@ -328,6 +334,7 @@ class ManifoldEvaluation:
             "toe_height_cm": self.toe_height,
             "kl_total": float(self.kl_per_dim.sum()),
             "collapsed_dimensions": self.collapsed_dimensions(),
+            "active_dimensions": self.active_dimensions(),
             "expert_lead_fraction": gate_usage(self.gate)["lead_fraction"].tolist(),
         }
 

@@ -242,3 +242,15 @@ def interpolation(local_quats, root_positions, n_context: int, n_transition: int
     return interpolate_between(
         q[:, start], q[:, target], r[:, start], r[:, target], interpolation_weights(n_transition)
     )
+
+
+def arrival_error(pred_positions, true_positions):
+    """Arrival: mean over windows of the mean over joints of the distance between the last
+    generated frame and the ground truth's same frame (cm).
+
+    pred_positions, true_positions : (B, n, J, 3) global positions of the generated frames.
+    A transition that lands where the data did scores 0; the target itself is frame n, one
+    frame later, so this measures how well the motion has arrived one frame before it.
+    """
+    pred, true = np.asarray(pred_positions, dtype=np.float64), np.asarray(true_positions, dtype=np.float64)
+    return float(np.linalg.norm(pred[:, -1] - true[:, -1], axis=-1).mean())

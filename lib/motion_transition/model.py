@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, fields
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from torch.profiler import record_function
 
 from . import rotations as rot
 from .features import from_character, heading, rotation_from_character, rotation_to_character, to_character
@@ -319,10 +320,12 @@ class MotionManifold(nn.Module):
         dr = out[:, 3 * self.n_pos:].reshape(-1, self.n_rot, 6)
         return (v, dr, gate) if return_gate else (v, dr)
 
-    def decode_next(self, state: CharacterState, hip_velocity_next_c, hip_rot6_next_c, z, upper_rot6=None):
+    def decode_next(self, state: CharacterState, hip_velocity_next_c, hip_rot6_next_c, z, upper_rot6=None,
+                    condition=None):
         """One step of the manifold: the current frame, the next hip (velocity and 6-D rotation
-        in the current character axes) and ``z`` -> the next :class:`CharacterState`."""
-        cond, psi = condition_inputs(state, self.skeleton)
+        in the current character axes) and ``z`` -> the next :class:`CharacterState`.
+        ``condition``: :func:`condition_inputs` of ``state`` when the caller has it already."""
+        cond, psi = condition if condition is not None else condition_inputs(state, self.skeleton)
         v_l, dr_l = self.decode(cond, hip_velocity_next_c, z)
         r_l = state.rot6[:, self.skeleton.lower] + dr_l
         return advance(state, psi, self.skeleton, hip_velocity_next_c, hip_rot6_next_c, v_l, r_l, upper_rot6)
@@ -364,6 +367,9 @@ class TransitionSampler(nn.Module):
         self.offset_norm = Standardizer(target_size)
         self.lower_position_norm = Standardizer(3 * n_p)
         self.out_norm = Standardizer(3 + 6 * n_u + 6)
+        # An analysis knob, not a model setting: "zeros" or "prior" (N(0, I) draws from torch's
+        # global generator) replaces the z the sampler chooses, to show what its z does.
+        self.latent_override: str | None = None
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -411,13 +417,43 @@ class TransitionSampler(nn.Module):
         """One ``z_target`` draw per encoding (B, 2, encoding_size), standard deviation as configured."""
         return torch.randn(batch, 2, self.cfg.encoding_size, generator=generator) * self.cfg.target_noise_std
 
-    def step(self, state: CharacterState, target: CharacterState, dt, hidden, noise=None, teacher: CharacterState | None = None):
+    def step(self, state: CharacterState, target: CharacterState, dt, hidden, noise=None, teacher: CharacterState | None = None,
+             decode_teacher: bool = True):
         """One frame: returns (next state, new hidden, z).
 
         dt (B,) frames to go from the current frame; noise (B, 2, e) or None (no noise, as at
         evaluation); teacher: when given (context frames), the LSTM reads ``state`` but the
         returned next state is ``teacher`` (the ground truth), so the warm-up is not rolled out.
+        With ``decode_teacher=False`` such a step skips the parse decoder (its outputs would
+        be discarded) and returns ``z = None``.
         """
+        with record_function("sampler.encoders"):
+            h_state, h_target, h_offset, dt, psi = self._encodings(state, target, dt, noise)
+        with record_function("sampler.lstm"):
+            h, c = self.lstm(torch.cat((h_state, h_target, h_offset), -1), hidden)
+        if teacher is not None and not decode_teacher:
+            return teacher, (h, c), None
+        with record_function("sampler.parse_decoder"):
+            out = self.head(self.decoder(h))
+            z = torch.tanh(out[:, : self.latent_size]) * self.cfg.z_scale
+            if self.latent_override == "zeros":
+                z = torch.zeros_like(z)
+            elif self.latent_override == "prior":
+                z = torch.randn_like(z)
+            rest = self.out_norm.inverse(out[:, self.latent_size:])
+        hip_velocity_c = rest[:, :3]
+        upper_delta = rest[:, 3: 3 + 6 * self.n_upper].reshape(-1, self.n_upper, 6)
+        hip_rot_delta = rest[:, 3 + 6 * self.n_upper:]
+        if teacher is not None:
+            return teacher, (h, c), z
+        with record_function("sampler.frozen_decoder"):
+            hip_rot6_c = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi)) + hip_rot_delta
+            upper = state.rot6[:, self.skeleton.upper] + upper_delta
+            nxt = self.manifold.decode_next(state, hip_velocity_c, hip_rot6_c, z, upper)
+        return nxt, (h, c), z
+
+    def _encodings(self, state: CharacterState, target: CharacterState, dt, noise):
+        """The three encodings of a step, ``z_dt`` and ``z_target`` added, with ``dt`` and ``ψ_i``."""
         state_in, target_in, offset_in, psi = self.encoder_inputs(state, target)
         dt = torch.as_tensor(dt, dtype=torch.float32).expand(state_in.shape[0])
         h_state = self.state_encoder(self.state_norm(state_in))
@@ -432,33 +468,23 @@ class TransitionSampler(nn.Module):
                 h_target = h_target + scale * noise[:, 0]
             if "offset" in self.cfg.noise_on:
                 h_offset = h_offset + scale * noise[:, 1]
-        h, c = self.lstm(torch.cat((h_state, h_target, h_offset), -1), hidden)
-        out = self.head(self.decoder(h))
-        z = torch.tanh(out[:, : self.latent_size]) * self.cfg.z_scale
-        rest = self.out_norm.inverse(out[:, self.latent_size:])
-        hip_velocity_c = rest[:, :3]
-        upper_delta = rest[:, 3: 3 + 6 * self.n_upper].reshape(-1, self.n_upper, 6)
-        hip_rot_delta = rest[:, 3 + 6 * self.n_upper:]
-        if teacher is not None:
-            return teacher, (h, c), z
-        hip_rot6_c = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi)) + hip_rot_delta
-        upper = state.rot6[:, self.skeleton.upper] + upper_delta
-        nxt = self.manifold.decode_next(state, hip_velocity_c, hip_rot6_c, z, upper)
-        return nxt, (h, c), z
+        return h_state, h_target, h_offset, dt, psi
 
-    def rollout(self, frames, n_transition: int, target_index: int, noise=None, include_target: bool = True):
+    def rollout(self, frames, n_transition: int, target_index: int, noise=None, include_target: bool = True,
+                decode_context: bool = True):
         """Warm up on the context frames of ``frames`` (MotionFrames, (B, T, ...)), then
         generate. Frames ``1 .. C-1`` are context (frame 0 only provides the first velocity);
         generation starts from frame ``C - 1`` and produces frames ``C .. C + n - 1`` (and the
-        target frame's prediction when ``include_target``). Returns the list of states."""
+        target frame's prediction when ``include_target``). Returns the list of states.
+        ``decode_context=False`` skips the parse decoder on the warm-up frames (same result)."""
         C = self.cfg.context_frames
         batch = frames.hip_position.shape[0]
         target = CharacterState.from_frames(frames, target_index)
-        hidden = self.initial_hidden(batch)
+        hidden = self.initial_hidden(batch, frames.hip_position.device)
         state = CharacterState.from_frames(frames, 1)
         for i in range(1, C - 1):
             state, hidden, _ = self.step(state, target, target_index - i, hidden, noise,
-                                         teacher=CharacterState.from_frames(frames, i + 1))
+                                         teacher=CharacterState.from_frames(frames, i + 1), decode_teacher=decode_context)
         out = []
         steps = n_transition + (1 if include_target else 0)
         for k in range(steps):

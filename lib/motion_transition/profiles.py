@@ -38,12 +38,20 @@ NOTEBOOKS = (
     "03_evaluation",
     "04_ablation_z_target",
     "05_ablation_z_dt",
+    "06_training_speed",
 )
 
 # Run folders and released checkpoints are per data set; "{dataset}" in a string value is
 # replaced by the run's data set, so ``--dataset lafan1 --data lafan1.zip`` keeps its runs apart.
 _RUNS = "build/runs/{dataset}"
 _RELEASE = "checkpoints/{dataset}"
+
+# The fast training configuration on a CPU (benchmarks/bench_train.py measures it against the
+# reference: float32, one thread, batch 32): both cores for one run, batch 256, bfloat16 products
+# where the CPU has them natively, the fused sampler step.
+_FAST_CPU = {"batch_size": 256, "threads": 2, "precision": "auto", "fused_step": True, "device": "cpu"}
+# The sampler's learning rate is the paper's 1e-3 at batch 32, scaled by sqrt(batch / 32).
+_BATCH_RULE = {"lr_batch_rule": "sqrt", "lr_reference_batch": 32}
 
 PROFILES = {
     # Minutes end to end on a laptop CPU: the synthetic data set and token training, enough to
@@ -62,6 +70,12 @@ PROFILES = {
                               "slow_windows": 2, "timing_repeats": 2},
             "04_ablation_z_target": {"profile_budget": "tiny"},
             "05_ablation_z_dt": {"profile_budget": "tiny"},
+            "06_training_speed": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt",
+                                  "run_root": f"{_RUNS}/speed", "minutes_per_run": 0.05,
+                                  "reference": {"batch_size": 4, "threads": 1, "precision": "float32",
+                                                "fused_step": False, "lr_batch_rule": "none"},
+                                  "fast": {"batch_size": 8, "threads": 1, "precision": "auto", "fused_step": True,
+                                           "lr_batch_rule": "sqrt", "lr_reference_batch": 4}},
         },
     },
     # The reproduction proper on the real data: the budgets of the committed runs (2 CPU cores;
@@ -72,19 +86,51 @@ PROFILES = {
         "common": {"dataset": "bandai-namco-2", "data_path": DATA_PATHS["bandai-namco-2"], "seed": 0},
         "notebooks": {
             "00_data": {},
-            "01_manifold": {"run_dir": f"{_RUNS}/manifold", "batch_size": 256, "stage1_iterations": 700,
-                            "stage2_iterations": 450, "ss_epochs": 2, "warmup_epochs": 2, "lr": 1e-3,
-                            "lr_final": 1e-4, "max_minutes": 50, "release_checkpoint": f"{_RELEASE}/manifold.pt"},
+            # With mirroring an epoch of Bandai-Namco-2 is 155 iterations at batch 256: stage 1 (12.9
+            # epochs) holds the paper's k = 5 epochs of teacher forcing and 5 of ramp; stage 2's
+            # warm-up is cut from the paper's 10 epochs to 3 to fit its 6.4; the learning rate is
+            # 1e-3 -> 1e-4 (the paper's 1e-4 -> 1e-5 over 50,000 iterations, raised for a run 25x
+            # shorter). About 45 min on 2 cores.
+            "01_manifold": {"run_dir": f"{_RUNS}/manifold", "stage1_iterations": 2000,
+                            "stage2_iterations": 1000, "ss_epochs": 5, "warmup_epochs": 3, "lr": 1e-3,
+                            "lr_final": 1e-4, "max_minutes": 0.0, "release_checkpoint": f"{_RELEASE}/manifold.pt",
+                            **{k: v for k, v in _FAST_CPU.items() if k != "fused_step"}},
+            # 1,500 iterations at batch 256 (1.9 % of the paper's 300,000 iterations, 3.9 % of its
+            # sample count at batch 32), about 1 h 50 min on 2 cores: with the manifold, within
+            # the 2.5 h in which a user should be able to retrain the headline model.
             "02_sampler": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_dir": f"{_RUNS}/sampler",
-                           "batch_size": 32, "iterations": 2000, "max_minutes": 0.0, "checkpoint_every": 50,
-                           "release_checkpoint": f"{_RELEASE}/sampler.pt"},
+                           "iterations": 1500, "max_minutes": 0.0, "checkpoint_every": 25,
+                           "release_checkpoint": f"{_RELEASE}/sampler.pt", **_FAST_CPU, **_BATCH_RULE},
             "03_evaluation": {"sampler_checkpoint": f"{_RELEASE}/sampler.pt",
                               "inference_benchmark": "reports/{dataset}/bench_inference.json"},
             "04_ablation_z_target": {"profile_budget": "full"},
             "05_ablation_z_dt": {"profile_budget": "full"},
+            # 9 min per run: the reference, and the fast settings at batch 32, 128 and 256 with the
+            # square-root rule (at 3 min per run the linear rule was the worst of the three).
+            "06_training_speed": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_root": f"{_RUNS}/speed",
+                                  "minutes_per_run": 9.0, "bench_json": "reports/bench_train.json",
+                                  "batch_sizes": [32, 128, 256], "learning_rate_rules": ["sqrt"],
+                                  "fast": {k: v for k, v in {**_FAST_CPU, **_BATCH_RULE}.items() if k != "device"}},
         },
     },
 }
+
+# The paper's own schedule on one CUDA GPU (bfloat16 products where the GPU has them): stage 1
+# of the manifold over the paper's 50,000-iteration learning-rate horizon (1e-4 -> 1e-5, k = 5
+# epochs of teacher forcing and 5 of ramp, a 10-epoch stage-2 warm-up), then 300,000 sampler
+# iterations at batch 32 and the paper's 1e-3. Stage 2's length is not given in the paper; 25,000
+# iterations is this study's choice. The same notebooks run it; under torchrun the training
+# command (README) runs it data-parallel instead.
+_GPU = {"device": "cuda", "precision": "auto", "threads": 0, "batch_size": 32}
+PROFILES["gpu"] = copy.deepcopy(PROFILES["full"])
+PROFILES["gpu"]["description"] = "Bandai-Namco-2, the paper's full schedule on a CUDA GPU"
+PROFILES["gpu"]["notebooks"]["01_manifold"].update(
+    stage1_iterations=50_000, stage2_iterations=25_000, ss_epochs=5, warmup_epochs=10, lr=1e-4, lr_final=1e-5,
+    run_dir=f"{_RUNS}/gpu/manifold", release_checkpoint=f"{_RELEASE}/gpu/manifold.pt", **_GPU)
+PROFILES["gpu"]["notebooks"]["02_sampler"].update(
+    iterations=300_000, lr_batch_rule="none", checkpoint_every=1000, run_dir=f"{_RUNS}/gpu/sampler",
+    manifold_checkpoint=f"{_RELEASE}/gpu/manifold.pt", release_checkpoint=f"{_RELEASE}/gpu/sampler.pt", **_GPU)
+PROFILES["gpu"]["notebooks"]["03_evaluation"]["sampler_checkpoint"] = f"{_RELEASE}/gpu/sampler.pt"
 
 DEFAULT_PROFILE = "tiny"
 

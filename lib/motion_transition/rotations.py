@@ -84,7 +84,8 @@ def quat_fix_sign(q, dim: int = 0):
     q = q.movedim(dim, 0)
     dots = (q[1:] * q[:-1]).sum(-1, keepdim=True)
     flips = torch.where(dots < 0, -1.0, 1.0).to(q.dtype)
-    signs = torch.cat((torch.ones_like(flips[:1]), torch.cumprod(flips, dim=0)), dim=0)
+    # The first frame keeps its sign (taken from q, so that a one-frame clip stays one frame).
+    signs = torch.cat((torch.ones_like(q[:1, ..., :1]), torch.cumprod(flips, dim=0)), dim=0)
     return (q * signs).movedim(0, dim)
 
 

@@ -444,6 +444,19 @@ def _reset_dir(path):
     path.mkdir(parents=True)
 
 
+def _swap_in(staging: Path, published: Path):
+    """Replace the folder ``published`` by ``staging`` with two renames (one file system)."""
+    published.parent.mkdir(parents=True, exist_ok=True)
+    old = published.with_name(published.name + ".replaced")
+    if old.exists():
+        shutil.rmtree(old)
+    if published.exists():
+        os.replace(published, old)
+    shutil.move(str(staging), str(published))
+    if old.exists():
+        shutil.rmtree(old)
+
+
 def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None):
     """Run one notebook with ``parameters`` (``output_dir`` included) and publish it.
 
@@ -462,17 +475,25 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     start, date = time.monotonic(), _now()
     result = NotebookResult(name, "failed", 0.0, date, profile, {}, data_dir=data_dir)
     progress = _Progress(label)
+    published = None
     try:
         source = convert_notebook(py_path, paths.build_dir)
         result.parameters, result.ignored = split_parameters(parameters, declared_parameters(source))
         if result.ignored:
             _warn(f"{name} does not declare, and so ignores: {', '.join(result.ignored)}")
-        _reset_dir(data_dir)
+        # The notebook writes its data into a staging folder, swapped in only if it succeeds: a
+        # failed run leaves the published data as it was.
+        published = paths.root / result.parameters["output_dir"] if "output_dir" in result.parameters else None
+        staging = paths.build_dir / "staging" / parameters["dataset"] / f"{name}_data"
+        run_parameters = dict(result.parameters)
+        if published is not None:
+            _reset_dir(staging)
+            run_parameters["output_dir"] = paths.for_notebook(staging)
         progress.start()  # after the warnings, which would otherwise split the line
         papermill.execute_notebook(
             str(source),
             str(executed),
-            parameters=result.parameters,
+            parameters=run_parameters,
             kernel_name=KERNEL_NAME,
             language="python",
             cwd=str(paths.root),
@@ -500,6 +521,8 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
         return result
 
     result.status = "ok"
+    if published is not None:
+        _swap_in(staging, published)
     result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root))
     executed.unlink(missing_ok=True)
     failed_copy.unlink(missing_ok=True)  # an old failure would only mislead now

@@ -45,15 +45,21 @@ def continue_signs(quats, previous_quats=None):
 
 
 class TransitionGenerator:
-    def __init__(self, sampler: TransitionSampler):
-        self.sampler = sampler.eval()
+    """The eager sampler as a transition generator, on ``device`` (``"auto"``: CUDA when present;
+    inputs and outputs are NumPy arrays on the host either way)."""
+
+    def __init__(self, sampler: TransitionSampler, device: str = "cpu"):
+        from .hardware import resolve_device
+
+        self.device = resolve_device(device)
+        self.sampler = sampler.eval().to(self.device)
         self.skeleton: Skeleton = sampler.skeleton
 
     @classmethod
-    def from_checkpoint(cls, path) -> "TransitionGenerator":
+    def from_checkpoint(cls, path, device: str = "cpu") -> "TransitionGenerator":
         from .train import load_sampler
 
-        return cls(load_sampler(path))
+        return cls(load_sampler(path), device)
 
     @property
     def context_frames(self) -> int:
@@ -83,10 +89,8 @@ class TransitionGenerator:
         Returns a dict of NumPy arrays: ``local_quats`` (B, n, J, 4) w-first, ``root_positions``
         (B, n, 3) and ``global_positions`` (B, n, J, 3), in cm.
         """
-        cq = torch.as_tensor(np.asarray(context[0]), dtype=torch.float32)
-        cp = torch.as_tensor(np.asarray(context[1]), dtype=torch.float32)
-        tq = torch.as_tensor(np.asarray(target[0]), dtype=torch.float32)
-        tp = torch.as_tensor(np.asarray(target[1]), dtype=torch.float32)
+        cq, cp, tq, tp = (torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.device)
+                          for x in (context[0], context[1], target[0], target[1]))
         unbatched = cq.dim() == 3
         if unbatched:
             cq, cp, tq, tp = cq[None], cp[None], tq[None], tp[None]
@@ -99,9 +103,9 @@ class TransitionGenerator:
         frames = motion_frames(quats, roots, self.skeleton)
         noise = None
         if seed is not None:
-            noise = self.sampler.draw_noise(quats.shape[0], torch.Generator().manual_seed(seed))
+            noise = self.sampler.draw_noise(quats.shape[0], torch.Generator().manual_seed(seed)).to(self.device)
         states = self.sampler.rollout(frames, n_frames, C + n_frames, noise=noise, include_target=False)
-        out = self.states_to_arrays(states, previous_quats=cq[:, -1].numpy())
+        out = self.states_to_arrays(states, previous_quats=cq[:, -1].cpu().numpy())
         if unbatched:
             out = {k: v[0] for k, v in out.items()}
         return out
@@ -113,19 +117,23 @@ class TransitionGenerator:
         local = torch.stack([rot.sixd_to_matrix(s.rot6) for s in states], dim=1)
         hip = torch.stack([s.hip_rotation for s in states], dim=1)
         local = torch.cat((hip[:, :, None], local[:, :, 1:]), dim=2)
-        quats = continue_signs(rot.matrix_to_quat(local), previous_quats)
+        quats = continue_signs(rot.matrix_to_quat(local).cpu(), previous_quats)
         roots = torch.stack([s.hip_position for s in states], dim=1)
         positions = torch.stack([state_positions(s, self.skeleton) for s in states], dim=1)
-        return {"local_quats": quats.numpy(), "root_positions": roots.numpy(), "global_positions": positions.numpy()}
+        return {"local_quats": quats.numpy(), "root_positions": roots.cpu().numpy(),
+                "global_positions": positions.cpu().numpy()}
 
 
-def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, backend: str = "eager"):
+def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, backend: str = "eager",
+                     latent_override: str | None = None):
     """The sampler as a benchmark method (see :data:`motion_transition.benchmark.TransitionMethod`).
     ``backend``: ``"eager"`` (:class:`TransitionGenerator`; FastGenerator's own ``"eager"``
-    gives the same frames bit for bit) or another of
+    gives the same frames bit for bit; ``latent_override`` "zeros" or "prior" replaces the
+    sampler's z, to measure what it does) or another of
     :data:`motion_transition.fast_inference.BACKENDS` (CPU only)."""
     if backend == "eager":
-        gen = TransitionGenerator.from_checkpoint(checkpoint)
+        gen = TransitionGenerator.from_checkpoint(checkpoint, device)
+        gen.sampler.latent_override = latent_override
         generate = gen.generate_transition
     else:
         from .fast_inference import FastGenerator
@@ -175,25 +183,72 @@ def write_clip_bvh(path, skeleton: Skeleton, local_quats, root_positions, frame_
     bvh_io.write_bvh(out, path)
 
 
+MAX_FRAMES = 60 * conventions.FPS  # one minute: far beyond any trained duration, and bounded in time and memory
+
+
+def _check_paths(args):
+    """Refuse, before any work, an output that would overwrite an input or cannot be written."""
+    out = Path(args.out)
+    for role, path in (("--context", args.context), ("--target", args.target), ("--checkpoint", args.checkpoint)):
+        if out.resolve() == Path(path).resolve():
+            raise TransitionError(f"--out {args.out} is the {role} file: refusing to overwrite an input")
+    if out.is_dir():
+        raise TransitionError(f"--out {args.out} is a folder; give a file name such as {out / 'transition.bvh'}")
+    if not out.parent.is_dir():
+        raise TransitionError(f"--out {args.out}: the folder {out.parent} does not exist")
+
+
+def _load_generator(path) -> "TransitionGenerator":
+    """The generator of a sampler checkpoint, or one line saying what is wrong with the file."""
+    from .train import TrainingError
+
+    if Path(path).is_dir():
+        raise TransitionError(f"--checkpoint {path} is a folder, not a checkpoint file")
+    if not Path(path).exists():
+        raise TransitionError(f"--checkpoint {path} does not exist")
+    try:
+        return TransitionGenerator.from_checkpoint(path)
+    except TrainingError as err:
+        raise TransitionError(f"--checkpoint {err}") from None
+    except Exception as err:  # torch.load's many ways to fail on a truncated, empty or foreign file
+        raise TransitionError(f"--checkpoint {path} cannot be read as a checkpoint "
+                              f"({type(err).__name__}: {str(err).splitlines()[0][:120] if str(err) else 'no detail'})") from None
+
+
+def _skeleton_difference(skeleton: Skeleton, expected: Skeleton) -> str:
+    if skeleton.names != expected.names:
+        differ = [f"{a!r} (expected {b!r})" for a, b in zip(skeleton.names, expected.names) if a != b]
+        extra = abs(skeleton.num_joints - expected.num_joints)
+        return (f"joint names differ: {', '.join(differ[:5])}" + (" ..." if len(differ) > 5 else "")
+                + (f"; {extra} joints more or fewer" if extra else ""))
+    return "the parents or offsets of its joints differ"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m motion_transition.transition", description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", required=True)
     parser.add_argument("--context", required=True, help="BVH whose last frames are the context")
     parser.add_argument("--target", required=True, help="BVH whose first frame is the target")
-    parser.add_argument("--frames", type=int, required=True, help="transition length in frames")
+    parser.add_argument("--frames", type=int, required=True,
+                        help=f"transition length in frames, 1 to {MAX_FRAMES} (60 s at {conventions.FPS} fps)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--seed", type=int, default=None, help="draw target noise from this seed (default: none)")
     args = parser.parse_args(argv)
     try:
-        if args.frames < 1:
-            raise TransitionError(f"--frames must be at least 1, got {args.frames}")
-        gen = TransitionGenerator.from_checkpoint(args.checkpoint)
+        if not 1 <= args.frames <= MAX_FRAMES:
+            raise TransitionError(f"--frames must be from 1 to {MAX_FRAMES} ({MAX_FRAMES // conventions.FPS} s), "
+                                  f"got {args.frames}")
+        _check_paths(args)
+        gen = _load_generator(args.checkpoint)
         skel_a, qa, pa, frame_time = _read_clip(args.context)
-        skel_b, qb, pb, _ = _read_clip(args.target)
-        for name, skel in ((args.context, skel_a), (args.target, skel_b)):
+        skel_b, qb, pb, frame_time_b = _read_clip(args.target)
+        for name, skel, seconds in ((args.context, skel_a, frame_time), (args.target, skel_b, frame_time_b)):
             if not skel.same_hierarchy(gen.skeleton):
-                raise TransitionError(f"{name}: its skeleton ({skel.num_joints} joints) differs from the one the "
-                                      f"checkpoint was trained on ({gen.skeleton.num_joints} joints)")
+                raise TransitionError(f"{name}: its skeleton differs from the one the checkpoint was trained on: "
+                                      f"{_skeleton_difference(skel, gen.skeleton)}")
+            if abs(seconds * conventions.FPS - 1.0) > 0.01:
+                raise TransitionError(f"{name}: {1.0 / seconds:.4g} fps; the sampler was trained at {conventions.FPS} fps "
+                                      f"and clips are not resampled: convert it to {conventions.FPS} fps first")
         C = gen.context_frames
         if len(qa) < C:
             raise TransitionError(f"{args.context}: has {len(qa)} frames; the sampler needs {C} context frames")

@@ -1,0 +1,55 @@
+"""Loss reached per wall-clock minute: short training runs of several speed configurations.
+
+A faster configuration is only better if the loss it reaches in a minute is lower: a larger
+batch costs more per iteration and may need another learning rate. :func:`train_for_minutes`
+trains one configuration for a wall-clock budget; :func:`comparable_total` puts the logs of
+runs with different batches on one scale (each run divides its terms by its own untrained
+values, which differ slightly between batches, so the raw terms are re-weighted with the
+first run's scales).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from .datasets import MotionData
+from .train import Trainer, TrainConfig
+
+
+def train_for_minutes(base: TrainConfig, settings: dict, minutes: float, run_dir, data: MotionData) -> dict:
+    """Train ``base`` with ``settings`` applied for ``minutes`` of wall clock, from scratch.
+
+    Returns the run's log (DataFrame, with ``minutes``), its loss scales, its effective
+    learning rate and throughput. An earlier run in ``run_dir`` is removed first.
+    """
+    run_dir = Path(run_dir)
+    for name in ("checkpoint.pt", "log.csv", "config.json"):
+        (run_dir / name).unlink(missing_ok=True)
+    config = dataclasses.replace(base, **settings, run_dir=str(run_dir), max_minutes=minutes,
+                                 checkpoint_every=10**9, progress=False)
+    trainer = Trainer(config, data)
+    start = time.perf_counter()
+    trainer.run()
+    wall = time.perf_counter() - start
+    log = pd.read_csv(run_dir / "log.csv")
+    log["minutes"] = log["seconds"] / 60.0
+    return {"log": log, "loss_scales": dict(trainer.loss_scales), "lr": trainer.learning_rate(0),
+            "iterations": trainer.step, "training_seconds": trainer.elapsed, "wall_seconds": wall,
+            "precision": trainer.precision, "batch_size": config.batch_size,
+            "iterations_per_second": trainer.step / max(trainer.elapsed, 1e-9)}
+
+
+def comparable_total(log: pd.DataFrame, scales: dict, weights: dict) -> pd.Series:
+    """The weighted total loss of a log's raw terms, divided by the given (common) scales."""
+    return sum(weights[k] * log[k] / scales[k] for k in weights if k in log)
+
+
+def binned(x: pd.Series, y: pd.Series, bins: int = 12) -> pd.DataFrame:
+    """Mean of ``y`` in equal-width bins of ``x`` (a per-batch loss is noisy; its trend is not)."""
+    frame = pd.DataFrame({"x": x, "y": y})
+    frame["bin"] = pd.cut(frame["x"], bins=bins, labels=False)
+    return frame.groupby("bin").agg(x=("x", "mean"), y=("y", "mean")).reset_index(drop=True)
