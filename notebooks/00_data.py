@@ -27,6 +27,10 @@ animate_clip = ""
 # the other notebooks: nothing here is random.
 
 # %%
+from motion_transition.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
 import json
 import os
 from pathlib import Path

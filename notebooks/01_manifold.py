@@ -49,6 +49,10 @@ release_checkpoint = ""
 eval_sequence_length = 27
 
 # %%
+from motion_transition.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
 import dataclasses
 import json
 import os

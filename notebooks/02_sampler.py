@@ -65,6 +65,10 @@ n_samples = 4
 durations = [5, 8, 15, 30, 45, 60, 90]  # changed-duration checks (training range: 5-30)
 
 # %%
+from motion_transition.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
 import dataclasses
 import json
 import os
@@ -151,10 +155,10 @@ log.to_csv(out / "losses.csv", index=False)
 terms = [c for c in ("rot", "leg", "pos", "bone", "foot") if c in log]
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 for term in terms:
-    axes[0].plot(log["step"], log[term] * trainer.effective_weights()[term], label=term)
+    axes[0].plot(log["step"], log[term] * trainer.effective_weights()[term], marker=".", label=term)
 axes[0].set(yscale="log", xlabel="iteration", ylabel="weighted term", title="loss terms as weighted in the total")
 axes[0].legend()
-axes[1].plot(log["step"], log["loss"])
+axes[1].plot(log["step"], log["loss"], marker=".")
 axes[1].set(yscale="log", xlabel="iteration", ylabel="weighted total", title="total loss")
 plt.tight_layout()
 plt.show()

@@ -33,6 +33,10 @@ inference_paths = ["compact-onnx", "compact-int8", "compact-int8-all"]
 inference_batch = 256
 
 # %%
+from motion_transition.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
 import json
 import os
 import platform

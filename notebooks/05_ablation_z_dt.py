@@ -38,6 +38,10 @@ manifold_checkpoint = None
 run_sweeps = True
 
 # %%
+from motion_transition.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
 from pathlib import Path
 
 import matplotlib.pyplot as plt

@@ -41,6 +41,10 @@ bf16_check = True
 bench_json = ""
 
 # %%
+from motion_transition.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
 import json
 from pathlib import Path
 

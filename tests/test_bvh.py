@@ -713,3 +713,42 @@ def test_error_infinite_frame_time_and_offset():
     expect_error(replace_line(text, n, "Frame Time: inf"), "Frame Time must be a positive finite number", line=n)
     m = line_of(text, "OFFSET", nth=2)
     expect_error(replace_line(text, m, "\t\tOFFSET 1.0 nan 2.0"), "non-finite value 'nan' in OFFSET", line=m)
+
+
+def test_fuzzed_files_read_or_fail_with_a_bvh_error_naming_the_file():
+    # Truncations, swapped and dropped tokens, random bytes and huge numbers: each mutated file
+    # either reads or raises BVHError with the file's name; never another exception.
+    rng = np.random.default_rng(2026)
+    base = good_text(frames=6).encode()
+    tokens = base.split(b" ")
+    outcomes = {"read": 0, "error": 0}
+    for k in range(300):
+        kind = k % 5
+        if kind == 0:
+            data = base[: int(rng.integers(0, len(base)))]
+        elif kind == 1:
+            t = list(tokens)
+            i, j = rng.integers(0, len(t), 2)
+            t[i], t[j] = t[j], t[i]
+            data = b" ".join(t)
+        elif kind == 2:
+            t = list(tokens)
+            del t[int(rng.integers(0, len(t)))]
+            data = b" ".join(t)
+        elif kind == 3:
+            data = bytearray(base)
+            for i in rng.integers(0, len(data), 8):
+                data[i] = int(rng.integers(0, 256))
+            data = bytes(data)
+        else:
+            t = list(tokens)
+            t[int(rng.integers(0, len(t)))] = rng.choice([b"1e308", b"-1e309", b"9" * 40, b"0x1F", b"1e-400"])
+            data = b" ".join(t)
+        name = f"fuzz_{k:03d}.bvh"
+        try:
+            read_bvh_bytes(data, source=name)
+            outcomes["read"] += 1
+        except BVHError as error:
+            assert name in str(error), str(error)
+            outcomes["error"] += 1
+    assert outcomes["error"] > 100 and outcomes["read"] > 0, outcomes

@@ -305,3 +305,14 @@ def test_count_flops_of_a_hand_computed_model():
 def test_paper_sized_lstm_dominates():
     """At the paper's sizes the LSTM is 4·1024·(768+1024) multiply-adds: 14.7 MFLOP."""
     assert lstm_cell_flops(768, 1024) == 14_680_064
+
+
+def test_an_onnx_generator_removes_its_exported_step_when_it_goes(sampler):
+    import gc
+
+    generator = FastGenerator(sampler, backend="onnx")
+    folder = generator.onnx_path.parent
+    assert generator.onnx_path.exists()
+    del generator
+    gc.collect()
+    assert not folder.exists()

@@ -26,3 +26,13 @@ def test_tiny_study_executes_every_notebook(tmp_path):
         text = html.read_text()
         assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
         assert rows[name]["status"] == "ok"
+
+
+def test_every_notebook_enters_the_repository_root_first():
+    # Jupyter starts a kernel in notebooks/; every path of the study is relative to the root.
+    import jupytext
+
+    for path in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.py")):
+        cells = [c for c in jupytext.read(path).cells if c.cell_type == "code"]
+        assert "parameters" in cells[0].metadata.get("tags", []), path.name
+        assert "enter_root()" in cells[1].source.split("\n", 3)[2], path.name

@@ -204,3 +204,18 @@ def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
     assert stage1["step"] == 3 and "optimizer" not in stage1
     for k, v in trainer.model.state_dict().items():
         assert torch.equal(stage1["model"][k], v), k
+
+
+def test_atomic_writes_respect_the_umask(tmp_path):
+    import os
+
+    from motion_transition import atomic
+
+    before = os.umask(0o022)
+    try:
+        atomic.write_text(tmp_path / "a.json", "{}")
+        atomic.torch_save({"x": 1}, tmp_path / "b.pt")
+    finally:
+        os.umask(before)
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "b.pt").stat().st_mode & 0o777 == 0o644

@@ -129,3 +129,30 @@ def test_a_single_pose_target_and_another_frame_rate(data, checkpoint, tmp_path,
     bvh_io.write_bvh(clip, tmp_path / "fast.bvh")
     assert main(args + ["--target", str(tmp_path / "fast.bvh"), "--out", str(tmp_path / "p.bvh")]) == 1
     assert "120 fps" in capsys.readouterr().err and not (tmp_path / "p.bvh").exists()
+
+
+def test_target_placement_ahead_of_the_context_or_where_the_file_has_it(data):
+    import torch
+
+    from motion_transition import rotations as rot
+    from motion_transition.features import heading
+    from motion_transition.transition import place_target
+
+    quats, roots = (x.numpy() for x in data.clip_frames(0))
+    context_q, context_p = quats[:10], roots[:10]
+    target_q, target_p = quats[60], roots[60] + np.array([250.0, 0.0, -80.0], dtype=np.float32)
+    sk = data.skeleton
+
+    def facing(q):
+        return float(heading(rot.quat_to_matrix(torch.as_tensor(q[0], dtype=torch.float64))[None], sk)[0])
+
+    q, p = place_target(target_q, target_p, context_q, context_p, sk, 20, "world")
+    assert np.array_equal(q, target_q) and np.array_equal(p, target_p)
+    q, p = place_target(target_q, target_p, context_q, context_p, sk, 20, "context")
+    assert np.angle(np.exp(1j * (facing(q) - facing(context_q[-1])))) == pytest.approx(0.0, abs=1e-5)
+    np.testing.assert_allclose(p[[0, 2]], context_p[-1, [0, 2]], atol=1e-4)
+    assert p[1] == pytest.approx(target_p[1])
+    np.testing.assert_allclose(q[1:], target_q[1:])   # only the hip turns
+    _, ahead = place_target(target_q, target_p, context_q, context_p, sk, 20, "ahead")
+    velocity = context_p[-1] - context_p[-2]
+    np.testing.assert_allclose(ahead[[0, 2]], (context_p[-1] + 21 * velocity)[[0, 2]], atol=1e-3)

@@ -670,7 +670,7 @@ class FastGenerator:
             self.step = TracedStepper(self.stepper)
         elif backend == "onnx":
             if onnx_path is None:
-                onnx_path = _temporary_onnx_path()
+                onnx_path = self._temporary_onnx_path()
                 export_onnx(self.stepper, onnx_path)
             self.step = OnnxStepper(onnx_path, threads=threads)
             self.onnx_path = onnx_path
@@ -682,12 +682,23 @@ class FastGenerator:
                 self.step = compact
             else:
                 if onnx_path is None:
-                    onnx_path = _temporary_onnx_path()
+                    onnx_path = self._temporary_onnx_path()
                     options = {"compact-onnx": dict(weights="float32"), "compact-int8": dict(weights="int8"),
                                "compact-int8-all": dict(weights="int8", keep_float=())}[backend]
                     export_compact_onnx(compact, onnx_path, **options)
                 self.step = OnnxStepper(onnx_path, threads=threads)
                 self.onnx_path = onnx_path
+
+    def _temporary_onnx_path(self) -> Path:
+        """A fresh folder for this generator's exported step, removed with the generator (or at
+        exit): each graph is 10-38 MB, and a study and a test run export dozens."""
+        import shutil
+        import tempfile
+        import weakref
+
+        folder = tempfile.mkdtemp(prefix="fast_inference_")
+        weakref.finalize(self, shutil.rmtree, folder, ignore_errors=True)
+        return Path(folder) / "stepper.onnx"
 
     def _auto(self):
         try:
@@ -799,12 +810,6 @@ class FastGenerator:
         roots = torch.stack([s[0] for s in states], dim=1)
         return {"local_quats": quats.numpy(), "root_positions": roots.numpy(),
                 "global_positions": torch.stack(positions, dim=1).numpy()}
-
-
-def _temporary_onnx_path() -> Path:
-    import tempfile
-
-    return Path(tempfile.mkdtemp(prefix="fast_inference_")) / "stepper.onnx"
 
 
 def generate(sampler: TransitionSampler, context, target, n_frames: int, seed: int | None = None, backend: str = "auto"):

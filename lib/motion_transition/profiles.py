@@ -63,7 +63,7 @@ PROFILES = {
             "00_data": {},
             "01_manifold": {"run_dir": f"{_RUNS}/manifold", "batch_size": 32, "stage1_iterations": 40,
                             "stage2_iterations": 20, "ss_epochs": 0.5, "warmup_epochs": 0.5, "lr": 1e-3,
-                            "lr_final": 1e-4},
+                            "lr_final": 1e-4, "max_minutes": 0.0},   # budgets in iterations, not minutes
             "02_sampler": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt", "run_dir": f"{_RUNS}/sampler",
                            "batch_size": 4, "iterations": 10, "n_examples": 1, "n_samples": 2},
             "03_evaluation": {"sampler_checkpoint": f"{_RUNS}/sampler/inference.pt", "slow_factor": 10,
@@ -75,7 +75,8 @@ PROFILES = {
                                   "reference": {"batch_size": 4, "threads": 1, "precision": "float32",
                                                 "fused_step": False, "lr_batch_rule": "none"},
                                   "fast": {"batch_size": 8, "threads": 1, "precision": "auto", "fused_step": True,
-                                           "lr_batch_rule": "sqrt", "lr_reference_batch": 4}},
+                                           "lr_batch_rule": "sqrt", "lr_reference_batch": 4},
+                                  "batch_sizes": [8], "learning_rate_rules": ["none", "sqrt"]},
         },
     },
     # The reproduction proper on the real data: the budgets of the committed runs (2 CPU cores;

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from .datasets import MotionData
-from .train import Trainer, TrainConfig
+from .train import TrainConfig, Trainer, TrainingError
 
 
 def train_for_minutes(base: TrainConfig, settings: dict, minutes: float, run_dir, data: MotionData) -> dict:
@@ -35,6 +35,9 @@ def train_for_minutes(base: TrainConfig, settings: dict, minutes: float, run_dir
     start = time.perf_counter()
     trainer.run()
     wall = time.perf_counter() - start
+    if not (run_dir / "log.csv").exists():
+        raise TrainingError(f"{run_dir}: no iteration was logged within {minutes:g} min "
+                            f"({trainer.step} done, one logged every {config.log_every}); give the run more minutes")
     log = pd.read_csv(run_dir / "log.csv")
     log["minutes"] = log["seconds"] / 60.0
     return {"log": log, "loss_scales": dict(trainer.loss_scales), "lr": trainer.learning_rate(0),

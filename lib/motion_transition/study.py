@@ -45,7 +45,7 @@ import papermill
 from nbconvert import HTMLExporter
 from papermill.exceptions import PapermillExecutionError
 
-from . import __version__
+from . import __version__, repository
 from .profiles import DEFAULT_PROFILE, notebook_parameters, profile_names
 
 # Study notebooks are numbered; other .py files in notebooks/ (helpers) are not run.
@@ -64,15 +64,7 @@ INJECTED_TAG = "injected-parameters"
 ERROR_MARKER_TAG = "papermill-error-cell-tag"
 
 
-def _find_root():
-    """The repository root: above the package in a source checkout, else the cwd."""
-    here = Path(__file__).resolve().parents[2]
-    if (here / "pyproject.toml").is_file():
-        return here
-    return Path.cwd()
-
-
-REPO_ROOT = _find_root()
+REPO_ROOT = repository.ROOT
 
 
 # --------------------------------------------------------------------------- paths and results

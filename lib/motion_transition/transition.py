@@ -215,6 +215,39 @@ def _load_generator(path) -> "TransitionGenerator":
                               f"({type(err).__name__}: {str(err).splitlines()[0][:120] if str(err) else 'no detail'})") from None
 
 
+PLACEMENTS = ("ahead", "context", "world")
+
+
+def place_target(target_quat, target_root, context_quats, context_roots, skeleton: Skeleton, n_frames: int,
+                 placement: str = "ahead"):
+    """Clip B's frame as the target of a transition from a context (NumPy, one character).
+
+    ``"world"`` keeps it where its file has it. ``"context"`` turns it about Y to the facing of
+    the context's last frame and moves it, on the ground, to that frame's root. ``"ahead"`` does
+    the same, then moves it on by the context's ground velocity over the ``n_frames + 1``
+    frames to the target: where a character keeping its pace would be, the common case in a
+    game. The height of B's root is kept in every case.
+    target_quat (J, 4), target_root (3,), context_quats (C, J, 4), context_roots (C, 3).
+    """
+    if placement not in PLACEMENTS:
+        raise TransitionError(f"target placement must be one of {', '.join(PLACEMENTS)}, not {placement!r}")
+    if placement == "world":
+        return target_quat, target_root
+    from .features import heading
+
+    hips = rot.quat_to_matrix(torch.as_tensor(np.stack((context_quats[-1, 0], target_quat[0])), dtype=torch.float64))
+    psi_context, psi_target = heading(hips, skeleton).numpy()
+    turn = psi_context - psi_target
+    yaw = np.array([np.cos(turn / 2), 0.0, np.sin(turn / 2), 0.0])
+    quat = np.array(target_quat, dtype=np.float64, copy=True)
+    quat[0] = rot.quat_mul(yaw, quat[0])
+    destination = np.array(context_roots[-1], dtype=np.float64)
+    if placement == "ahead" and len(context_roots) > 1:
+        destination += (context_roots[-1] - context_roots[-2]) * (n_frames + 1)
+    root = np.array([destination[0], target_root[1], destination[2]])
+    return quat.astype(np.float32), root.astype(np.float32)
+
+
 def _skeleton_difference(skeleton: Skeleton, expected: Skeleton) -> str:
     if skeleton.names != expected.names:
         differ = [f"{a!r} (expected {b!r})" for a, b in zip(skeleton.names, expected.names) if a != b]
@@ -233,6 +266,10 @@ def main(argv=None) -> int:
                         help=f"transition length in frames, 1 to {MAX_FRAMES} (60 s at {conventions.FPS} fps)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--seed", type=int, default=None, help="draw target noise from this seed (default: none)")
+    parser.add_argument("--target-placement", choices=PLACEMENTS, default="ahead",
+                        help="where clip B's first frame is put: 'ahead' (default) turns it to the context's "
+                             "facing and puts it where the context's ground velocity carries the character by "
+                             "the target frame; 'context' at the context's last root; 'world' where B's file has it")
     args = parser.parse_args(argv)
     try:
         if not 1 <= args.frames <= MAX_FRAMES:
@@ -252,14 +289,17 @@ def main(argv=None) -> int:
         C = gen.context_frames
         if len(qa) < C:
             raise TransitionError(f"{args.context}: has {len(qa)} frames; the sampler needs {C} context frames")
-        out = gen.generate_transition((qa[-C:], pa[-C:]), (qb[0], pb[0]), args.frames, seed=args.seed)
-        quats = np.concatenate((qa[-C:], out["local_quats"], qb[:1]))
-        roots = np.concatenate((pa[-C:], out["root_positions"], pb[:1]))
+        target_quat, target_root = place_target(qb[0], pb[0], qa[-C:], pa[-C:], gen.skeleton, args.frames,
+                                                args.target_placement)
+        out = gen.generate_transition((qa[-C:], pa[-C:]), (target_quat, target_root), args.frames, seed=args.seed)
+        quats = np.concatenate((qa[-C:], out["local_quats"], target_quat[None]))
+        roots = np.concatenate((pa[-C:], out["root_positions"], target_root[None]))
         write_clip_bvh(args.out, gen.skeleton, rot.quat_fix_sign(quats, 0), roots, frame_time)
     except (TransitionError, bvh_io.BVHError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
-    print(f"wrote {args.out}: {C} context frames, {args.frames} generated, 1 target frame")
+    print(f"wrote {args.out}: {C} context frames, {args.frames} generated, 1 target frame "
+          f"(placed: {args.target_placement})")
     return 0
 
 
