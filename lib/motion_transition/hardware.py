@@ -18,25 +18,25 @@ from pathlib import Path
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
-def cpu_flags() -> set[str]:
-    """The processor's feature flags (``/proc/cpuinfo``; empty where the file is absent)."""
+def _cpuinfo_field(*names: str) -> str | None:
+    """The first ``/proc/cpuinfo`` value of any of ``names`` (None where the file or field is absent)."""
     path = Path("/proc/cpuinfo")
     if not path.exists():
-        return set()
+        return None
     for line in path.read_text().splitlines():
-        if line.startswith(("flags", "Features")):
-            return set(line.split(":", 1)[1].split())
-    return set()
+        if line.startswith(names):
+            return line.split(":", 1)[1].strip()
+    return None
+
+
+def cpu_flags() -> set[str]:
+    """The processor's feature flags (``/proc/cpuinfo``; empty where the file is absent)."""
+    return set((_cpuinfo_field("flags", "Features") or "").split())
 
 
 def cpu_name() -> str:
     """The processor's model name, as the operating system gives it."""
-    path = Path("/proc/cpuinfo")
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
+    return _cpuinfo_field("model name") or platform.processor() or platform.machine()
 
 
 def cpu_bf16_native() -> bool:

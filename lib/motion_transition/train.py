@@ -254,10 +254,13 @@ def foot_loss(pred: CharacterState, contacts, contact_count=None):
     ``contact_count`` replaces ``contacts.sum()`` as the divisor: a data-parallel rank passes
     the whole batch's count over the number of ranks, so the ranks' mean is the batch's mean.
     """
-    v = pred.lower_velocity[:, FEET_IN_LOWER_POSITIONS] + pred.hip_velocity[:, None]
-    speed = torch.linalg.norm(v, dim=-1)
     count = contacts.sum() if contact_count is None else contact_count
-    return (speed * contacts).sum() / count.clamp_min(1.0)
+    return (foot_ground_speed(pred) * contacts).sum() / count.clamp_min(1.0)
+
+
+def foot_ground_speed(pred: CharacterState):
+    """Ground speed ``|v_L + v_h|`` (B, 4) of the foot and toe joints of a state (cm/frame)."""
+    return torch.linalg.norm(pred.lower_velocity[:, FEET_IN_LOWER_POSITIONS] + pred.hip_velocity[:, None], dim=-1)
 
 
 def stack_states(states) -> CharacterState:
@@ -566,8 +569,7 @@ class Trainer:
 
         rot6, lower, positions = truth(frames.rot6), truth(frames.lower_positions), truth(frames.positions)
         contacts = truth(frames.contacts)
-        speed = torch.linalg.norm(pred.lower_velocity[:, FEET_IN_LOWER_POSITIONS] + pred.hip_velocity[:, None], dim=-1)
-        skating = (speed * contacts).view(S, B, -1).sum(dim=(1, 2))
+        skating = (foot_ground_speed(pred) * contacts).view(S, B, -1).sum(dim=(1, 2))
         counts = contacts.view(S, B, -1).sum(dim=(1, 2)) if self.contact_counts is None \
             else self.contact_counts[frame_range]
         return {
