@@ -81,7 +81,7 @@ def load_model(checkpoint: str) -> TransitionSampler:
         sk = Skeleton(names=list(names), parents=parents, offsets=offsets)
         torch.manual_seed(0)
         return TransitionSampler(sk, MotionManifold(sk, ManifoldConfig()), SamplerConfig()).eval()
-    from motion_transition.train import load_sampler
+    from motion_transition.checkpoints import load_sampler
 
     if not Path(checkpoint).exists():
         sys.exit(f"error: no checkpoint at {checkpoint} (pass --checkpoint PATH, or --checkpoint random for an "

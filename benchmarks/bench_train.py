@@ -35,7 +35,7 @@ import torch
 
 from motion_transition import atomic, hardware
 from motion_transition.datasets import load_motion_data
-from motion_transition.profiles import DATA_PATHS, PROFILES
+from motion_transition.profiles import PROFILES, default_data_path
 from motion_transition.train import TrainConfig, Trainer
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -58,6 +58,8 @@ def configurations(kind: str) -> dict[str, dict]:
         "two threads": {**reference, "threads": 2},
         "batch 256": {**reference, "batch_size": 256},
     }
+    if fast["batch_size"] not in (32, 256):  # the fast configuration's own batch, one change away
+        configs[f"batch {fast['batch_size']}"] = {**reference, "batch_size": fast["batch_size"]}
     if kind == "sampler":
         configs["fused step"] = {**reference, "fused_step": True}
     configs["fast"] = fast
@@ -175,7 +177,7 @@ def parse_args(argv=None):
     parser.add_argument("--worker-settings", help=argparse.SUPPRESS)
     parser.add_argument("--manifold", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    args.data = args.data or DATA_PATHS.get(args.dataset)
+    args.data = args.data or default_data_path(args.dataset)
     args.iterations = args.iterations or (1 if args.quick else 5)
     args.warmup = args.warmup if args.warmup is not None else (1 if args.quick else 2)
     return args

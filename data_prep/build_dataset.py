@@ -20,6 +20,7 @@ from pathlib import Path
 from motion_transition.bvh import BVHError
 from motion_transition.conventions import FPS
 from motion_transition.datasets import DATASETS, DataError, cache_path, load_motion_data
+from motion_transition.progress import Progress
 from motion_transition.skeleton import SkeletonError
 
 
@@ -56,7 +57,8 @@ def main(argv=None) -> int:
     before = _cache_stamp(cache)
     t0 = time.perf_counter()
     try:
-        data = load_motion_data(args.dataset, args.data, cache_dir=args.cache_dir, rebuild=args.rebuild)
+        data = load_motion_data(args.dataset, args.data, cache_dir=args.cache_dir, rebuild=args.rebuild,
+                                progress=Progress(f"building the {args.dataset} cache", 1))
     except (DataError, BVHError, SkeletonError) as err:
         # One line, whatever the message holds, so that scripts can grep it.
         print(f"build_dataset: error: {' '.join(str(err).split())}", file=sys.stderr)

@@ -17,6 +17,10 @@ output_dir = "reports/synthetic/01_manifold_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# The split (datasets.SPLITS): "standard", or "heldout-content": without three whole content
+# classes (datasets.HELDOUT_CONTENT) in training, tested on them; the runner then publishes in
+# reports/<dataset>-heldout-content/.
+split = "standard"
 # Empty: build/runs/<dataset>/manifold.
 run_dir = ""
 batch_size = 32
@@ -55,8 +59,6 @@ enter_root()  # paths are relative to the repository root, wherever Jupyter star
 
 import dataclasses
 import json
-import os
-import platform
 import shutil
 from pathlib import Path
 
@@ -67,7 +69,8 @@ import torch
 from IPython.display import Markdown, display
 
 from motion_transition import conventions, manifold_eval, plots
-from motion_transition.datasets import load_motion_data
+from motion_transition.datasets import load_motion_data, select_split
+from motion_transition.hardware import hardware_record
 from motion_transition.train import PAPER_MANIFOLD_ITERATIONS, TrainConfig, Trainer, file_sha256, load_manifold
 
 run_dir = Path(run_dir or f"build/runs/{dataset}/manifold")
@@ -119,9 +122,9 @@ print(f"dataset {dataset} from {data_path}; run folder {run_dir}; figure data in
 # — the paper's normalisation instead of weights.
 
 # %%
-data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
 config = TrainConfig(
-    kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed,
+    kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed, split=split,
     batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
     ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final,
     max_minutes=max_minutes or 0.0, threads=threads, progress=False, device=device, precision=precision,
@@ -159,17 +162,7 @@ print(f"contact: speed below {conventions.CONTACT_SPEED_CM_PER_FRAME} cm/frame "
 # %%
 final = torch.load(checkpoint_path, weights_only=False)
 per_epoch = trainer.iterations_per_epoch
-hardware = {
-    "processor": platform.processor() or platform.machine(),
-    "platform": platform.platform(),
-    "cpu_count": os.cpu_count(),
-    "torch_threads": torch.get_num_threads(),
-    "torch": torch.__version__,
-    "cuda": torch.cuda.is_available(),
-}
-if not platform.processor() and Path("/proc/cpuinfo").exists():
-    names = [l.split(":", 1)[1].strip() for l in Path("/proc/cpuinfo").read_text().splitlines() if l.startswith("model name")]
-    hardware["processor"] = names[0] if names else hardware["processor"]
+hardware = hardware_record(trainer.device)
 budget = pd.DataFrame({
     "iterations": [stage1_iterations, stage2_iterations, stage1_iterations + stage2_iterations],
     "epochs": [stage1_iterations / per_epoch, stage2_iterations / per_epoch, (stage1_iterations + stage2_iterations) / per_epoch],

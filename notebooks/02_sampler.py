@@ -23,6 +23,10 @@ output_dir = "reports/synthetic/02_sampler_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# The split (datasets.SPLITS): "standard", or "heldout-content": without three whole content
+# classes (datasets.HELDOUT_CONTENT) in training, tested on them; the runner then publishes in
+# reports/<dataset>-heldout-content/.
+split = "standard"
 manifold_checkpoint = "build/runs/synthetic/manifold/checkpoint.pt"
 run_dir = "build/runs/synthetic/sampler"
 batch_size = 8
@@ -71,8 +75,6 @@ enter_root()  # paths are relative to the repository root, wherever Jupyter star
 
 import dataclasses
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -82,16 +84,16 @@ import pandas as pd
 import torch
 from IPython.display import Markdown, display
 
-from motion_transition import benchmark, evaluation, plots
+from motion_transition import atomic, benchmark, evaluation, plots
 from motion_transition.hardware import hardware_record
-from motion_transition.datasets import load_motion_data
+from motion_transition.datasets import load_motion_data, select_split
 from motion_transition.model import SamplerConfig, target_noise_scale
 from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer, file_sha256
 from motion_transition.transition import TransitionGenerator, benchmark_method
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
-data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
 print(data.summary())
 
 # %% [markdown]
@@ -123,7 +125,7 @@ sampler_fields = dict(lstm_size=lstm_size, target_noise=target_noise, target_noi
                       t_zero=t_zero, t_period=t_period, noise_decay=noise_decay, noise_on=list(noise_on),
                       time_embedding=time_embedding, time_embedding_size=time_embedding_size,
                       time_embedding_clamp=time_embedding_clamp, context_frames=context_frames)
-config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_dir=run_dir, seed=seed,
+config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_dir=run_dir, seed=seed, split=split,
                      batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
@@ -303,7 +305,5 @@ if evaluate:
 if release_checkpoint:
     sha = trainer.export(release_checkpoint)
     summary["release"] = {"path": release_checkpoint, "sha256": sha}
-tmp = out / "summary.json.tmp"
-tmp.write_text(json.dumps(summary, indent=1, default=str))
-os.replace(tmp, out / "summary.json")
+atomic.write_text(out / "summary.json", json.dumps(summary, indent=1, default=str))  # a sweep reads it as "done"
 print(json.dumps(summary.get("release", {}), indent=1))

@@ -18,6 +18,10 @@ output_dir = "reports/synthetic/03_evaluation_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# The split (datasets.SPLITS): "standard", or "heldout-content": without three whole content
+# classes (datasets.HELDOUT_CONTENT) in training, tested on them; the runner then publishes in
+# reports/<dataset>-heldout-content/.
+split = "standard"
 sampler_checkpoint = "build/runs/synthetic/sampler/inference.pt"
 lengths = [5, 15, 30, 45]
 slow_factor = 100
@@ -38,8 +42,6 @@ from motion_transition.repository import enter_root
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
 import json
-import os
-import platform
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -48,14 +50,15 @@ import pandas as pd
 import torch
 from IPython.display import Markdown, display
 
-from motion_transition import benchmark, evaluation
-from motion_transition.datasets import load_motion_data
+from motion_transition import atomic, benchmark, evaluation
+from motion_transition.datasets import load_motion_data, select_split
+from motion_transition.hardware import hardware_record
 from motion_transition.train import PAPER_SAMPLER_ITERATIONS
 from motion_transition.transition import TransitionGenerator, benchmark_method
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
-data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
 bench = benchmark.load_benchmark(data)
 ckpt = torch.load(sampler_checkpoint, weights_only=False)
 trained = {"iterations": ckpt["step"], "paper_iterations": PAPER_SAMPLER_ITERATIONS,
@@ -65,7 +68,8 @@ trained = {"iterations": ckpt["step"], "paper_iterations": PAPER_SAMPLER_ITERATI
 display(Markdown(
     f"Sampler `{sampler_checkpoint}`: {trained['iterations']:,} iterations "
     f"({100 * trained['fraction_of_paper']:.2f} % of the paper's 300,000), batch {trained['batch_size']}, "
-    f"{trained['training_hours']:.2f} h of training on {ckpt['dataset']}. Test windows: {bench.num_windows}."))
+    f"{trained['training_hours']:.2f} h of training on {ckpt['dataset']}. Split: {split} "
+    f"(trained on {ckpt['train_config'].get('split', 'standard')}). Test windows: {bench.num_windows}."))
 
 # %% [markdown]
 # ## The benchmark table
@@ -121,6 +125,31 @@ beats = {n: results["model"]["L2P"][str(n)] < results["interp"]["L2P"][str(n)] f
 beats_skate = {n: results["model"]["foot_skate"][str(n)] < results["interp"]["foot_skate"][str(n)] for n in lengths}
 display(Markdown(f"Model below Interpolation on L2P at: {[n for n, b in beats.items() if b] or 'no length'}; "
                  f"on foot skate at: {[n for n, b in beats_skate.items() if b] or 'no length'}."))
+
+# %% [markdown]
+# ## Both splits
+#
+# The standard split is the headline; the held-out-content split (`datasets.HELDOUT_CONTENT`:
+# classes the model never trained on) tells how it does on motion unlike its training clips.
+# Each is its own study (`--profile heldout` for the second, published in
+# `reports/<dataset>-heldout-content/`); this table reads the other one's committed benchmark
+# when it exists. Arrival: cm between the last generated frame and the ground truth's.
+
+# %%
+other_split = "heldout-content" if split == "standard" else "standard"
+other_folder = dataset if other_split == "standard" else f"{dataset}-{other_split}"
+other_file = Path("reports") / other_folder / "03_evaluation_data" / "benchmark.json"  # the published one
+splits = {split: results}
+if other_file.is_file():
+    splits[other_split] = json.loads(other_file.read_text())
+rows = [{"split": name, "windows": res["n_windows"], "method": method, "metric": metric, "length": int(n), "value": v}
+        for name, res in splits.items() for method in ("interp", "model")
+        for metric in ("L2P", "foot_skate", "arrival_cm") for n, v in res[method].get(metric, {}).items()]
+both = pd.DataFrame(rows).pivot_table(index=["split", "windows", "metric"], columns=["method", "length"], values="value")
+if other_split not in splits:
+    display(Markdown(f"No `{other_split}` results at `{other_file}` yet: run the study with "
+                     f"`--profile {'heldout' if other_split != 'standard' else 'full'}` to add them."))
+both.round(3)
 
 # %% [markdown]
 # ## Per content (the paper's Table 6)
@@ -180,15 +209,12 @@ def one_call():
 
 
 timing = evaluation.time_per_frame(one_call, repeats=timing_repeats)
-timing.update({"processor": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
-               "torch_threads": torch.get_num_threads(), "note": "includes the 9 warm-up frames of context per call"})
+timing.update({**hardware_record(), "note": "includes the 9 warm-up frames of context per call"})
 (out / "timing.json").write_text(json.dumps(timing, indent=1))
 summary = {"trained": trained, "n_windows": bench.num_windows, "benchmark": results,
            "model_beats_interp_L2P": {str(k): bool(v) for k, v in beats.items()},
            "model_beats_interp_foot_skate": {str(k): bool(v) for k, v in beats_skate.items()}, "timing": timing}
-tmp = out / "summary.json.tmp"
-tmp.write_text(json.dumps(summary, indent=1))
-os.replace(tmp, out / "summary.json")
+atomic.write_text(out / "summary.json", json.dumps(summary, indent=1))  # a sweep reads it as "done"
 pd.Series(timing)
 
 # %% [markdown]

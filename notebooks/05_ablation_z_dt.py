@@ -50,6 +50,7 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from motion_transition import sweeps
+from motion_transition.model import SamplerConfig
 
 SWEEP = "z_dt"
 out = Path(output_dir)
@@ -104,7 +105,7 @@ maps = {name: sweeps.time_embedding_map(config, dts) for name, config in configs
 fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6), squeeze=False)
 for ax, (name, z) in zip(axes[0], maps.items()):
     ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1, extent=(0, 90, 0, z.shape[1]))
-    clamp = configs[name].get("time_embedding_clamp", 0)
+    clamp = configs[name].get("time_embedding_clamp", SamplerConfig.time_embedding_clamp)
     if configs[name].get("time_embedding", True) and clamp:
         ax.axvline(clamp, color="k", ls="--")
     ax.set(title=name, xlabel="dt", ylabel="dimension")

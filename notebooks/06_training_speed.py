@@ -54,7 +54,7 @@ from IPython.display import Markdown, display
 
 from motion_transition import hardware, speed
 from motion_transition.datasets import load_motion_data
-from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer
+from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -103,12 +103,12 @@ for name, settings in runs.items():
     print(f"{name}: {r['iterations']} iterations in {r['training_seconds']:.0f} s, lr {r['lr']:.2e}, {r['precision']}")
 
 # %%
-weights = Trainer.WEIGHTS["sampler"]
-scales = results["reference"]["loss_scales"]
+# One scale for every run: the reference run's effective weights (the same for all in SI units).
+weights = results["reference"]["effective_weights"]
 summary, curves = [], []
 for name, r in results.items():
     log = r["log"]
-    log["total"] = speed.comparable_total(log, scales, weights)
+    log["total"] = speed.comparable_total(log, weights)
     curves.append(log.assign(run=name))
     tail = log[log["minutes"] >= 0.75 * log["minutes"].max()]
     summary.append({"run": name, "batch": r["batch_size"], "lr": r["lr"], "precision": r["precision"],

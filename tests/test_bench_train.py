@@ -14,7 +14,8 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_train.py"
 def test_quick_benchmark_writes_every_configuration_and_the_profile(tmp_path):
     out = tmp_path / "bench.json"
     done = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--profile", "--json", str(out),
-                           "--cache-dir", str(tmp_path / "cache")], capture_output=True, text=True, timeout=600)
+                           "--data", str(tmp_path / "synthetic"), "--cache-dir", str(tmp_path / "cache")],
+                          capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads(out.read_text())
     assert set(report) >= {"manifold", "sampler", "cpu", "bf16_native", "sampler_profile"}

@@ -5,7 +5,9 @@ Also the command line data_prep/build_dataset.py."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import subprocess
 import sys
 import zipfile
@@ -129,7 +131,8 @@ def write_bandai_set(folder: Path, takes=(1, 10), frames: int = 12) -> Path:
 
 
 def cache_files(cache_dir: Path) -> list[str]:
-    return sorted(p.name for p in cache_dir.iterdir()) if cache_dir.exists() else []
+    """The cache folder's files, less the lock files builds take turns with."""
+    return sorted(p.name for p in cache_dir.iterdir() if p.suffix != ".lock") if cache_dir.exists() else []
 
 
 # --- LaFAN1 layout: split and windows --------------------------------------------------------
@@ -217,7 +220,10 @@ def test_cache_is_written_with_a_manifest_and_reused(tmp_path, monkeypatch):
     cache = cache_path("lafan1", folder, cache_dir)
     assert cache_files(cache_dir) == sorted([cache.name, cache.with_suffix(".manifest.json").name])
     manifest = json.loads(cache.with_suffix(".manifest.json").read_text())
-    assert manifest["files"] == [[p.name, p.stat().st_size] for p in sorted(folder.glob("*.bvh"))]
+    assert [(f["member"], f["size"], f["mtime_ns"]) for f in manifest["files"]] == [
+        (p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(folder.glob("*.bvh"))]
+    assert [f["sha256"] for f in manifest["files"]] == [
+        hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.bvh"))]
     assert manifest["code_version"] == first.manifest["code_version"]
     assert manifest["summary"]["clips"] == 5 and "build_seconds" in manifest and "built_at" in manifest
 
@@ -240,6 +246,100 @@ def test_cache_is_rebuilt_when_a_file_changes_size(tmp_path, capsys):
     assert "stale" in capsys.readouterr().out
     manifest = json.loads(cache_path("lafan1", folder, cache_dir).with_suffix(".manifest.json").read_text())
     assert manifest["summary"]["test_frames"] == 80
+
+
+def _same_size_edit(path: Path) -> None:
+    """Change one digit of ``path``'s last motion value, keeping its size and mtime's second."""
+    text = path.read_text()
+    cut = text.rstrip().rfind(".") + 1
+    digit = "1" if text[cut] != "1" else "2"
+    path.write_text(text[:cut] + digit + text[cut + 1:])
+
+
+def test_a_same_size_edit_of_a_folder_file_rebuilds_the_cache_and_says_which(tmp_path, capsys):
+    folder = write_lafan_set(tmp_path / "lafan")
+    first = load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+    edited = folder / "walk1_subject5.bvh"
+    size = edited.stat().st_size
+    _same_size_edit(edited)
+    assert edited.stat().st_size == size
+    data = load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+    assert "walk1_subject5.bvh changed content (same size)" in capsys.readouterr().out
+    assert not np.array_equal(data.local_quats.numpy(), first.local_quats.numpy())
+
+
+def test_a_touched_but_unchanged_file_keeps_the_cache(tmp_path, monkeypatch):
+    folder = write_lafan_set(tmp_path / "lafan")
+    load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+    touched = folder / "walk1_subject2.bvh"
+    os.utime(touched, ns=(touched.stat().st_atime_ns, touched.stat().st_mtime_ns + 5_000_000_000))
+
+    def no_rebuild(*args, **kwargs):
+        raise AssertionError("same bytes: the cache should have been reused")
+
+    monkeypatch.setattr(datasets, "build_motion_data", no_rebuild)
+    load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+
+
+def test_a_same_size_edit_inside_a_zip_rebuilds_the_cache(tmp_path, capsys):
+    folder = write_lafan_set(tmp_path / "lafan")
+    archive = tmp_path / "lafan1.zip"
+
+    def pack():
+        with zipfile.ZipFile(archive, "w") as z:
+            for path in sorted(folder.iterdir()):
+                z.write(path, f"lafan1/{path.name}")
+
+    pack()
+    first = load_motion_data("lafan1", archive, cache_dir=tmp_path / "cache")
+    _same_size_edit(folder / "walk1_subject1.bvh")
+    pack()
+    data = load_motion_data("lafan1", archive, cache_dir=tmp_path / "cache")
+    assert "lafan1/walk1_subject1.bvh changed content (CRC-32)" in capsys.readouterr().out
+    assert not np.array_equal(data.local_quats.numpy(), first.local_quats.numpy())
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "foreign"])
+def test_a_damaged_cache_is_rebuilt_not_a_traceback(tmp_path, capsys, damage):
+    folder = write_lafan_set(tmp_path / "lafan")
+    first = load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+    cache = cache_path("lafan1", folder, tmp_path / "cache")
+    if damage == "truncated":
+        cache.write_bytes(cache.read_bytes()[: cache.stat().st_size // 2])
+    elif damage == "empty":
+        cache.write_bytes(b"")
+    else:
+        import torch
+
+        torch.save([1, 2, 3], cache)
+    data = load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+    out = capsys.readouterr().out
+    assert f"cache {cache}" in out and "rebuilding" in out
+    np.testing.assert_array_equal(data.local_quats.numpy(), first.local_quats.numpy())
+    assert load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache").clips == first.clips
+
+
+def test_a_temp_file_stranded_by_a_killed_build_is_removed(tmp_path, capsys):
+    folder = write_lafan_set(tmp_path / "lafan")
+    cache = cache_path("lafan1", folder, tmp_path / "cache")
+    cache.parent.mkdir(parents=True)
+    stranded = cache.parent / f"{cache.name}.k1ll3d.tmp"
+    stranded.write_bytes(b"half a cache")
+    load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache")
+    assert not stranded.exists() and f"removed {stranded}" in capsys.readouterr().out
+    assert cache_files(tmp_path / "cache") == sorted([cache.name, cache.with_suffix(".manifest.json").name])
+
+
+def test_two_first_time_builds_of_the_synthetic_set_at_once_both_succeed(tmp_path):
+    script = ("import sys; from motion_transition.datasets import load_motion_data; "
+              "d = load_motion_data('synthetic', sys.argv[1], cache_dir=sys.argv[2]); print(len(d.local_quats))")
+    runs = [subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "synthetic"), str(tmp_path / "cache")],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = [run.communicate(timeout=300) + (run.returncode,) for run in runs]
+    assert all(code == 0 for _, _, code in results), [err for _, err, _ in results]
+    frames = {out.strip().splitlines()[-1] for out, _, _ in results}
+    assert len(frames) == 1
+    assert not list(tmp_path.glob(".synthetic.*.tmp")) and not list((tmp_path / "cache").glob("*.tmp"))
 
 
 # --- bad input: a clear error naming the file, and no cache ----------------------------------
@@ -388,3 +488,21 @@ def test_heldout_content_split_holds_whole_classes_out_of_training(tmp_path):
     with pytest.raises(DataError, match="not in the data set"):
         with_heldout_content(data, ["moonwalk"])
     assert HELDOUT_CONTENT["bandai-namco-2"] == ("run", "walk-turn-left", "wave-both-hands")
+
+
+def test_a_cache_build_reports_its_progress_file_by_file(tmp_path):
+    import io
+
+    from motion_transition.progress import Progress
+
+    folder = write_lafan_set(tmp_path / "lafan")
+    calls = []
+    load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache", progress=lambda *call: calls.append(call))
+    assert [c[:2] for c in calls] == [(k, 5) for k in range(6)]
+    assert calls[0][2] == "walk1_subject1.bvh" and calls[-1][2] == "files read"
+    stream = io.StringIO()
+    printer = Progress("building", 1, every_s=0.0, stream=stream)
+    load_motion_data("lafan1", folder, cache_dir=tmp_path / "cache", rebuild=True, progress=printer)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("building: 0/5 (0 %) walk1_subject1.bvh")
+    assert lines[-1].startswith("building: 5/5 (100 %) files read")

@@ -23,7 +23,7 @@ from motion_transition.fast_inference import (FastGenerator, FastStepper, OnnxSt
                                               expert_flops, export_onnx, fk_flops, gemm_shapes, linear_flops,
                                               lstm_cell_flops, module_flops, STEP_INPUTS, STEP_OUTPUTS)
 from motion_transition.model import ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler
-from motion_transition.skeleton import _depth_levels
+from motion_transition.skeleton import depth_levels
 from motion_transition.train import TrainConfig, Trainer, load_sampler
 from motion_transition.transition import TransitionGenerator
 
@@ -219,7 +219,7 @@ def test_onnx_step_matches_pytorch_on_every_frame_of_a_transition(sampler, reque
     ort_step = OnnxStepper(onnx_path, threads=1)
     C = sampler.cfg.context_frames
     h, c = sampler.initial_hidden(B)
-    depth = len(_depth_levels(sampler.skeleton.parents))
+    depth = len(depth_levels(sampler.skeleton.parents))
     worst = 0.0
     with torch.inference_mode():
         for i in range(1, C - 1):

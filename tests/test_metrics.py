@@ -2,6 +2,9 @@
 
 import math
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -323,18 +326,25 @@ def test_interpolation_per_joint_matches_pairwise_slerp():
 # --- reference values --------------------------------------------------------------------------
 
 
-def test_reference_constant_ordering():
+SPEC = Path(__file__).resolve().parents[2] / "shared" / "docs" / "paper-spec.md"
+
+
+@pytest.mark.skipif(not SPEC.is_file(), reason="the study's specification (../shared/docs) is not beside the checkout")
+def test_reference_constants_are_the_official_lafan1_values_of_the_spec():
+    # The spec quotes the LaFAN1 benchmark's official baseline values (Harvey et al. 2020,
+    # Table 1); every typed constant must be the number it quotes.
+    text = " ".join(SPEC.read_text(encoding="utf-8").split())
+    quoted = text[text.index("Official reference values"):]
+    quoted = quoted[: quoted.index("The paper adds")]
     lengths = (5, 15, 30, 45)
+    for label, baseline in (("Zero-Vel", "zerovel"), ("Interp", "interp")):
+        block = quoted[quoted.index(label):]
+        for metric in ("L2Q", "L2P", "NPSS"):
+            number = r"(\d+\.\d+)"
+            numbers = re.search(rf"{metric} {number}/{number}/{number}/{number}", block).groups()
+            assert [LAFAN1_REFERENCE[baseline][metric][n] for n in lengths] == [float(x) for x in numbers], \
+                (baseline, metric)
     assert set(LAFAN1_REFERENCE) == {"zerovel", "interp"}
-    for metric in ("L2Q", "L2P", "NPSS"):
-        for n in lengths:
-            assert LAFAN1_REFERENCE["interp"][metric][n] < LAFAN1_REFERENCE["zerovel"][metric][n]
-        for baseline in LAFAN1_REFERENCE.values():
-            values = [baseline[metric][n] for n in lengths]
-            assert sorted(set(values)) == values  # strictly increasing with n
-    assert LAFAN1_REFERENCE["zerovel"]["L2P"][45] == 9.3289
-    assert LAFAN1_REFERENCE["interp"]["NPSS"][5] == 0.0023
-    assert "0.3729" in metrics.__doc__
 
 
 def test_arrival_error_by_hand():

@@ -12,10 +12,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _snapshot(folder: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()} if folder.exists() else {}
+
+
 def test_tiny_study_executes_every_notebook(tmp_path):
-    reports = tmp_path / "reports"
+    reports, build = tmp_path / "reports", tmp_path / "build"
+    # The study that `make study` published lives in build/; the test runs in its own folders
+    # and must leave that one as it was.
+    published = _snapshot(ROOT / "build" / "runs" / "synthetic")
     proc = subprocess.run([sys.executable, "-m", "motion_transition.study", "--profile", "tiny",
-                           "--reports-dir", str(reports)], cwd=ROOT, capture_output=True, text=True, timeout=3600)
+                           "--reports-dir", str(reports), "--build-dir", str(build)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=3600)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
     notebooks = sorted(p.stem for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.py"))
     rows = json.loads((reports / "synthetic" / "index.json").read_text())["notebooks"]
@@ -26,6 +34,9 @@ def test_tiny_study_executes_every_notebook(tmp_path):
         text = html.read_text()
         assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
         assert rows[name]["status"] == "ok"
+    assert (build / "runs" / "synthetic" / "manifold" / "checkpoint.pt").exists()
+    assert (build / "runs" / "synthetic" / "ablations" / "z_target").is_dir()
+    assert _snapshot(ROOT / "build" / "runs" / "synthetic") == published
 
 
 def test_every_notebook_enters_the_repository_root_first():

@@ -146,3 +146,14 @@ def test_fused_sampler_step_computes_the_per_frame_losses(data, tmp_path, manifo
     terms_l = loop.raw_losses(batch_l, n_l, 1, 1.0, torch.Generator().manual_seed(1))
     for k in terms_l:
         assert float(terms_f[k].detach()) == pytest.approx(float(terms_l[k].detach()), rel=1e-5), k
+
+
+def test_runs_of_different_batches_are_compared_under_one_set_of_effective_weights():
+    import pandas as pd
+
+    from motion_transition.speed import comparable_total
+
+    log = pd.DataFrame({"rot": [1.0, 2.0], "pos": [10.0, 20.0], "step": [1, 2]})
+    # rot x 1 + pos (cm) x 0.5 / 100: 1 + 0.05 and 2 + 0.1, the step column ignored
+    total = comparable_total(log, {"rot": 1.0, "pos": 0.5 / CENTIMETRES_PER_METRE, "foot": 3.0})
+    assert total.tolist() == pytest.approx([1.05, 2.1])

@@ -9,6 +9,7 @@ import json
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import nbformat
@@ -17,6 +18,7 @@ import pytest
 from motion_transition import profiles, study
 
 FIXTURES = Path(__file__).parent / "fixtures" / "notebooks"
+REPO = Path(__file__).resolve().parents[1]
 
 
 # --------------------------------------------------------------------------- one CLI run
@@ -49,10 +51,11 @@ def test_failing_cell_exits_non_zero_naming_notebook_and_cell(cli_run):
 
 
 def test_parameters_are_injected_in_the_repo_root_and_the_venv_kernel(cli_run):
-    _, reports, _ = cli_run
+    _, reports, build = cli_run
     facts = json.loads((reports / "00_hello_data" / "hello.json").read_text())
     assert facts["greeting"] == "hi there"  # -p, a string since it is not JSON
-    assert facts["dataset"] == "synthetic" and facts["data_path"] == "build/synthetic"
+    # --build-dir moves the profile's "{build}" paths with it.
+    assert facts["dataset"] == "synthetic" and facts["data_path"] == str(build / "synthetic")
     assert facts["profile"] == "tiny"
     assert Path(facts["cwd"]) == study.REPO_ROOT
     assert facts["prefix"] == sys.prefix  # the kernel runs in this interpreter's environment
@@ -62,7 +65,10 @@ def test_undeclared_parameters_are_ignored_with_a_warning(cli_run):
     done, reports, _ = cli_run
     warning = next(line for line in done.stderr.splitlines() if line.startswith("warning: 00_hello"))
     assert "seed" in warning and "unknown_knob" in warning
-    ran_with = nbformat.read(reports / "00_hello.ipynb", as_version=4).metadata.papermill.parameters
+    _, _, build = cli_run
+    # Reports are HTML only; the executed notebook is kept in the build folder.
+    assert not (reports / "00_hello.ipynb").exists()
+    ran_with = nbformat.read(build / "executed" / "synthetic" / "00_hello.ipynb", as_version=4).metadata.papermill.parameters
     assert "unknown_knob" not in ran_with and "seed" not in ran_with
 
 
@@ -267,3 +273,45 @@ def test_unknown_notebook_is_a_usage_error(tmp_path, capsys):
     status = study.main(argv)
     assert status == 2
     assert "no notebook called '99'" in capsys.readouterr().err
+
+
+def test_a_heldout_content_study_publishes_beside_the_headline_not_over_it():
+    from motion_transition.profiles import notebook_parameters
+
+    assert study.report_folder({"dataset": "bandai-namco-2"}) == "bandai-namco-2"
+    assert study.report_folder({"dataset": "bandai-namco-2", "split": "standard"}) == "bandai-namco-2"
+    assert study.report_folder({"dataset": "bandai-namco-2", "split": "heldout-content"}) == "bandai-namco-2-heldout-content"
+    full = {name: notebook_parameters("full", name) for name in ("01_manifold", "02_sampler", "03_evaluation")}
+    held = {name: notebook_parameters("heldout", name) for name in full}
+    assert all(p["split"] == "heldout-content" for p in held.values())
+    # Nothing the held-out study writes or reads is a path of the headline study.
+    for name in full:
+        for key in ("run_dir", "release_checkpoint", "manifold_checkpoint", "sampler_checkpoint"):
+            if key in full[name]:
+                assert held[name][key] != full[name][key] and "heldout-content" in held[name][key], (name, key)
+
+
+def test_tiny_budgets_are_iterations_not_minutes():
+    # A wall-clock stop on a busy machine would cut a stage and still report "ok".
+    from motion_transition.profiles import notebook_parameters
+
+    for notebook in ("01_manifold", "02_sampler"):
+        params = notebook_parameters("tiny", notebook)
+        declared = study.declared_parameters(study.convert_notebook(REPO / "notebooks" / f"{notebook}.py",
+                                                                    Path(tempfile.mkdtemp())))
+        assert "max_minutes" in declared
+        assert params.get("max_minutes", None) == 0.0, notebook
+
+
+def test_the_readme_form_of_a_json_parameter_through_make_keeps_its_quotes():
+    import re
+    import shlex
+
+    readme = (REPO / "README.md").read_text()
+    documented = re.search(r'`make study ARGS="(--notebooks 04[^`]*)"`', readme).group(1)
+    args = documented.replace('\\"', '"')  # as the shell hands it to make inside double quotes
+    dry = subprocess.run(["make", "-n", "study", f"ARGS={args}"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    command = next(line for line in dry.stdout.splitlines() if "motion_transition.study" in line)
+    words = shlex.split(command)
+    value = words[words.index("-p") + 1]
+    assert study.parse_override(value) == ("variants", ["paper-s0", "t_zero=10"])

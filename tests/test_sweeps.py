@@ -339,3 +339,20 @@ def test_seed_groups_and_the_comparison_with_the_reference(sandbox):
     comparison = sweeps.compare_to_reference(single, metrics=["L2P"])
     assert comparison["exceeds"].isna().all()
     assert "not judged" in sweeps.describe_comparison(comparison)
+
+
+def test_a_loss_curve_of_one_logged_point_is_still_drawn():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    losses = pd.DataFrame({"variant": ["paper-s0", "none-s0"], "group": ["paper", "none"], "step": [10, 10],
+                           "loss": [2.0, 1.5]})
+    fig, ax = plt.subplots()
+    sweeps.plot_losses(ax, losses)
+    assert len(ax.lines) == 2
+    for line in ax.lines:
+        # A single point with no marker renders nothing.
+        assert line.get_marker() not in (None, "None", "", " ") and len(line.get_xdata()) == 1
+    plt.close(fig)

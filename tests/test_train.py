@@ -9,6 +9,7 @@ two on a CPU.
 
 import csv
 import dataclasses
+import hashlib
 
 import pytest
 import torch
@@ -175,7 +176,11 @@ def test_export_writes_no_optimiser_state(data, tmp_path):
     trainer.run()
     path = tmp_path / "release" / "manifold.pt"
     sha256 = trainer.export(path)
-    assert sha256 == file_sha256(path)
+    assert sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+    (path.parent / "other.pt").write_bytes(b"x")
+    trainer.export(path.parent / "other.pt")  # a second release: one line each, sorted, `sha256sum -c` form
+    assert (path.parent / "SHA256SUMS").read_text() == (
+        f"{sha256}  manifold.pt\n{hashlib.sha256((path.parent / 'other.pt').read_bytes()).hexdigest()}  other.pt\n")
     released = torch.load(path, weights_only=False)
     assert "optimizer" not in released and "rng" not in released
     assert released["train_config"] == dataclasses.asdict(trainer.config) and released["step"] == 2
@@ -219,3 +224,20 @@ def test_atomic_writes_respect_the_umask(tmp_path):
         os.umask(before)
     assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "b.pt").stat().st_mode & 0o777 == 0o644
+
+
+def test_two_sampler_runs_of_one_configuration_are_bit_equal(data, tmp_path):
+    # The ablation sweeps compare variants by effects of a few per cent: two runs of the same
+    # settings must not differ at all, whatever folder they run in.
+    Trainer(manifold_config(tmp_path / "manifold"), data).run()
+    toy_sampler = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
+    runs = []
+    for name in ("first", "second"):
+        config = TrainConfig(kind="sampler", run_dir=str(tmp_path / name), seed=1, batch_size=4, iterations=6,
+                             log_every=1, checkpoint_every=3, progress=False, model=toy_sampler,
+                             manifold_checkpoint=str(tmp_path / "manifold" / "checkpoint.pt"))
+        trainer = Trainer(config, data)
+        trainer.run()
+        runs.append(trainer)
+    assert log_rows(tmp_path / "first") == log_rows(tmp_path / "second")
+    assert_same_parameters(*runs)

@@ -102,20 +102,34 @@ def test_command_line_refuses_to_overwrite_an_input_and_checks_the_output_path(d
     assert "is a folder" in capsys.readouterr().err
 
 
+def _broken_checkpoints(checkpoint, folder: Path) -> dict[Path, str]:
+    """Each way a --checkpoint can be wrong, with what its one-line error must say."""
+    (folder / "empty.pt").write_bytes(b"")
+    (folder / "garbage.pt").write_bytes(b"\x80\x02 not a checkpoint at all")
+    (folder / "truncated.pt").write_bytes(Path(checkpoint).read_bytes()[:1000])
+    manifold = Path(checkpoint).parent / "m" / "checkpoint.pt"
+    return {folder / "empty.pt": "is empty", folder / "garbage.pt": "cannot be read",
+            folder / "truncated.pt": "cannot be read", folder: "is a folder", folder / "nothing.pt": "does not exist",
+            manifold: "not a sampler checkpoint"}
+
+
 def test_command_line_names_every_checkpoint_problem_in_one_line(data, checkpoint, tmp_path, capsys):
     _write_clip(data, tmp_path / "a.bvh", 40)
-    (tmp_path / "empty.pt").write_bytes(b"")
-    (tmp_path / "garbage.pt").write_bytes(b"not a checkpoint at all")
-    (tmp_path / "truncated.pt").write_bytes(Path(checkpoint).read_bytes()[:1000])
-    manifold = Path(checkpoint).parent / "m" / "checkpoint.pt"
-    cases = {"empty.pt": "cannot be read", "garbage.pt": "cannot be read", "truncated.pt": "cannot be read",
-             ".": "is a folder", "nothing.pt": "does not exist", str(manifold): "not a sampler checkpoint"}
-    for name, message in cases.items():
-        path = tmp_path / name if not name.startswith("/") else Path(name)
+    for path, message in _broken_checkpoints(checkpoint, tmp_path).items():
         code = main(["--checkpoint", str(path), "--context", str(tmp_path / "a.bvh"), "--target", str(tmp_path / "a.bvh"),
                      "--frames", "10", "--out", str(tmp_path / "o.bvh")])
         err = capsys.readouterr().err
-        assert code == 1 and message in err and len(err.strip().splitlines()) == 1, (name, err)
+        assert code == 1 and message in err and len(err.strip().splitlines()) == 1, (path, err)
+
+
+def test_benchmark_command_line_names_every_checkpoint_problem_in_one_line(data, checkpoint, tmp_path, capsys):
+    from motion_transition.benchmark import main as benchmark_main
+
+    for path, message in _broken_checkpoints(checkpoint, tmp_path).items():
+        code = benchmark_main(["--dataset", "synthetic", "--data", str(tmp_path / "unused"), "--methods", "interp,model",
+                               "--checkpoint", str(path)])
+        err = capsys.readouterr().err
+        assert code == 1 and message in err and str(path) in err and len(err.strip().splitlines()) == 1, (path, err)
 
 
 def test_a_single_pose_target_and_another_frame_rate(data, checkpoint, tmp_path, capsys):

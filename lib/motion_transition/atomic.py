@@ -6,6 +6,7 @@ destination (``os.replace`` is atomic on one file system).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -44,4 +45,42 @@ def torch_save(obj, path) -> None:
 
 
 def write_text(path, text: str) -> None:
-    _replace_with(path, lambda tmp: Path(tmp).write_text(text))
+    _replace_with(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+@contextlib.contextmanager
+def exclusive(lock_path):
+    """Hold an exclusive lock on ``lock_path`` (created when missing) for the ``with`` block, so
+    that processes building the same file take turns: the second finds the first's result.
+
+    An advisory ``flock``: it is released when the holder exits or is killed. Where the
+    platform has no ``fcntl`` (Windows) the block runs unlocked.
+    """
+    lock_path = Path(lock_path)
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    with open(lock_path, "a") as handle:
+        if fcntl is not None:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            if fcntl is not None:
+                fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
+def remove_stranded(path) -> list[Path]:
+    """Delete the temporary files that a killed writer of ``path`` left beside it (this
+    module's ``NAME.*.tmp``) and return them. Call it only while no other process writes
+    ``path``, that is inside :func:`exclusive`."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    stranded = sorted(path.parent.glob(f"{path.name}.*.tmp"))
+    for tmp in stranded:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return stranded

@@ -117,7 +117,9 @@ def planted_toe_height(global_positions, skeleton: Skeleton,
     return float(np.median(planted)) if planted.size else 0.0
 
 
-def _lift(positions, height: float):
+def lift_above_ground(positions, height: float):
+    """``positions`` (..., 3) in cm, float64 copy, with ``height`` taken off the up axis: foot
+    heights measured above the data set's planted toe height instead of the floor."""
     out = np.array(positions, dtype=np.float64, copy=True)
     out[..., conventions.UP_AXIS] -= height
     return out
@@ -163,29 +165,37 @@ def score(bench: BenchmarkSet, pred_quats: np.ndarray, pred_roots: np.ndarray, n
         "L2Q": float(metrics.l2q(gq, true_q)),
         "L2P": float(metrics.l2p(gp, true_p, bench.position_mean, bench.position_std)),
         "NPSS": float(metrics.npss(true_q, gq)),
-        "foot_skate": float(metrics.foot_skate(_lift(with_previous, bench.toe_ground_height), bench.skeleton.toes)),
+        "foot_skate": float(metrics.foot_skate(lift_above_ground(with_previous, bench.toe_ground_height), bench.skeleton.toes)),
         "arrival_cm": metrics.arrival_error(gp, true_p),
     }
 
 
 def ground_truth_foot_skate(bench: BenchmarkSet, n: int) -> float:
     c = bench.context
-    return float(metrics.foot_skate(_lift(bench.global_positions[:, c - 1:c + n], bench.toe_ground_height),
+    return float(metrics.foot_skate(lift_above_ground(bench.global_positions[:, c - 1:c + n], bench.toe_ground_height),
                                     bench.skeleton.toes))
 
 
-def evaluate(bench: BenchmarkSet, methods: dict[str, TransitionMethod], lengths=conventions.BENCHMARK_LENGTHS) -> dict:
-    """``{method: {metric: {str(n): value}}, "ground_truth": {"foot_skate": ...}, "n_windows": B}``."""
+def evaluate(bench: BenchmarkSet, methods: dict[str, TransitionMethod], lengths=conventions.BENCHMARK_LENGTHS,
+             progress=None) -> dict:
+    """``{method: {metric: {str(n): value}}, "ground_truth": {"foot_skate": ...}, "n_windows": B}``.
+
+    ``progress(done, total, note)``, when given, is called before each (method, length) run."""
     results: dict = {}
+    runs = [(name, n) for name in methods for n in lengths]
     for name, method in methods.items():
         per_metric: dict[str, dict[str, float]] = {}
         for n in lengths:
             if bench.context + n >= bench.local_quats.shape[1]:
                 raise ValueError(f"transition length {n} needs windows longer than {bench.local_quats.shape[1]} frames")
+            if progress:
+                progress(runs.index((name, n)), len(runs), f"{name} at {n} frames")
             pq, pp = method(bench.local_quats, bench.root_positions, bench.context, n)
             for metric, value in score(bench, pq, pp, n).items():
                 per_metric.setdefault(metric, {})[str(n)] = value
         results[name] = per_metric
+    if progress:
+        progress(len(runs), len(runs), "scored")
     results["ground_truth"] = {"foot_skate": {str(n): ground_truth_foot_skate(bench, n) for n in lengths}}
     results["n_windows"] = bench.num_windows
     return results
@@ -236,11 +246,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         lengths = [int(x) for x in args.lengths.split(",") if x]
-        methods = make_methods([m for m in args.methods.split(",") if m], args.checkpoint)
+        methods = make_methods([m for m in args.methods.split(",") if m], args.checkpoint)  # CheckpointError: a ValueError
         t0 = time.perf_counter()
         data = load_motion_data(args.dataset, args.data, cache_dir=args.cache_dir, verbose=True)
         bench = load_benchmark(data)
-        results = evaluate(bench, methods, lengths)
+        from .progress import Progress
+
+        results = evaluate(bench, methods, lengths, progress=Progress(f"benchmark of {bench.num_windows} windows", 1))
     except (DataError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

@@ -626,6 +626,9 @@ class BVHSource:
     size      : its size in bytes (uncompressed).
     container : the folder or zip it lies in.
     in_zip    : whether ``container`` is a zip.
+    crc32     : in a zip, the CRC-32 of its content that the zip's directory records (a content
+                key that costs no read); ``None`` in a folder.
+    mtime_ns  : in a folder, its modification time in nanoseconds; ``None`` in a zip.
     """
 
     name: str
@@ -633,6 +636,8 @@ class BVHSource:
     size: int
     container: str
     in_zip: bool
+    crc32: int | None = None
+    mtime_ns: int | None = None
 
     @property
     def source(self) -> str:
@@ -685,11 +690,12 @@ def list_bvh_sources(path) -> list[BVHSource]:
     if not path.exists():
         raise _fail(str(path), "no such file or folder")
     if path.is_dir():
-        sources = [
-            BVHSource(p.name, p.relative_to(path).as_posix(), p.stat().st_size, str(path), in_zip=False)
-            for p in path.rglob("*")
-            if p.is_file() and _is_bvh_name(p.name)
-        ]
+        sources = []
+        for p in path.rglob("*"):
+            if p.is_file() and _is_bvh_name(p.name):
+                stat = p.stat()
+                sources.append(BVHSource(p.name, p.relative_to(path).as_posix(), stat.st_size, str(path), in_zip=False,
+                                         mtime_ns=stat.st_mtime_ns))
         where = "this folder (searched recursively)"
     elif path.suffix.lower() == ".zip":
         try:
@@ -697,14 +703,16 @@ def list_bvh_sources(path) -> list[BVHSource]:
         except (zipfile.BadZipFile, OSError) as e:
             raise _fail(str(path), f"not a readable zip: {e}") from None
         sources = [
-            BVHSource(info.filename.rsplit("/", 1)[-1], info.filename, info.file_size, str(path), in_zip=True)
+            BVHSource(info.filename.rsplit("/", 1)[-1], info.filename, info.file_size, str(path), in_zip=True,
+                      crc32=info.CRC)
             for info in infos
             # __MACOSX/ holds Finder metadata ("._X.bvh"), not motion.
             if not info.is_dir() and _is_bvh_name(info.filename) and not info.filename.startswith("__MACOSX/")
         ]
         where = "this zip"
     elif _is_bvh_name(path.name):
-        return [BVHSource(path.name, path.name, path.stat().st_size, str(path.parent), in_zip=False)]
+        stat = path.stat()
+        return [BVHSource(path.name, path.name, stat.st_size, str(path.parent), in_zip=False, mtime_ns=stat.st_mtime_ns)]
     else:
         raise _fail(str(path), "not a folder, a .zip or a .bvh file")
     if not sources:

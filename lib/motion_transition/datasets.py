@@ -1,8 +1,11 @@
 """Motion data sets: LaFAN1, Bandai-Namco-2 and the project's synthetic set.
 
 Each data set is built once from its BVH files into a cached tensor file (``build/cache``)
-that carries a manifest (source files and sizes, code version); the cache is rebuilt when the
-sources or the code that reads them change. Splits and windows follow the spec (section 5):
+that carries a manifest (per source file its size and a content key, the code version); the
+cache is rebuilt, saying what changed, when a source or the code that reads them changes, and
+when the cache file cannot be read. A zip member's content key is the CRC-32 its zip records; a
+file in a folder is keyed on size and modification time, with its SHA-256 as the fallback
+when only the time changed. Builds of one cache take turns under a file lock. Splits and windows follow the spec (section 5):
 
 * ``lafan1`` (and ``synthetic``, which has the LaFAN1 file layout): subjects 1-4 train,
   subject 5 test.
@@ -35,7 +38,7 @@ from .skeleton import Skeleton, SkeletonError
 
 DATASETS = ("lafan1", "bandai-namco-2", "synthetic")
 LAFAN1_URL = "https://github.com/ubisoft/ubisoft-laforge-animation-dataset"
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 # Offsets of a data set's files must agree to this many cm, else the hierarchy "differs".
 OFFSET_TOLERANCE_CM = 0.1
 
@@ -109,7 +112,7 @@ class MotionData:
 # --- reading one file ------------------------------------------------------------------------
 
 
-def _clip_from_bvh(bvh: bvh_io.BVH, fold_root: str | None):
+def clip_from_bvh(bvh: bvh_io.BVH, fold_root: str | None):
     """Skeleton, local quats (F, J, 4) and root positions (F, 3) of one parsed file."""
     quats, translations = bvh_io.local_transforms(bvh)
     names, parents, offsets = list(bvh.names), np.asarray(bvh.parents), np.asarray(bvh.offsets, dtype=np.float64)
@@ -188,6 +191,19 @@ def with_heldout_content(data: "MotionData", classes=None) -> "MotionData":
     return dataclasses.replace(data, clips=clips)
 
 
+SPLITS = ("standard", "heldout-content")
+
+
+def select_split(data: "MotionData", split: str) -> "MotionData":
+    """``data`` with the named split: ``"standard"`` (the data set's own, as built) or
+    ``"heldout-content"`` (:func:`with_heldout_content`). Applying it twice changes nothing."""
+    if split == "standard":
+        return data
+    if split == "heldout-content":
+        return with_heldout_content(data)
+    raise DataError(f"split must be one of {', '.join(SPLITS)}, not {split!r}")
+
+
 # --- building and caching --------------------------------------------------------------------
 
 
@@ -200,8 +216,50 @@ def _code_version() -> str:
     return digest.hexdigest()[:16]
 
 
-def _source_listing(sources) -> list[list]:
-    return [[s.name, int(s.size)] for s in sources]
+def _fingerprint(src: bvh_io.BVHSource, raw: bytes | None = None) -> dict:
+    """What the cache remembers of one source file: its member path, size, content key and,
+    when its bytes are at hand, their SHA-256."""
+    entry = {"member": src.member, "size": int(src.size)}
+    if src.crc32 is not None:
+        entry["crc32"] = int(src.crc32)
+    else:
+        entry["mtime_ns"] = int(src.mtime_ns)
+    if raw is not None:
+        entry["sha256"] = hashlib.sha256(raw).hexdigest()
+    return entry
+
+
+def _source_changes(manifest: dict, sources) -> list[str]:
+    """How the sources differ from those a cache was built from (empty: the cache is current)."""
+    if manifest.get("code_version") != _code_version():
+        return ["the code that reads the data changed"]
+    stored = {f["member"]: f for f in manifest.get("files", [])}
+    current = {src.member: src for src in sources}
+    changes = [f"{m} was removed" for m in sorted(stored.keys() - current.keys())]
+    changes += [f"{m} was added" for m in sorted(current.keys() - stored.keys())]
+    for member in sorted(stored.keys() & current.keys()):
+        old, src, now = stored[member], current[member], _fingerprint(current[member])
+        if old["size"] != now["size"]:
+            changes.append(f"{member} changed size ({old['size']} -> {now['size']} bytes)")
+        elif "crc32" in now:
+            if old.get("crc32") != now["crc32"]:
+                changes.append(f"{member} changed content (CRC-32)")
+        elif old.get("mtime_ns") != now["mtime_ns"]:
+            # Touched, copied or edited in place at the same size: only the bytes can tell.
+            if hashlib.sha256(src.read_bytes()).hexdigest() != old.get("sha256"):
+                changes.append(f"{member} changed content (same size)")
+    return changes
+
+
+def _read_cache(cache: Path) -> tuple[dict | None, str]:
+    """The stored cache dictionary, or ``None`` and why it cannot be used."""
+    try:
+        stored = torch.load(cache, weights_only=False)
+    except Exception as err:  # truncated, zero bytes, foreign: any of torch.load's failures
+        return None, f"cannot be read ({type(err).__name__})"
+    if not isinstance(stored, dict) or not isinstance(stored.get("manifest"), dict):
+        return None, "is not a data-set cache"
+    return stored, ""
 
 
 def _list_sources(dataset: str, data_path: Path):
@@ -215,13 +273,16 @@ def _list_sources(dataset: str, data_path: Path):
 
 
 def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None) -> MotionData:
-    """Read every BVH file of ``data_path`` (a folder or a zip) into one :class:`MotionData`."""
+    """Read every BVH file of ``data_path`` (a folder or a zip) into one :class:`MotionData`.
+
+    ``progress(done, total, note)``, when given, is called before each file and once at the end
+    (a :class:`motion_transition.progress.Progress` prints it)."""
     if dataset not in DATASETS:
         raise DataError(f"unknown data set {dataset!r}; choose one of {', '.join(DATASETS)}")
     data_path = Path(data_path)
     sources = _list_sources(dataset, data_path)
     fold_root = "joint_Root" if dataset == "bandai-namco-2" else None
-    skeleton, all_quats, all_roots, clips, starts = None, [], [], [], [0]
+    skeleton, all_quats, all_roots, clips, starts, fingerprints = None, [], [], [], [0], []
     for k, src in enumerate(sources):
         if progress:
             progress(k, len(sources), src.name)
@@ -229,8 +290,10 @@ def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None)
             info = _bandai_info(src.name, src.open_json_sibling())
         else:
             info = _lafan1_info(src.name)
-        parsed = bvh_io.read_bvh_source(src)
-        clip_skeleton, quats, roots = _clip_from_bvh(parsed, fold_root)
+        raw = src.read_bytes()
+        fingerprints.append(_fingerprint(src, raw))
+        parsed = bvh_io.read_bvh_bytes(raw, src.source)
+        clip_skeleton, quats, roots = clip_from_bvh(parsed, fold_root)
         if skeleton is None:
             skeleton = clip_skeleton
         elif not skeleton.same_hierarchy(clip_skeleton):
@@ -247,6 +310,8 @@ def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None)
         all_roots.append(roots)
         clips.append({"name": src.name, **info})
         starts.append(starts[-1] + len(quats))
+    if progress:
+        progress(len(sources), len(sources), "files read")
     return MotionData(
         name=dataset,
         skeleton=skeleton,
@@ -254,7 +319,7 @@ def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None)
         root_positions=torch.from_numpy(np.concatenate(all_roots)),
         clip_starts=np.asarray(starts, dtype=np.int64),
         clips=clips,
-        manifest={"dataset": dataset, "source": str(data_path.resolve()), "files": _source_listing(sources),
+        manifest={"dataset": dataset, "source": str(data_path.resolve()), "files": fingerprints,
                   "code_version": _code_version()},
     )
 
@@ -265,32 +330,42 @@ def cache_path(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.P
 
 
 def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache",
-                     rebuild: bool = False, verbose: bool = False) -> MotionData:
-    """The data set from its cache, (re)built from the sources when missing or stale.
+                     rebuild: bool = False, verbose: bool = False, progress=None) -> MotionData:
+    """The data set from its cache, (re)built from the sources when missing or stale
+    (``progress``: see :func:`build_motion_data`; ``verbose`` prints a progress line every few
+    seconds of a build when none is given).
 
     ``synthetic`` is generated into ``data_path`` first when that folder does not exist.
     """
     data_path = Path(data_path)
-    if dataset == "synthetic" and not data_path.exists():
-        from .synthetic import generate_synthetic
-
-        generate_synthetic(data_path)
     cache = cache_path(dataset, data_path, cache_dir)
-    sources = _list_sources(dataset, data_path)
-    expected = {"files": _source_listing(sources), "code_version": _code_version()}
-    if cache.exists() and not rebuild:
-        stored = torch.load(cache, weights_only=False)
-        manifest = stored["manifest"]
-        if manifest.get("files") == expected["files"] and manifest.get("code_version") == expected["code_version"]:
-            return _from_stored(stored)
-        if verbose:
-            print(f"cache {cache} is stale; rebuilding")
-    t0 = time.perf_counter()
-    data = build_motion_data(dataset, data_path)
-    data.manifest["build_seconds"] = round(time.perf_counter() - t0, 2)
-    data.manifest["built_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
-    atomic.torch_save(_to_stored(data), cache)
-    atomic.write_text(cache.with_suffix(".manifest.json"), json.dumps({**data.manifest, "summary": data.summary()}, indent=1))
+    manifest_path = cache.with_suffix(".manifest.json")
+    with atomic.exclusive(cache.with_suffix(".lock")):
+        if dataset == "synthetic" and not data_path.exists():
+            from .synthetic import generate_synthetic
+
+            generate_synthetic(data_path)
+        for stranded in atomic.remove_stranded(cache) + atomic.remove_stranded(manifest_path):
+            print(f"removed {stranded}, left by an interrupted cache build")
+        sources = _list_sources(dataset, data_path)
+        if cache.exists() and not rebuild:
+            stored, problem = _read_cache(cache)
+            if stored is not None:
+                changes = _source_changes(stored["manifest"], sources)
+                if not changes:
+                    return _from_stored(stored)
+                problem = "is stale: " + "; ".join(changes[:5]) + (f"; {len(changes) - 5} more" if len(changes) > 5 else "")
+            print(f"cache {cache} {problem}; rebuilding")
+        t0 = time.perf_counter()
+        if progress is None and verbose:
+            from .progress import Progress
+
+            progress = Progress(f"building the {dataset} cache", len(sources))
+        data = build_motion_data(dataset, data_path, progress=progress)
+        data.manifest["build_seconds"] = round(time.perf_counter() - t0, 2)
+        data.manifest["built_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+        atomic.torch_save(_to_stored(data), cache)
+        atomic.write_text(manifest_path, json.dumps({**data.manifest, "summary": data.summary()}, indent=1))
     if verbose:
         print(f"built {dataset} from {data_path} in {data.manifest['build_seconds']} s -> {cache}")
     return data

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from . import metrics
-from .benchmark import BenchmarkSet, _lift, evaluate, ground_truth_foot_skate, score
+from .benchmark import BenchmarkSet, lift_above_ground, evaluate, ground_truth_foot_skate, score
 from .skeleton import forward_kinematics_quat
 
 # Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
@@ -77,7 +77,7 @@ def _generated_globals(bench, pq, pp):
 
 def _skate(bench: BenchmarkSet, previous_positions, generated_positions):
     both = np.concatenate((previous_positions[:, None], generated_positions), axis=1)
-    return float(metrics.foot_skate(_lift(both, bench.toe_ground_height), bench.skeleton.toes))
+    return float(metrics.foot_skate(lift_above_ground(both, bench.toe_ground_height), bench.skeleton.toes))
 
 
 def arrival(roots, target_root, radius_cm: float = 10.0):

@@ -64,7 +64,7 @@ import torch.nn.functional as F
 from . import rotations as rot
 from .features import motion_frames
 from .model import PLU, CharacterState, ExpertLayer, TransitionSampler
-from .skeleton import _depth_levels
+from .skeleton import depth_levels
 from .transition import continue_signs
 
 Tensor = torch.Tensor
@@ -263,7 +263,7 @@ class FastStepper(nn.Module):
         index = {0: 0}
         order = [0]
         self.level_slots, self.level_bounds = [], []
-        for level in _depth_levels(sk.parents):
+        for level in depth_levels(sk.parents):
             self.level_slots.append(torch.as_tensor([index[int(sk.parents[j])] for j in level], dtype=torch.int64))
             self.level_bounds.append([len(order), len(order) + len(level)])
             for j in level:
@@ -715,7 +715,7 @@ class FastGenerator:
 
     @classmethod
     def from_checkpoint(cls, path, **kwargs) -> "FastGenerator":
-        from .train import load_sampler
+        from .checkpoints import load_sampler
 
         return cls(load_sampler(path), **kwargs)
 

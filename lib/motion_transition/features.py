@@ -90,3 +90,14 @@ def rotation_to_character(matrix, psi):
 
 def rotation_from_character(matrix, psi):
     return rot.yaw_matrix(psi) @ matrix
+
+
+def next_hip_in_current_axes(current, nxt, skeleton: Skeleton):
+    """The next frame's hip displacement ``(B, 3)`` (cm) and 6-D hip rotation ``(B, 6)``, both
+    in the current frame's character axes: what the manifold's decoder predicts for the hip.
+    ``current``, ``nxt``: character states with ``hip_position (B, 3)`` and ``hip_rotation
+    (B, 3, 3)`` (:class:`motion_transition.model.CharacterState`)."""
+    psi = heading(current.hip_rotation, skeleton)
+    v = to_character((nxt.hip_position - current.hip_position)[:, None], psi)[:, 0]
+    r6 = rot.matrix_to_sixd(rotation_to_character(nxt.hip_rotation, psi))
+    return v, r6

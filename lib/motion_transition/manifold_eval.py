@@ -5,7 +5,7 @@ cutting the test split's 50-frame windows (offset 25) in two. From the ground-tr
 (frame 0 only provides the first velocity, as in training) the decoder is rolled out
 autoregressively over frames ``2 .. T-1``, feeding back its own predictions (no teacher
 forcing), while the hip follows the ground truth (``v_h^{i+1}`` and ``r_h^{i+1}`` from
-:func:`~motion_transition.train.next_hip_in_current_axes`). So horizon ``k`` is frame
+:func:`~motion_transition.features.next_hip_in_current_axes`). So horizon ``k`` is frame
 ``1 + k`` and a 25-frame sequence gives horizons ``1 .. 23``.
 
 Two choices of the latent per step are compared with a baseline:
@@ -34,10 +34,9 @@ import torch
 from . import metrics
 from .benchmark import planted_toe_height
 from .datasets import MotionData
-from .features import MotionFrames, motion_frames
+from .features import MotionFrames, motion_frames, next_hip_in_current_axes
 from .model import CharacterState, MotionManifold, advance, condition_inputs
 from .skeleton import Skeleton, forward_kinematics_quat
-from .train import next_hip_in_current_axes
 
 LATENTS = ("posterior", "prior")
 METHODS = ("posterior", "prior", "constant_velocity")

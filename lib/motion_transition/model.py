@@ -60,7 +60,6 @@ class SamplerConfig:
     t_period: float = 30.0          # [paper]
     noise_decay: bool = True        # False: constant noise (lambda = 1) at every dt
     noise_on: tuple = ("target", "offset")  # [paper] the encodings that receive it
-    noise_per_step: bool = False    # [open] False: one draw per transition, scaled by lambda(dt)
     context_frames: int = 10        # [open] the LSTM is warmed on these
 
 
@@ -414,7 +413,11 @@ class TransitionSampler(nn.Module):
         return z, z.clone()
 
     def draw_noise(self, batch: int, generator=None):
-        """One ``z_target`` draw per encoding (B, 2, encoding_size), standard deviation as configured."""
+        """One ``z_target`` draw per encoding (B, 2, encoding_size), standard deviation as configured.
+
+        [open] The paper does not say how often the noise is drawn; here once per transition,
+        held for all its frames and scaled at each by ``λ(dt)``, so that one query gives one
+        consistent variation rather than per-frame jitter."""
         return torch.randn(batch, 2, self.cfg.encoding_size, generator=generator) * self.cfg.target_noise_std
 
     def step(self, state: CharacterState, target: CharacterState, dt, hidden, noise=None, teacher: CharacterState | None = None,

@@ -24,7 +24,7 @@ import json
 # Where each known data set lives by default, so that switching ``dataset`` alone (for
 # instance ``--dataset synthetic`` under the full profile) does not leave a stale path behind.
 DATA_PATHS = {
-    "synthetic": "build/synthetic",
+    "synthetic": "{build}/synthetic",
     "bandai-namco-2": "../shared/data/bandai-namco-2/data.zip",
     "lafan1": "lafan1.zip",
 }
@@ -42,8 +42,9 @@ NOTEBOOKS = (
 )
 
 # Run folders and released checkpoints are per data set; "{dataset}" in a string value is
-# replaced by the run's data set, so ``--dataset lafan1 --data lafan1.zip`` keeps its runs apart.
-_RUNS = "build/runs/{dataset}"
+# replaced by the run's data set, so ``--dataset lafan1 --data lafan1.zip`` keeps its runs apart,
+# and "{build}" by the build folder (:func:`motion_transition.repository.build_dir`).
+_RUNS = "{build}/runs/{dataset}"
 _RELEASE = "checkpoints/{dataset}"
 
 # The fast training configuration on a CPU (benchmarks/bench_train.py measures it against the
@@ -65,7 +66,7 @@ PROFILES = {
                             "stage2_iterations": 20, "ss_epochs": 0.5, "warmup_epochs": 0.5, "lr": 1e-3,
                             "lr_final": 1e-4, "max_minutes": 0.0},   # budgets in iterations, not minutes
             "02_sampler": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt", "run_dir": f"{_RUNS}/sampler",
-                           "batch_size": 4, "iterations": 10, "n_examples": 1, "n_samples": 2},
+                           "batch_size": 4, "iterations": 10, "max_minutes": 0.0, "n_examples": 1, "n_samples": 2},
             "03_evaluation": {"sampler_checkpoint": f"{_RUNS}/sampler/inference.pt", "slow_factor": 10,
                               "slow_windows": 2, "timing_repeats": 2},
             "04_ablation_z_target": {"profile_budget": "tiny"},
@@ -96,12 +97,15 @@ PROFILES = {
                             "stage2_iterations": 1000, "ss_epochs": 5, "warmup_epochs": 3, "lr": 1e-3,
                             "lr_final": 1e-4, "max_minutes": 0.0, "release_checkpoint": f"{_RELEASE}/manifold.pt",
                             **{k: v for k, v in _FAST_CPU.items() if k != "fused_step"}},
-            # 1,500 iterations at batch 256 (1.9 % of the paper's 300,000 iterations, 3.9 % of its
-            # sample count at batch 32), about 1 h 50 min on 2 cores: with the manifold, within
-            # the 2.5 h in which a user should be able to retrain the headline model.
+            # Batch 128, not 256: in notebook 06 (9 min per run) batch 128 reached the loss of
+            # batch 32 within 2 % per wall-clock minute while drawing twice its samples, while
+            # batch 256 stayed 11 % above. 1,600 iterations (0.53 % of the paper's 300,000, 2.1 %
+            # of its sample count at batch 32), about 80 min on 2 cores: with the manifold's
+            # 40 min, within the 2.5 h in which a user should be able to retrain the headline model.
             "02_sampler": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_dir": f"{_RUNS}/sampler",
-                           "iterations": 1500, "max_minutes": 0.0, "checkpoint_every": 25,
-                           "release_checkpoint": f"{_RELEASE}/sampler.pt", **_FAST_CPU, **_BATCH_RULE},
+                           "iterations": 1600, "max_minutes": 0.0, "checkpoint_every": 25,
+                           "release_checkpoint": f"{_RELEASE}/sampler.pt", **_FAST_CPU, "batch_size": 128,
+                           **_BATCH_RULE},
             "03_evaluation": {"sampler_checkpoint": f"{_RELEASE}/sampler.pt",
                               "inference_benchmark": "reports/{dataset}/bench_inference.json"},
             "04_ablation_z_target": {"profile_budget": "full"},
@@ -123,6 +127,11 @@ PROFILES = {
 # iterations is this study's choice. The same notebooks run it; under torchrun the training
 # command (README) runs it data-parallel instead.
 _GPU = {"device": "cuda", "precision": "auto", "threads": 0, "batch_size": 32}
+# The data-set cache follows the build folder in the notebooks that read the data themselves.
+for _profile in PROFILES.values():
+    for _name in ("00_data", "01_manifold", "02_sampler", "03_evaluation", "06_training_speed"):
+        _profile["notebooks"].setdefault(_name, {}).setdefault("cache_dir", "{build}/cache")
+
 PROFILES["gpu"] = copy.deepcopy(PROFILES["full"])
 PROFILES["gpu"]["description"] = "Bandai-Namco-2, the paper's full schedule on a CUDA GPU"
 PROFILES["gpu"]["notebooks"]["01_manifold"].update(
@@ -132,6 +141,24 @@ PROFILES["gpu"]["notebooks"]["02_sampler"].update(
     iterations=300_000, lr_batch_rule="none", checkpoint_every=1000, run_dir=f"{_RUNS}/gpu/sampler",
     manifold_checkpoint=f"{_RELEASE}/gpu/manifold.pt", release_checkpoint=f"{_RELEASE}/gpu/sampler.pt", **_GPU)
 PROFILES["gpu"]["notebooks"]["03_evaluation"]["sampler_checkpoint"] = f"{_RELEASE}/gpu/sampler.pt"
+
+# The held-out-content study (datasets.HELDOUT_CONTENT): the full profile's manifold, sampler
+# and evaluation trained without three whole content classes and scored on them, in their own
+# run folders, checkpoints and reports folder (reports/<dataset>-heldout-content/).
+PROFILES["heldout"] = copy.deepcopy(PROFILES["full"])
+PROFILES["heldout"]["description"] = ("Bandai-Namco-2 without three content classes (run, walk-turn-left, "
+                                      "wave-both-hands), scored on them; run it with --notebooks 01,02,03")
+_HELD = "heldout-content"
+PROFILES["heldout"]["common"]["split"] = _HELD
+PROFILES["heldout"]["notebooks"] = {name: PROFILES["heldout"]["notebooks"][name] for name in
+                                    ("00_data", "01_manifold", "02_sampler", "03_evaluation")}
+PROFILES["heldout"]["notebooks"]["01_manifold"].update(run_dir=f"{_RUNS}/{_HELD}/manifold",
+                                                       release_checkpoint=f"{_RELEASE}/{_HELD}/manifold.pt")
+PROFILES["heldout"]["notebooks"]["02_sampler"].update(manifold_checkpoint=f"{_RELEASE}/{_HELD}/manifold.pt",
+                                                      run_dir=f"{_RUNS}/{_HELD}/sampler",
+                                                      release_checkpoint=f"{_RELEASE}/{_HELD}/sampler.pt")
+PROFILES["heldout"]["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_RELEASE}/{_HELD}/sampler.pt",
+                                                         inference_benchmark="")
 
 DEFAULT_PROFILE = "tiny"
 
@@ -182,11 +209,26 @@ def notebook_parameters(profile, notebook, overrides=None):
         params["data_path"] = DATA_PATHS[dataset]
 
     params.update(overrides)
-    params = {k: v.replace("{dataset}", str(params.get("dataset"))) if isinstance(v, str) else v
-              for k, v in params.items()}
+    params = expand_paths(params, params.get("dataset"))
     params["profile"] = profile
     _check_serialisable(params)
     return params
+
+
+def default_data_path(dataset: str) -> str | None:
+    """Where ``dataset`` lives by default (:data:`DATA_PATHS`, "{build}" expanded); None when
+    it has no default."""
+    path = DATA_PATHS.get(dataset)
+    return None if path is None else expand_paths({"data_path": path}, dataset)["data_path"]
+
+
+def expand_paths(params: dict, dataset) -> dict:
+    """``params`` with "{dataset}" in its string values replaced by ``dataset`` and "{build}"
+    by the build folder."""
+    from .repository import build_dir
+
+    return {k: v.replace("{dataset}", str(dataset)).replace("{build}", build_dir()) if isinstance(v, str) else v
+            for k, v in params.items()}
 
 
 def _check_serialisable(params):

@@ -54,7 +54,7 @@ import torch.nn.functional as F
 
 from .fast_inference import STEP_INPUTS, STEP_OUTPUTS, example_inputs, onnx_session
 from .model import PLU, TransitionSampler
-from .skeleton import _depth_levels
+from .skeleton import depth_levels
 
 Tensor = torch.Tensor
 
@@ -241,7 +241,7 @@ class CompactStepper(nn.Module):
         perm = np.empty(J, dtype=np.int64)
         perm[np.asarray(assembly)] = np.arange(J)
         index("assembly_to_joint", perm)
-        levels = [[0]] + [[int(j) for j in level] for level in _depth_levels(sk.parents)]
+        levels = [[0]] + [[int(j) for j in level] for level in depth_levels(sk.parents)]
         self.level_sizes = [len(level) for level in levels]
         self.level_parents = []
         for above, level in zip(levels[:-1], levels[1:]):

@@ -117,7 +117,9 @@ def find_lower_body(names: list[str]) -> list[int]:
     )
 
 
-def _depth_levels(parents: np.ndarray) -> list[np.ndarray]:
+def depth_levels(parents: np.ndarray) -> list[np.ndarray]:
+    """The joints grouped by depth below the root, root level excluded: level ``k`` holds the
+    joints ``k + 1`` bones from the root, so FK can run level by level (all of a level at once)."""
     depth = np.zeros(len(parents), dtype=np.int64)
     for j in range(1, len(parents)):
         depth[j] = depth[parents[j]] + 1
@@ -146,7 +148,7 @@ def forward_kinematics(local_rotations, root_positions, offsets, parents):
     rot_stack = local_rotations[..., :1, :, :]
     pos_stack = root_positions[..., None, :]
     index = {0: 0}
-    for level in _depth_levels(parents):
+    for level in depth_levels(parents):
         parent_slots = [index[int(parents[j])] for j in level]
         parent_rot = rot_stack[..., parent_slots, :, :]
         parent_pos = pos_stack[..., parent_slots, :]

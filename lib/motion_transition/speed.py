@@ -3,9 +3,10 @@
 A faster configuration is only better if the loss it reaches in a minute is lower: a larger
 batch costs more per iteration and may need another learning rate. :func:`train_for_minutes`
 trains one configuration for a wall-clock budget; :func:`comparable_total` puts the logs of
-runs with different batches on one scale (each run divides its terms by its own untrained
-values, which differ slightly between batches, so the raw terms are re-weighted with the
-first run's scales).
+runs with different batches on one scale: the raw terms weighted with one run's effective
+weights (in SI units, the default, every run has the same ones; under
+``loss_units="untrained"`` each run divides its terms by its own untrained values, which
+differ slightly between batches, and one run's weights put them on a common scale).
 """
 
 from __future__ import annotations
@@ -40,15 +41,17 @@ def train_for_minutes(base: TrainConfig, settings: dict, minutes: float, run_dir
                             f"({trainer.step} done, one logged every {config.log_every}); give the run more minutes")
     log = pd.read_csv(run_dir / "log.csv")
     log["minutes"] = log["seconds"] / 60.0
-    return {"log": log, "loss_scales": dict(trainer.loss_scales), "lr": trainer.learning_rate(0),
+    return {"log": log, "loss_scales": dict(trainer.loss_scales), "effective_weights": trainer.effective_weights(),
+            "lr": trainer.learning_rate(0),
             "iterations": trainer.step, "training_seconds": trainer.elapsed, "wall_seconds": wall,
             "precision": trainer.precision, "batch_size": config.batch_size,
             "iterations_per_second": trainer.step / max(trainer.elapsed, 1e-9)}
 
 
-def comparable_total(log: pd.DataFrame, scales: dict, weights: dict) -> pd.Series:
-    """The weighted total loss of a log's raw terms, divided by the given (common) scales."""
-    return sum(weights[k] * log[k] / scales[k] for k in weights if k in log)
+def comparable_total(log: pd.DataFrame, effective_weights: dict) -> pd.Series:
+    """The total loss of a log's raw terms under the given (common) effective weights, each
+    term's weight over its scale (:meth:`motion_transition.train.Trainer.effective_weights`)."""
+    return sum(weight * log[k] for k, weight in effective_weights.items() if k in log)
 
 
 def binned(x: pd.Series, y: pd.Series, bins: int = 12) -> pd.DataFrame:

@@ -9,7 +9,8 @@ the reviewed source, each paired with an output-free ``NN_name.ipynb`` (see
    overrides that the notebook's ``parameters`` cell declares, and warns about the rest;
 3. executes it with papermill in the repository root, with ``output_dir`` set to
    ``reports/<dataset>/<name>_data/`` for the data behind its figures (CSV/JSON);
-4. on success writes ``reports/<dataset>/<name>.ipynb`` and ``<name>.html``; on a failing
+4. on success writes ``reports/<dataset>/<name>.html`` (the executed notebook itself goes to
+   ``build/executed/<dataset>/<name>.ipynb``, to open in Jupyter, and is not committed); on a failing
    cell keeps the executed notebook in ``build/failed/<name>.ipynb`` instead, so that the
    reports never hold a traceback, and stops (later notebooks build on earlier ones);
 5. records the outcome in ``reports/<dataset>/index.json`` and ``index.html``, merged with
@@ -34,7 +35,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +45,9 @@ import papermill
 from nbconvert import HTMLExporter
 from papermill.exceptions import PapermillExecutionError
 
-from . import __version__, repository
+from . import __version__, atomic, repository
+from .repository import BUILD_DIR_ENV
+from .repository import build_dir as build_dir_setting
 from .profiles import DEFAULT_PROFILE, notebook_parameters, profile_names
 
 # Study notebooks are numbered; other .py files in notebooks/ (helpers) are not run.
@@ -87,7 +89,7 @@ class StudyPaths:
             root=root,
             notebooks_dir=Path(notebooks_dir or root / "notebooks").resolve(),
             reports_dir=Path(reports_dir or root / "reports").resolve(),
-            build_dir=Path(build_dir or root / "build").resolve(),
+            build_dir=Path(build_dir or root / build_dir_setting()).resolve(),
         )
 
     def dataset_dir(self, dataset):
@@ -162,21 +164,6 @@ class NotebookResult:
 def _now():
     """The current time in UTC, to the second, as ISO 8601."""
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-
-
-def _atomic_write_text(path, text):
-    """Write ``text`` to ``path`` so that readers see the old file or the new, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide the reports from other readers
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _shown(path):
@@ -278,7 +265,7 @@ def source_notebook(py_path):
 def convert_notebook(py_path, build_dir):
     """Write the notebook of ``py_path`` to ``build_dir/notebooks/`` and return its path."""
     target = Path(build_dir) / "notebooks" / f"{Path(py_path).stem}.ipynb"
-    _atomic_write_text(target, nbformat.writes(source_notebook(py_path)))
+    atomic.write_text(target, nbformat.writes(source_notebook(py_path)))
     return target
 
 
@@ -417,12 +404,15 @@ def render_html(nb, title):
     return body
 
 
-def publish(nb, result, dataset_dir, revision):
-    """Write the executed notebook and its HTML page into ``dataset_dir``."""
-    ipynb = dataset_dir / f"{result.name}.ipynb"
+def publish(nb, result, dataset_dir, revision, executed_dir):
+    """Write the HTML page of an executed notebook into ``dataset_dir`` (the report a reader
+    opens, the one form the repository keeps) and the executed notebook itself into
+    ``executed_dir`` (``build/executed/<dataset>/``: for opening in Jupyter; not committed,
+    since with its embedded animations it doubles the size of every report)."""
+    ipynb = Path(executed_dir) / f"{result.name}.ipynb"
     page = dataset_dir / f"{result.name}.html"
-    _atomic_write_text(ipynb, nbformat.writes(nb))
-    _atomic_write_text(page, render_html(_with_header(nb, _header_cell(result, revision)), result.name))
+    atomic.write_text(ipynb, nbformat.writes(nb))
+    atomic.write_text(page, render_html(_with_header(nb, _header_cell(result, revision)), result.name))
     return ipynb, page
 
 
@@ -457,7 +447,7 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     With a ``label``, prints one progress line: the label, then the outcome and wall time.
     """
     name = Path(py_path).stem
-    dataset_dir = paths.dataset_dir(parameters["dataset"])
+    dataset_dir = paths.dataset_dir(report_folder(parameters))
     data_dir = dataset_dir / f"{name}_data"
     executed = paths.build_dir / "run" / f"{name}.ipynb"
     failed_copy = paths.build_dir / "failed" / f"{name}.ipynb"
@@ -476,7 +466,7 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
         # The notebook writes its data into a staging folder, swapped in only if it succeeds: a
         # failed run leaves the published data as it was.
         published = paths.root / result.parameters["output_dir"] if "output_dir" in result.parameters else None
-        staging = paths.build_dir / "staging" / parameters["dataset"] / f"{name}_data"
+        staging = paths.build_dir / "staging" / report_folder(parameters) / f"{name}_data"
         run_parameters = dict(result.parameters)
         if published is not None:
             _reset_dir(staging)
@@ -515,7 +505,9 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     result.status = "ok"
     if published is not None:
         _swap_in(staging, published)
-    result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root))
+    executed_dir = paths.build_dir / "executed" / dataset_dir.name
+    result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root), executed_dir)
+    (dataset_dir / f"{name}.ipynb").unlink(missing_ok=True)  # an executed copy of an older layout
     executed.unlink(missing_ok=True)
     failed_copy.unlink(missing_ok=True)  # an old failure would only mislead now
     progress.finish(result)
@@ -540,6 +532,14 @@ class _Progress:
             print(f"{opening}{result.status} in {result.wall_s:.1f} s", flush=True)
 
 
+def report_folder(parameters) -> str:
+    """The reports folder of a run: its data set, with the split appended when that is not the
+    standard one (``bandai-namco-2-heldout-content``), so a held-out-content study never
+    overwrites the headline reports."""
+    split = parameters.get("split", "standard")
+    return parameters["dataset"] if split == "standard" else f"{parameters['dataset']}-{split}"
+
+
 def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
     """Run the selected notebooks (all by default) in name order; stop at the first failure.
 
@@ -558,13 +558,13 @@ def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
     for number, py_path in enumerate(notebooks, start=1):
         name = py_path.stem
         parameters = notebook_parameters(profile, name, overrides)
-        dataset_dir = paths.dataset_dir(parameters["dataset"])
+        dataset_dir = paths.dataset_dir(report_folder(parameters))
         parameters["output_dir"] = paths.for_notebook(dataset_dir / f"{name}_data")
 
         label = f"[{number}/{len(notebooks)}] {name}"
         result = run_notebook(py_path, parameters, paths, profile, label=label)
 
-        update_index(dataset_dir, parameters["dataset"], result)
+        update_index(dataset_dir, report_folder(parameters), result)
         results.append(result)
         if not result.ok:
             skipped = [path.stem for path in notebooks[number:]]
@@ -597,14 +597,14 @@ def index_row(result, previous=None):
     if result.ignored:
         row["ignored"] = result.ignored
     if result.ok:
-        row.update(html=result.html.name, ipynb=result.ipynb.name, data_dir=f"{result.data_dir.name}/")
+        row.update(html=result.html.name, data_dir=f"{result.data_dir.name}/")
         return row
     failure = result.failure
     where = "" if failure.index is None else f"cell {failure.index}: "
     row["error"] = f"{where}{failure.ename}: {failure.evalue}"
     previous = previous or {}
     if previous.get("html"):
-        row.update({key: previous[key] for key in ("html", "ipynb", "data_dir") if key in previous})
+        row.update({key: previous[key] for key in ("html", "data_dir") if key in previous})
         row["last_ok"] = previous["date"] if previous.get("status") == "ok" else previous.get("last_ok")
     return row
 
@@ -617,8 +617,8 @@ def update_index(dataset_dir, dataset, result):
     rows[result.name] = index_row(result, rows.get(result.name))
     index["notebooks"] = dict(sorted(rows.items()))
     index["updated"] = _now()
-    _atomic_write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
-    _atomic_write_text(Path(dataset_dir) / "index.html", render_index(index))
+    atomic.write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
+    atomic.write_text(Path(dataset_dir) / "index.html", render_index(index))
     return index
 
 
@@ -725,7 +725,7 @@ def sync_notebooks(notebooks_dir=None):
             source = source_notebook(py_path)
             if _inputs(paired) == _inputs(source) and not _has_outputs(paired):
                 continue
-        _atomic_write_text(ipynb, jupytext.writes(source_notebook(py_path), fmt="ipynb"))
+        atomic.write_text(ipynb, jupytext.writes(source_notebook(py_path), fmt="ipynb"))
         written.append(ipynb)
     return written
 
@@ -750,7 +750,8 @@ def build_parser():
     )  # fmt: skip
     add("--notebooks-dir", type=Path, help="folder of the NN_name.py notebooks (default: notebooks/)")
     add("--reports-dir", type=Path, help="folder of the published reports (default: reports/)")
-    add("--build-dir", type=Path, help="folder of converted and failed notebooks (default: build/)")
+    add("--build-dir", type=Path, help="folder of runs, caches, the synthetic set and scratch "
+                                       f"(default: ${BUILD_DIR_ENV} or build/)")
     add("--sync", action="store_true", help="only regenerate notebooks/*.ipynb from their .py, without outputs")
     return parser
 
@@ -769,6 +770,10 @@ def main(argv=None):
     """Entry point; returns the exit status (0 ok, 1 a notebook failed, 2 bad usage)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.build_dir is not None:
+        # Through the environment, the profiles' "{build}" paths and the notebooks' kernels
+        # (and the sweeps they run) use the same folder.
+        os.environ[BUILD_DIR_ENV] = str(args.build_dir.resolve())
     paths = StudyPaths.default(
         notebooks_dir=args.notebooks_dir, reports_dir=args.reports_dir, build_dir=args.build_dir
     )

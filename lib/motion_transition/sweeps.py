@@ -10,7 +10,8 @@ converted, executed, checked for failures and published exactly as a study noteb
 For a sweep ``S``, data set ``D`` and variant ``V``:
 
 * training run (checkpoints, log): ``build/runs/D/ablations/S/V/``;
-* report: ``reports/D/ablations/S/V.html`` and ``V.ipynb``, with an ``index.html`` of the sweep;
+* report: ``reports/D/ablations/S/V.html``, with an ``index.html`` of the sweep (the executed
+  notebook stays in the runner's scratch, ``executed/``);
 * data behind it (``summary.json``, ``losses.csv``, ...): ``reports/D/ablations/S/V_data/``,
   plus the done-marker ``sweep_done.json`` holding the parameters it ran with;
 * the runner's scratch (converted, executed and failed notebooks): ``build/ablations/D/S/``.
@@ -50,6 +51,7 @@ import ast
 import copy
 import hashlib
 import json
+import os
 import re
 import shutil
 import sys
@@ -59,8 +61,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import study
-from .profiles import DATA_PATHS
+from . import atomic, repository, study
+from .model import SamplerConfig
+from .profiles import DATA_PATHS, expand_paths
 
 SAMPLER_NOTEBOOK = "02_sampler"
 DONE_MARKER = "sweep_done.json"
@@ -105,7 +108,7 @@ def _noise(target_noise=True, std=0.5, t_zero=5.0, t_period=30.0, decay=True):
             "noise_decay": decay}
 
 
-def _embedding(on=True, size=256, clamp=30.0):
+def _embedding(on=True, size=SamplerConfig.time_embedding_size, clamp=SamplerConfig.time_embedding_clamp):
     """Every z_dt knob."""
     return {"time_embedding": on, "time_embedding_size": size, "time_embedding_clamp": clamp}
 
@@ -145,7 +148,8 @@ SWEEP_PROFILES = {
     "tiny": {
         "description": "synthetic data, 10 iterations of batch 4 per variant: checks that a sweep runs (~1 min a variant)",
         "dataset": "synthetic",
-        "parameters": {"manifold_checkpoint": "build/runs/{dataset}/manifold/checkpoint.pt", "iterations": 10,
+        "parameters": {"manifold_checkpoint": "{build}/runs/{dataset}/manifold/checkpoint.pt", "cache_dir": "{build}/cache",
+                       "iterations": 10,
                        "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 2, "seed": 0},
         "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none"]},
@@ -153,7 +157,8 @@ SWEEP_PROFILES = {
     "full": {
         "description": "Bandai-Namco-2, 500 iterations of batch 32 per variant, at most 30 min each (~30 min a variant)",
         "dataset": "bandai-namco-2",
-        "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "iterations": 500,
+        "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
+                       "iterations": 500,
                        "batch_size": 32, "max_minutes": 30.0, "checkpoint_every": 50, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 3, "seed": 0},
         "variants": {"z_target": None, "z_dt": None},
@@ -208,7 +213,7 @@ def base_parameters(profile, dataset=None, data_path=None, overrides=None):
     params = {"dataset": dataset, "data_path": data_path, **copy.deepcopy(spec["parameters"])}
     params.update({k: v for k, v in (overrides or {}).items() if v is not None})
     params["profile"] = f"sweep-{profile}"
-    return {k: v.replace("{dataset}", dataset) if isinstance(v, str) else v for k, v in params.items()}
+    return expand_paths(params, dataset)
 
 
 # --------------------------------------------------------------------------- the notebook
@@ -306,7 +311,7 @@ def prepare_run_dir(run_dir, parameters, inputs=None):
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {"identity": identity, "iterations": int(parameters.get("iterations", 0))}
-    study._atomic_write_text(run_dir / RUN_MARKER, json.dumps(record, indent=1, sort_keys=True) + "\n")
+    atomic.write_text(run_dir / RUN_MARKER, json.dumps(record, indent=1, sort_keys=True) + "\n")
     return keep and (run_dir / "checkpoint.pt").exists()
 
 
@@ -339,7 +344,8 @@ def find_twin(sweep_name, parameters, inputs, dataset, reports_dir="reports", de
 
 
 def _copy_twin(twin_data_dir, data_dir, name):
-    """Copy a twin's data folder and its report pages under ``name``; return (html, ipynb)."""
+    """Copy a twin's data folder and its report page under ``name``; return (html, ipynb), the
+    executed notebook being that of an older layout (reports are HTML only now) or None."""
     if data_dir.exists():
         shutil.rmtree(data_dir)
     shutil.copytree(twin_data_dir, data_dir)
@@ -389,11 +395,11 @@ def _variant_source(sampler_py, target):
     target.parent.mkdir(parents=True, exist_ok=True)
     text = Path(sampler_py).read_text(encoding="utf-8")
     if not target.exists() or target.read_text(encoding="utf-8") != text:
-        study._atomic_write_text(target, text)
+        atomic.write_text(target, text)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="reports", build_dir="build", only=None,
+def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="reports", build_dir=None, only=None,
               force=False, notebooks_dir=None, runner=None, share=True):
     """Run (or reuse, or resume) every variant of a sweep; return one record per variant.
 
@@ -423,6 +429,7 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         chosen = [variant for variant in chosen if variant.name in set(only)]
 
     root = study.REPO_ROOT
+    build_dir = build_dir or repository.build_dir()
     build = Path(build_dir) if Path(build_dir).is_absolute() else root / build_dir
     scratch = build / "ablations" / dataset / sweep_name
     target_dir = sweep_dir(sweep_name, dataset, reports_dir)
@@ -461,14 +468,14 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
             twin_marker = _read_json(twin / DONE_MARKER)
             marker = {**twin_marker, "sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
                       "copied_from": paths.for_notebook(twin)}
-            study._atomic_write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
+            atomic.write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
             record.update(status="copied", wall_s=marker.get("wall_s", 0.0),
                           summary=paths.for_notebook(data_dir / "summary.json"),
                           html=paths.for_notebook(html) if html else None)
             result = study.NotebookResult(variant.name, "ok", float(marker.get("wall_s", 0.0)), marker.get("date", ""),
                                           parameters.get("profile", "sweep"), parameters, html=html, ipynb=ipynb,
                                           data_dir=data_dir)
-            if html is not None and ipynb is not None:
+            if html is not None:
                 study.update_index(target_dir, f"{dataset} / ablations / {sweep_name}", result)
             print(f"{label} ... copied from {paths.for_notebook(twin)} (the same configuration)", flush=True)
             records.append(record)
@@ -486,7 +493,7 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
             marker = {"sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
                       "inputs": _canonical(inputs),
                       "date": result.date, "wall_s": round(result.wall_s, 1), "notebook_sha256": source_sha}
-            study._atomic_write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
+            atomic.write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
             record.update(status="ok", summary=paths.for_notebook(data_dir / "summary.json"),
                           html=paths.for_notebook(result.html) if result.html else None)
         else:
@@ -694,13 +701,13 @@ def noise_decay_curve(config, dts):
 
 def time_embedding_map(config, dts, total_size=None):
     """``z_dt`` (len(dts), encoding size) of a configuration; zeros without the embedding."""
-    from .model import SamplerConfig, time_to_arrival_embedding
+    from .model import time_to_arrival_embedding
 
     total = total_size or config.get("encoding_size", SamplerConfig.encoding_size)
     if not config.get("time_embedding", True):
         return np.zeros((len(dts), total))
     return time_to_arrival_embedding(np.asarray(dts, dtype=float), int(config.get("time_embedding_size", 256)), total,
-                                     float(config.get("time_embedding_clamp", 30.0))).numpy()
+                                     float(config.get("time_embedding_clamp", SamplerConfig.time_embedding_clamp))).numpy()
 
 
 def variant_config(variant, defaults=None):
@@ -762,8 +769,9 @@ def plot_losses(ax, losses, column="loss"):
     colours = {g: f"C{i % 10}" for i, g in enumerate(dict.fromkeys(losses["group"]))}
     for variant, log in losses.groupby("variant", sort=False):
         seed_index = list(dict.fromkeys(losses[losses["group"] == log["group"].iloc[0]]["variant"])).index(variant)
+        # A short run logs a point or two, which a bare line would not draw at all.
         ax.plot(log["step"], log[column], styles[seed_index % len(styles)], color=colours[log["group"].iloc[0]],
-                label=variant)
+                label=variant, marker="o" if len(log) < 30 else None, markersize=3)
     ax.set(xlabel="iteration", ylabel=column, yscale="log", title=f"training {column} of every variant")
     ax.legend(fontsize=7, ncol=2)
 
@@ -784,7 +792,7 @@ def build_parser():
     add("-p", "--parameter", action="append", default=[], metavar="KEY=VALUE",
         help="02_sampler parameter for every variant; VALUE is JSON if it parses (repeatable)")
     add("--reports-dir", default="reports")
-    add("--build-dir", default="build")
+    add("--build-dir", default=None, help=f"default: ${repository.BUILD_DIR_ENV} or build/")
     add("--force", action="store_true", help="rerun variants from scratch even when done")
     add("--list", action="store_true", help="only list the sweep's variants")
     return parser
@@ -792,6 +800,8 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    if args.build_dir is not None:
+        os.environ[repository.BUILD_DIR_ENV] = str(Path(args.build_dir).resolve())
     if args.list:
         default = set(SWEEP_PROFILES[args.profile]["variants"].get(args.sweep) or [v.name for v in get_sweep(args.sweep)])
         for variant in get_sweep(args.sweep):

@@ -742,7 +742,14 @@ def generate_synthetic(out_dir, clips_per_subject: int = 2, frames_per_clip: int
                 names.append(f"{stem}.bvh")
         if fresh:
             os.chmod(target, 0o777 & ~_umask())  # mkdtemp makes it private; match a plain mkdir
-            os.replace(target, out)
+            try:
+                os.replace(target, out)
+            except OSError:
+                if not out.is_dir():
+                    raise
+                # Another process generated the set meanwhile; the files are byte-identical for
+                # the same arguments, so its folder stands and ours goes.
+                shutil.rmtree(target, ignore_errors=True)
     except BaseException:
         if fresh:
             shutil.rmtree(target, ignore_errors=True)

@@ -60,8 +60,11 @@ from torch.profiler import record_function
 
 from . import atomic, hardware
 from . import rotations as rot
-from .datasets import MotionData, load_motion_data, with_heldout_content
-from .features import MotionFrames, heading, motion_frames, rotation_to_character, to_character
+from .checkpoints import CheckpointError, config_from as _config_from, file_sha256, load_manifold, load_sampler
+from .checkpoints import read_checkpoint, record_release
+from .datasets import SPLITS, MotionData, load_motion_data, select_split
+from .features import (MotionFrames, heading, motion_frames, next_hip_in_current_axes, rotation_to_character,
+                       to_character)
 from .mirror import mirror_motion
 from .model import (CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, blend_states,
                     condition_inputs, state_positions)
@@ -178,14 +181,6 @@ def states_at(frames: MotionFrames, t, w=None) -> CharacterState:
                           pick(f.lower_positions, t) - pick(f.lower_positions, t - 1))
 
 
-def next_hip_in_current_axes(current: CharacterState, nxt: CharacterState, skeleton: Skeleton):
-    """The next hip displacement and 6-D rotation in the current frame's character axes."""
-    psi = heading(current.hip_rotation, skeleton)
-    v = to_character((nxt.hip_position - current.hip_position)[:, None], psi)[:, 0]
-    r6 = rot.matrix_to_sixd(rotation_to_character(nxt.hip_rotation, psi))
-    return v, r6
-
-
 def manifold_statistics(model: MotionManifold, frames: MotionFrames):
     """Set the manifold's z-scoring buffers from ground-truth steps of the training windows."""
     sk = model.skeleton
@@ -291,10 +286,6 @@ def kl_loss(mu, logvar, normalisation: str = "untrained", free_bits: float = 0.0
 # --- the trainer -----------------------------------------------------------------------------
 
 
-def file_sha256(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def init_distributed(device: str = "auto") -> tuple[int, int]:
     """(rank, world size): joins the process group that ``torchrun`` describes in the
     environment (NCCL when the run is on CUDA, gloo otherwise); (0, 1) without one."""
@@ -341,10 +332,9 @@ class Trainer:
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
         self.log_path = self.run_dir / "log.csv"
         self.data = data or load_motion_data(config.dataset, config.data_path)
-        if config.split == "heldout-content":
-            self.data = with_heldout_content(self.data)
-        elif config.split != "standard":
-            raise TrainingError(f"split must be 'standard' or 'heldout-content', not {config.split!r}")
+        if config.split not in SPLITS:
+            raise TrainingError(f"split must be one of {', '.join(SPLITS)}, not {config.split!r}")
+        self.data = select_split(self.data, config.split)
         self.skeleton = self.data.skeleton
         self.frames = training_frames(self.data, config.window, config.window_offset, config.mirror).to(self.device)
         self._seed_everything(config.seed)
@@ -662,6 +652,8 @@ class Trainer:
         # Model settings compare with their defaults filled in: {} and the defaults are the same run.
         current["model"] = json.loads(json.dumps(dataclasses.asdict(self.config.model_config())))
         stored["model"] = json.loads(json.dumps(ckpt["model_config"]))
+        # A model setting since removed (read by nothing) is not a difference either.
+        stored["model"] = {k: v for k, v in stored["model"].items() if k in current["model"]}
         # A field the checkpoint does not know was added later, at its default: not a difference.
         differ = sorted(k for k in current if k not in self.BOOKKEEPING and k in stored and current[k] != stored[k])
         if differ:
@@ -681,12 +673,13 @@ class Trainer:
             self._truncate_log(self.step)
 
     def export(self, path, inference_only: bool = True) -> str:
-        """Write a release checkpoint (weights, configs, statistics; no optimiser) and return its SHA-256."""
+        """Write a release checkpoint (weights, configs, statistics; no optimiser), enter it in
+        the ``SHA256SUMS`` beside it, and return its SHA-256."""
         state = self.state_dict(inference_only=inference_only)
         if self.device.type != "cpu":
             state = _to_cpu(state)
         atomic.torch_save(state, Path(path))
-        return file_sha256(path)
+        return record_release(path)
 
     # --- logging ---
 
@@ -840,34 +833,6 @@ def _to_cpu(obj):
     if isinstance(obj, dict):
         return {k: _to_cpu(v) for k, v in obj.items()}
     return obj
-
-
-def _config_from(cls, d: dict):
-    known = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in known})
-
-
-def load_manifold(path) -> MotionManifold:
-    ckpt = torch.load(path, weights_only=False, map_location="cpu")
-    if ckpt.get("kind") != "manifold":
-        raise TrainingError(f"{path}: not a manifold checkpoint")
-    model = MotionManifold(Skeleton.from_dict(ckpt["skeleton"]), _config_from(ManifoldConfig, ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"])
-    model.eval()
-    return model
-
-
-def load_sampler(path) -> TransitionSampler:
-    ckpt = torch.load(path, weights_only=False, map_location="cpu")
-    if ckpt.get("kind") != "sampler":
-        raise TrainingError(f"{path}: not a sampler checkpoint")
-    skeleton = Skeleton.from_dict(ckpt["skeleton"])
-    manifold = MotionManifold(skeleton, _config_from(ManifoldConfig, ckpt["manifold_config"]))
-    manifold.load_state_dict(ckpt["manifold"])
-    model = TransitionSampler(skeleton, manifold, _config_from(SamplerConfig, ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"], strict=False)
-    model.eval()
-    return model
 
 
 def train(config: TrainConfig, data: MotionData | None = None) -> dict:

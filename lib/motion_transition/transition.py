@@ -26,6 +26,7 @@ import torch
 from . import bvh as bvh_io
 from . import conventions
 from . import rotations as rot
+from .checkpoints import CheckpointError, load_sampler
 from .features import motion_frames
 from .model import TransitionSampler, state_positions
 from .skeleton import Skeleton
@@ -57,8 +58,6 @@ class TransitionGenerator:
 
     @classmethod
     def from_checkpoint(cls, path, device: str = "cpu") -> "TransitionGenerator":
-        from .train import load_sampler
-
         return cls(load_sampler(path), device)
 
     @property
@@ -160,12 +159,12 @@ def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, bac
 
 
 def _read_clip(path: str):
-    from .datasets import DataError, _clip_from_bvh
+    from .datasets import DataError, clip_from_bvh
 
     parsed = bvh_io.read_bvh(path)
     fold = "joint_Root" if parsed.names and parsed.names[0] == "joint_Root" else None
     try:
-        return _clip_from_bvh(parsed, fold) + (parsed.frame_time,)
+        return clip_from_bvh(parsed, fold) + (parsed.frame_time,)
     except DataError as err:
         raise TransitionError(str(err)) from None
 
@@ -200,19 +199,10 @@ def _check_paths(args):
 
 def _load_generator(path) -> "TransitionGenerator":
     """The generator of a sampler checkpoint, or one line saying what is wrong with the file."""
-    from .train import TrainingError
-
-    if Path(path).is_dir():
-        raise TransitionError(f"--checkpoint {path} is a folder, not a checkpoint file")
-    if not Path(path).exists():
-        raise TransitionError(f"--checkpoint {path} does not exist")
     try:
         return TransitionGenerator.from_checkpoint(path)
-    except TrainingError as err:
+    except CheckpointError as err:
         raise TransitionError(f"--checkpoint {err}") from None
-    except Exception as err:  # torch.load's many ways to fail on a truncated, empty or foreign file
-        raise TransitionError(f"--checkpoint {path} cannot be read as a checkpoint "
-                              f"({type(err).__name__}: {str(err).splitlines()[0][:120] if str(err) else 'no detail'})") from None
 
 
 PLACEMENTS = ("ahead", "context", "world")

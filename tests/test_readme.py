@@ -1,0 +1,99 @@
+"""The README's result tables say what the committed reports and benchmark JSON files say.
+
+Each table is read from the README's markdown and every cell compared with the file that the
+README names as its source, at the precision the table prints. A re-run report that is not
+carried into the README (or a number typed by hand) fails here.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def markdown_table(header_start: str) -> list[dict[str, str]]:
+    """The rows of the README's table whose header line starts with ``header_start``, as
+    ``{column: cell}`` with bold markers stripped."""
+    lines = README.splitlines()
+    starts = [i for i, line in enumerate(lines) if line.startswith(header_start)]
+    assert len(starts) == 1, f"expected one README table starting {header_start!r}, found {len(starts)}"
+    header = [cell.strip() for cell in lines[starts[0]].strip("|").split("|")]
+    rows = []
+    for line in lines[starts[0] + 2:]:
+        if not line.startswith("|"):
+            break
+        cells = [cell.strip().replace("**", "") for cell in line.strip().strip("|").split("|")]
+        rows.append(dict(zip(header, cells)))
+    return rows
+
+
+def _per_length(cell: str) -> list[str]:
+    return [part.strip() for part in cell.split("/")]
+
+
+BENCHMARK_JSON = ROOT / "reports" / "bandai-namco-2" / "03_evaluation_data" / "benchmark.json"
+METHOD_ROWS = {"Zero-Velocity": "zerovel", "Interpolation": "interp", "the sampler (ours)": "model"}
+# README column -> (metric key, printed decimals)
+BENCHMARK_COLUMNS = {"L2Q 5/15/30/45": ("L2Q", 2), "L2P 5/15/30/45": ("L2P", 2),
+                     "NPSS 5/15/30/45": ("NPSS", 4), "foot skate (cm/frame) 5/15/30/45": ("foot_skate", 3)}
+LENGTHS = ("5", "15", "30", "45")
+
+
+def test_the_benchmark_table_is_the_committed_evaluation():
+    results = json.loads(BENCHMARK_JSON.read_text())
+    rows = markdown_table("| method | L2Q")
+    assert {row["method"] for row in rows} >= set(METHOD_ROWS) | {"ground truth"}
+    for row in rows:
+        for column, (metric, decimals) in BENCHMARK_COLUMNS.items():
+            if row["method"] == "ground truth":
+                source = results["ground_truth"].get(metric)
+                if source is None:
+                    assert set(_per_length(row[column])) == {"–"}, (row["method"], column)
+                    continue
+            else:
+                source = results[METHOD_ROWS[row["method"]]][metric]
+            expected = [f"{source[n]:.{decimals}f}" for n in LENGTHS]
+            assert _per_length(row[column]) == expected, (row["method"], column)
+
+
+def test_the_benchmark_table_counts_the_committed_windows():
+    n_windows = json.loads(BENCHMARK_JSON.read_text())["n_windows"]
+    assert f"Benchmark on the {n_windows} test windows" in README
+
+
+def _number(cell: str) -> float:
+    return float(cell.replace(",", "").rstrip("×"))
+
+
+@pytest.mark.parametrize("model", ["manifold", "sampler"])
+def test_the_training_speed_table_is_the_committed_benchmark(model):
+    bench = json.loads((ROOT / "reports" / "bench_train.json").read_text())[model]
+    rows = [row for row in markdown_table("| model | configuration | batch") if row["model"] == model]
+    assert {row["configuration"] for row in rows} == set(bench["configs"]), model
+    for row in rows:
+        config = bench["configs"][row["configuration"]]
+        assert int(row["batch"]) == config["batch_size"] and int(row["threads"]) == config["threads"], row
+        assert row["precision"] == config["precision_used"], row
+        assert _number(row["sample-frames/s"]) == round(config["sample_frames_per_second"]), row
+        ratio = config["sample_frames_per_second"] / bench["reference"]
+        assert row["× reference"] == f"{ratio:.2f}×", row
+
+
+def test_the_inference_table_is_the_committed_benchmark():
+    latency = json.loads((ROOT / "reports" / "bandai-namco-2" / "bench_inference.json").read_text())
+    latency = latency["latency_batch1_1thread"]
+    names = {"eager PyTorch": "eager", "`eager`": "fast", "`trace`": "trace", "`onnx`": "onnx",
+             "`compact-onnx`": "compact-onnx", "`compact-int8`": "compact-int8", "`compact-int8-all`": "compact-int8-all"}
+    rows = markdown_table("| path (`FastGenerator")
+    assert len(rows) == len(names)
+    for row in rows:
+        path = row["path (`FastGenerator(backend=...)`)"]
+        key = next(key for prefix, key in names.items() if path.startswith(prefix + " ") or path == prefix)
+        median, p99 = re.fullmatch(r"([\d.]+) \(([\d.]+)\)", row["ms per frame"]).groups()
+        assert (median, p99) == (f"{latency[key]['median_ms']:.2f}", f"{latency[key]['p99_ms']:.2f}"), path

@@ -1,0 +1,42 @@
+"""The released checkpoints are the files their SHA-256 list names, inference weights only, and
+each loads into its model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from motion_transition.checkpoints import file_sha256, load_manifold, load_sampler
+
+ROOT = Path(__file__).resolve().parents[1]
+RELEASES = sorted((ROOT / "checkpoints").glob("*/SHA256SUMS"))
+
+
+def _listed(sums: Path) -> dict[str, str]:
+    entries = {}
+    for line in sums.read_text().splitlines():
+        digest, name = line.split(maxsplit=1)
+        entries[name.lstrip("*")] = digest
+    return entries
+
+
+def test_every_released_checkpoint_is_listed_with_its_sha256():
+    assert RELEASES, "no checkpoints/<dataset>/SHA256SUMS"
+    for sums in RELEASES:
+        listed = _listed(sums)
+        on_disk = sorted(p.relative_to(sums.parent).as_posix() for p in sums.parent.rglob("*.pt"))
+        assert sorted(listed) == on_disk, sums
+        for name, digest in listed.items():
+            assert file_sha256(sums.parent / name) == digest, f"{sums.parent / name} is not the released file"
+
+
+@pytest.mark.parametrize("sums", RELEASES, ids=lambda p: p.parent.name)
+def test_released_checkpoints_hold_inference_weights_only_and_load(sums):
+    for name in _listed(sums):
+        path = sums.parent / name
+        ckpt = torch.load(path, weights_only=False, map_location="cpu")
+        assert "optimizer" not in ckpt and "rng" not in ckpt, f"{path} carries training state"
+        model = (load_sampler if ckpt["kind"] == "sampler" else load_manifold)(path)
+        assert sum(p.numel() for p in model.parameters()) > 0
