@@ -103,10 +103,27 @@ def measure(kind, settings, data, manifold_path, transition, iterations, warmup,
         seconds = time.perf_counter() - start
     torch.set_num_threads(threads_before)
     frames = frames_per_iteration(trainer, transition) * iterations
-    return {**settings, "batch_size": trainer.config.batch_size, "precision_used": trainer.precision,
-            "iterations": iterations, "seconds": round(seconds, 3),
-            "iterations_per_second": round(iterations / seconds, 4),
-            "sample_frames_per_second": round(frames / seconds, 1)}
+    result = {**settings, "batch_size": trainer.config.batch_size, "precision_used": trainer.precision,
+              "iterations": iterations, "seconds": round(seconds, 3),
+              "iterations_per_second": round(iterations / seconds, 4),
+              "sample_frames_per_second": round(frames / seconds, 1)}
+    del trainer
+    release_memory()
+    return result
+
+
+def release_memory() -> None:
+    """Free the last configuration's model, optimiser and autograd buffers before the next is
+    built: a sampler at batch 256 holds gigabytes, and one process measures them all (with the
+    two side-by-side workers beside it)."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)  # glibc keeps freed arenas otherwise
+    except (OSError, AttributeError):
+        pass
 
 
 PROFILE_SCOPES = ("train.data", "train.forward", "sampler.encoders", "sampler.lstm", "sampler.parse_decoder",

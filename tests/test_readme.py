@@ -41,7 +41,8 @@ BENCHMARK_JSON = ROOT / "reports" / "bandai-namco-2" / "03_evaluation_data" / "b
 METHOD_ROWS = {"Zero-Velocity": "zerovel", "Interpolation": "interp", "the sampler (ours)": "model"}
 # README column -> (metric key, printed decimals)
 BENCHMARK_COLUMNS = {"L2Q 5/15/30/45": ("L2Q", 2), "L2P 5/15/30/45": ("L2P", 2),
-                     "NPSS 5/15/30/45": ("NPSS", 4), "foot skate (cm/frame) 5/15/30/45": ("foot_skate", 3)}
+                     "NPSS 5/15/30/45": ("NPSS", 4), "foot skate (cm/frame) 5/15/30/45": ("foot_skate", 3),
+                     "arrival (cm) 5/15/30/45": ("arrival_cm", 2)}
 LENGTHS = ("5", "15", "30", "45")
 
 
