@@ -111,11 +111,11 @@ manifest_rows = {
     "built at": manifest.get("built_at", "?"),
     "build time (s)": manifest.get("build_seconds", "?"),
     "BVH files": len(manifest.get("files", [])),
-    "source size (MB)": round(sum(size for _, size in manifest.get("files", [])) / 1e6, 1),
+    "source size (MB)": round(sum(f["size"] for f in manifest.get("files", [])) / 1e6, 1),
     "code version": manifest.get("code_version", "?"),
 }
 display(pd.Series(manifest_rows, name="value").to_frame())
-display(pd.DataFrame(manifest.get("files", [])[:5], columns=["first files", "bytes"]))
+display(pd.DataFrame([{"first files": f["member"], "bytes": f["size"]} for f in manifest.get("files", [])[:5]]))
 
 # %% [markdown]
 # ## Units, splits and windows
