@@ -71,7 +71,8 @@ from IPython.display import Markdown, display
 from motion_transition import conventions, manifold_eval, plots
 from motion_transition.datasets import load_motion_data, select_split
 from motion_transition.hardware import hardware_record
-from motion_transition.train import PAPER_MANIFOLD_ITERATIONS, TrainConfig, Trainer, file_sha256, load_manifold
+from motion_transition.checkpoints import file_sha256, load_manifold
+from motion_transition.train import PAPER_MANIFOLD_ITERATIONS, TrainConfig, Trainer
 
 run_dir = Path(run_dir or f"build/runs/{dataset}/manifold")
 output_dir = Path(output_dir)

@@ -88,7 +88,8 @@ from motion_transition import atomic, benchmark, evaluation, plots
 from motion_transition.hardware import hardware_record
 from motion_transition.datasets import load_motion_data, select_split
 from motion_transition.model import SamplerConfig, target_noise_scale
-from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer, file_sha256
+from motion_transition.checkpoints import file_sha256
+from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer
 from motion_transition.transition import TransitionGenerator, benchmark_method
 
 out = Path(output_dir)

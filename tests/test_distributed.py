@@ -11,7 +11,8 @@ import torch
 
 from motion_transition.datasets import load_motion_data
 from motion_transition.synthetic import generate_synthetic
-from motion_transition.train import TrainConfig, Trainer, load_manifold
+from motion_transition.checkpoints import load_manifold
+from motion_transition.train import TrainConfig, Trainer
 
 TOY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 STEPS = 4

@@ -24,7 +24,8 @@ from motion_transition.fast_inference import (FastGenerator, FastStepper, OnnxSt
                                               lstm_cell_flops, module_flops, STEP_INPUTS, STEP_OUTPUTS)
 from motion_transition.model import ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler
 from motion_transition.skeleton import depth_levels
-from motion_transition.train import TrainConfig, Trainer, load_sampler
+from motion_transition.checkpoints import load_sampler
+from motion_transition.train import TrainConfig, Trainer
 from motion_transition.transition import TransitionGenerator
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=3, gate_hidden=8)

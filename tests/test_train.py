@@ -15,7 +15,8 @@ import pytest
 import torch
 
 from motion_transition.model import ManifoldConfig
-from motion_transition.train import TrainConfig, Trainer, TrainingError, file_sha256, load_manifold
+from motion_transition.checkpoints import file_sha256, load_manifold
+from motion_transition.train import TrainConfig, Trainer, TrainingError
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 STEPS = 8   # N: stage 1 is 3 steps, so both halves of an interrupted run span a stage boundary or stage 2

@@ -182,20 +182,21 @@ def evaluate(bench: BenchmarkSet, methods: dict[str, TransitionMethod], lengths=
 
     ``progress(done, total, note)``, when given, is called before each (method, length) run."""
     results: dict = {}
-    runs = [(name, n) for name in methods for n in lengths]
+    total, done = len(methods) * len(lengths), 0
     for name, method in methods.items():
         per_metric: dict[str, dict[str, float]] = {}
         for n in lengths:
             if bench.context + n >= bench.local_quats.shape[1]:
                 raise ValueError(f"transition length {n} needs windows longer than {bench.local_quats.shape[1]} frames")
             if progress:
-                progress(runs.index((name, n)), len(runs), f"{name} at {n} frames")
+                progress(done, total, f"{name} at {n} frames")
+            done += 1
             pq, pp = method(bench.local_quats, bench.root_positions, bench.context, n)
             for metric, value in score(bench, pq, pp, n).items():
                 per_metric.setdefault(metric, {})[str(n)] = value
         results[name] = per_metric
     if progress:
-        progress(len(runs), len(runs), "scored")
+        progress(total, total, "scored")
     results["ground_truth"] = {"foot_skate": {str(n): ground_truth_foot_skate(bench, n) for n in lengths}}
     results["n_windows"] = bench.num_windows
     return results

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import rotations
+from . import atomic, rotations
 from . import bvh as _bvh
 from .bvh import BVH
 from .conventions import FPS
@@ -741,7 +741,7 @@ def generate_synthetic(out_dir, clips_per_subject: int = 2, frames_per_clip: int
                 _bvh.write_bvh(bvh, target / f"{stem}.bvh")
                 names.append(f"{stem}.bvh")
         if fresh:
-            os.chmod(target, 0o777 & ~_umask())  # mkdtemp makes it private; match a plain mkdir
+            os.chmod(target, 0o777 & ~atomic.current_umask())  # mkdtemp makes it private; match a plain mkdir
             try:
                 os.replace(target, out)
             except OSError:
@@ -756,8 +756,3 @@ def generate_synthetic(out_dir, clips_per_subject: int = 2, frames_per_clip: int
         raise
     return [out / name for name in names]
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

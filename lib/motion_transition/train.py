@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -60,8 +59,7 @@ from torch.profiler import record_function
 
 from . import atomic, hardware
 from . import rotations as rot
-from .checkpoints import CheckpointError, config_from as _config_from, file_sha256, load_manifold, load_sampler
-from .checkpoints import read_checkpoint, record_release
+from .checkpoints import load_manifold, record_release
 from .datasets import SPLITS, MotionData, load_motion_data, select_split
 from .features import (MotionFrames, heading, motion_frames, next_hip_in_current_axes, rotation_to_character,
                        to_character)
