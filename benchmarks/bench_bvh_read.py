@@ -1,4 +1,4 @@
-"""Read speed of motion_transition.bvh on one core.
+"""Read speed of motion_transition.data.bvh on one core.
 
 Usage: python benchmarks/bench_bvh_read.py [PATH]
 
@@ -28,7 +28,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402, F401  (loaded under the one-thread setting)
 import torch  # noqa: E402
 
-from motion_transition.bvh import list_bvh_sources, read_bvh_bytes  # noqa: E402
+from motion_transition.data.bvh import list_bvh_sources, read_bvh_bytes  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PATH = REPO_ROOT.parent / "shared" / "data" / "bandai-namco-2" / "data.zip"

@@ -8,9 +8,9 @@ Prints a table and writes a JSON (default build/bench_inference.json):
 (a) latency of one character (batch 1) on one thread: median and 99th percentile over
     ``--frames`` generated frames after warm-up, for the eager model (the
     TransitionGenerator path: ``sampler.step`` + ``state_positions``), the fast path
-    (motion_transition.fast_inference.FastStepper), TorchScript (script and trace),
+    (motion_transition.inference.fast.FastStepper), TorchScript (script and trace),
     torch.compile (unless --no-compile; its compile time is reported), the compact graph of
-    motion_transition.realtime in PyTorch, and onnxruntime (one intra-op thread, buffers
+    motion_transition.inference.realtime in PyTorch, and onnxruntime (one intra-op thread, buffers
     bound once: realtime.BoundLoop) on four graphs: ``onnx`` (the exact mirror of the eager
     model), ``compact-onnx`` (the compact graph, float32), ``compact-int8`` (int8 weights, the
     products reading input features float32: the default) and ``compact-int8-all``. Each frame
@@ -56,14 +56,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from motion_transition import rotations as rot
-from motion_transition.features import motion_frames
-from motion_transition.fast_inference import (FastGenerator, FastStepper, compile_stepper, count_flops,
-                                              export_onnx, gemm_shapes, script_stepper, trace_stepper,
-                                              weight_bytes)
-from motion_transition.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
-from motion_transition.realtime import MIN_QUANTIZED_WEIGHTS, BoundLoop, CompactStepper, export_compact_onnx
-from motion_transition.skeleton import Skeleton, forward_kinematics
+from motion_transition.data import rotations as rot
+from motion_transition.data.features import motion_frames
+from motion_transition.inference.cost import count_flops, gemm_shapes, weight_bytes
+from motion_transition.inference.export import compile_stepper, export_onnx, script_stepper, trace_stepper
+from motion_transition.inference.fast import FastGenerator
+from motion_transition.inference.stepper import FastStepper
+from motion_transition.models.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
+from motion_transition.inference.realtime import MIN_QUANTIZED_WEIGHTS, BoundLoop, CompactStepper, export_compact_onnx
+from motion_transition.data.skeleton import Skeleton, forward_kinematics
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CHECKPOINT = REPO_ROOT / "checkpoints" / "bandai-namco-2" / "sampler.pt"
@@ -75,13 +76,13 @@ TRANSITION = 60   # frames per generated transition in the timing loops
 
 def load_model(checkpoint: str) -> TransitionSampler:
     if checkpoint == "random":
-        from motion_transition.synthetic import synthetic_skeleton
+        from motion_transition.data.synthetic_body import synthetic_skeleton
 
         names, parents, offsets = synthetic_skeleton()
         sk = Skeleton(names=list(names), parents=parents, offsets=offsets)
         torch.manual_seed(0)
         return TransitionSampler(sk, MotionManifold(sk, ManifoldConfig()), SamplerConfig()).eval()
-    from motion_transition.checkpoints import load_sampler
+    from motion_transition.models.checkpoints import load_sampler
 
     if not Path(checkpoint).exists():
         sys.exit(f"error: no checkpoint at {checkpoint} (pass --checkpoint PATH, or --checkpoint random for an "
@@ -172,7 +173,7 @@ def torch_loop(step, sc: Scenario):
 
 
 def onnx_loop(path, sc: Scenario, n_threads: int = 1):
-    """The deployment loop of onnxruntime (:class:`~motion_transition.realtime.BoundLoop`):
+    """The deployment loop of onnxruntime (:class:`~motion_transition.inference.realtime.BoundLoop`):
     buffers bound once, each frame's recurrent outputs written into the next frame's inputs."""
     loop = BoundLoop(path, sc.batch, threads=n_threads)
     start = [t.numpy() for t in sc.state]
@@ -469,7 +470,7 @@ def main(argv=None) -> int:
         onnx_graphs = {}
 
     # --- equivalence on this checkpoint: a 100-frame transition of each path against the eager one ---
-    from motion_transition.transition import TransitionGenerator
+    from motion_transition.inference.transition import TransitionGenerator
 
     ctx100, tgt100 = walking_context(sk, sampler.cfg.context_frames, 100)
     eager100 = TransitionGenerator(sampler).generate_transition(ctx100, tgt100, 100)["global_positions"]

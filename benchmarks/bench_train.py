@@ -13,7 +13,7 @@ configuration at once and adds their throughputs.
 
 ``reference`` is the loop as the study first ran it: float32, one thread, batch 32, the
 per-frame sampler loss. ``fast`` is what the ``full`` profile uses now (read from
-:mod:`motion_transition.profiles`, so the two cannot drift apart). ``--quick`` divides every
+:mod:`motion_transition.study.profiles`, so the two cannot drift apart). ``--quick`` divides every
 batch by 8 and times one iteration: it checks that the script runs, its figures mean little.
 
 The JSON: ``{"manifold"|"sampler": {"reference": sps, "fast": sps, "speedup": x,
@@ -33,10 +33,11 @@ from pathlib import Path
 
 import torch
 
-from motion_transition import atomic, hardware
-from motion_transition.datasets import load_motion_data
-from motion_transition.profiles import PROFILES, default_data_path
-from motion_transition.train import TrainConfig, Trainer
+from motion_transition.util import atomic, hardware
+from motion_transition.data.datasets import load_motion_data
+from motion_transition.study.profiles import PROFILES, default_data_path
+from motion_transition.training.config import TrainConfig
+from motion_transition.training.trainer import Trainer
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = {"manifold": "01_manifold", "sampler": "02_sampler"}

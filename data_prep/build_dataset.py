@@ -17,11 +17,11 @@ import sys
 import time
 from pathlib import Path
 
-from motion_transition.bvh import BVHError
+from motion_transition.data.bvh.format import BVHError
 from motion_transition.conventions import FPS
-from motion_transition.datasets import DATASETS, DataError, cache_path, load_motion_data
-from motion_transition.progress import Progress
-from motion_transition.skeleton import SkeletonError
+from motion_transition.data.datasets import DATASETS, DataError, cache_path, load_motion_data
+from motion_transition.util.progress import Progress
+from motion_transition.data.skeleton import SkeletonError
 
 
 def parse_args(argv=None) -> argparse.Namespace:

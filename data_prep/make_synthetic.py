@@ -4,7 +4,7 @@
 
 Five subjects x N clips of procedural walking, running and standing, as BVH files named like
 ``walk1_subject1.bvh`` (subjects 1-4 train, 5 test). The same arguments give byte-identical
-files. See :mod:`motion_transition.synthetic`.
+files. See :mod:`motion_transition.data.synthetic`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from motion_transition.synthetic import generate_synthetic
+from motion_transition.data.synthetic import generate_synthetic
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -27,7 +27,7 @@ animate_clip = ""
 # the other notebooks: nothing here is random.
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
@@ -41,7 +41,11 @@ import pandas as pd
 from IPython.display import Markdown, display
 from matplotlib.patches import Patch
 
-from motion_transition import benchmark, conventions, datasets, features, metrics, plots
+from motion_transition.evaluation import benchmark, metrics
+from motion_transition import conventions
+from motion_transition.util import atomic
+from motion_transition.data import datasets, features, overview
+from motion_transition.study import plots
 
 np.random.seed(seed)
 pd.set_option("display.max_rows", 60)
@@ -67,7 +71,7 @@ out.mkdir(parents=True, exist_ok=True)
 #   Ubisoft La Forge animation data set of the transition benchmark: 77 clips of 5 subjects
 #   at 30 fps, 22 joints (CC BY-NC-ND 4.0; download it from
 #   [its repository](https://github.com/ubisoft/ubisoft-laforge-animation-dataset)).
-# * **synthetic**: the project's own procedural generator (`motion_transition.synthetic`),
+# * **synthetic**: the project's own procedural generator (`motion_transition.data.synthetic`),
 #   a LaFAN1-shaped character (same 22 joint names, same file layout) walking, running and
 #   turning. It needs no download and lets the whole study run in minutes; its motion is
 #   far more regular than captured motion, so no number computed on it says anything about
@@ -80,7 +84,7 @@ ATTRIBUTION = {
         "(Kobayashi et al. 2023, arXiv:2306.08861), licensed under CC BY-NC 4.0."
     ),
     "lafan1": "Motion data: Ubisoft La Forge Animation Dataset (LaFAN1; Harvey et al. 2020), CC BY-NC-ND 4.0.",
-    "synthetic": "Motion data: the project's synthetic generator (motion_transition.synthetic).",
+    "synthetic": "Motion data: the project's synthetic generator (motion_transition.data.synthetic).",
 }
 attribution = ATTRIBUTION.get(dataset, f"Motion data: {dataset}.")
 display(Markdown(f"**This report uses `{dataset}`** from `{data_path}`.\n\n*{attribution}*"))
@@ -135,40 +139,8 @@ display(pd.DataFrame([{"first files": f["member"], "bytes": f["size"]} for f in 
 # training split's **50-frame windows at offset 20**.
 
 # %%
-clip_lengths = np.diff(data.clip_starts)
-clips = pd.DataFrame(
-    [
-        {"name": info["name"], "split": info["split"], "content": info["content"],
-         "style": info["style"] or "(none)", "subject": info["subject"], "take": info["take"], "frames": int(n)}
-        for info, n in zip(data.clips, clip_lengths)
-    ]
-)
-clips["seconds"] = clips["frames"] / conventions.FPS
-
-
-def split_statistics(part, window_splits):
-    """One row of the split table: clip counts and lengths of the clips ``part``, and how many
-    windows each rule cuts from the splits ``window_splits``."""
-    return {
-        "clips": len(part),
-        "frames": int(part["frames"].sum()),
-        "duration (min)": round(part["seconds"].sum() / 60, 1),
-        "shortest clip (frames)": int(part["frames"].min()) if len(part) else 0,
-        "median clip (frames)": float(part["frames"].median()) if len(part) else 0.0,
-        "longest clip (frames)": int(part["frames"].max()) if len(part) else 0,
-        "windows 65 @ 40": sum(len(data.window_starts(s, 65, 40)) for s in window_splits),
-        "windows 50 @ 20": sum(len(data.window_starts(s, 50, 20)) for s in window_splits),
-    }
-
-
-splits = pd.DataFrame.from_dict(
-    {
-        "train": split_statistics(clips[clips["split"] == "train"], ["train"]),
-        "test": split_statistics(clips[clips["split"] == "test"], ["test"]),
-        "total": split_statistics(clips, ["train", "test"]),
-    },
-    orient="index",
-)
+clips = overview.clip_table(data)
+splits = overview.split_table(data, clips)
 display(splits)
 
 # %% [markdown]
@@ -177,20 +149,8 @@ display(splits)
 # LaFAN1 and synthetic clips have a content (the action in the file name) but no style.
 
 # %%
-def per_label(label):
-    """Clips and frames of each value of ``label`` ("content" or "style"), per split."""
-    table = clips.pivot_table(index=label, columns="split", values="frames", aggfunc=["count", "sum"], fill_value=0)
-    table.columns = [f"{'clips' if agg == 'count' else 'frames'} {split}" for agg, split in table.columns]
-    for kind in ("clips", "frames"):
-        for split in ("train", "test"):
-            table[f"{kind} {split}"] = table.get(f"{kind} {split}", 0)
-        table[f"{kind} total"] = table[f"{kind} train"] + table[f"{kind} test"]
-    ordered = [f"{kind} {split}" for kind in ("clips", "frames") for split in ("train", "test", "total")]
-    return table[ordered].astype(int).sort_index()
-
-
-per_content = per_label("content")
-per_style = per_label("style")
+per_content = overview.per_label(clips, "content")
+per_style = overview.per_label(clips, "style")
 display(per_content)
 if set(clips["style"]) != {"(none)"}:
     display(per_style)
@@ -226,27 +186,7 @@ plt.show()
 # front view.
 
 # %%
-def pick_clip(requested):
-    """The clip index to show: ``requested`` by file name, else a walking clip of the test
-    split (plain walk before walk-turns before runs; the "normal" style first)."""
-    if requested:
-        wanted = requested if requested.lower().endswith(".bvh") else requested + ".bvh"
-        for c, info in enumerate(data.clips):
-            if info["name"] == wanted:
-                return c
-        raise ValueError(f"animate_clip={requested!r} is not a clip of {dataset}; e.g. {data.clips[0]['name']}")
-
-    def preference(c):
-        info = data.clips[c]
-        content = info["content"]
-        kind = 0 if content == "walk" else 1 if "walk" in content else 2 if ("run" in content or "loco" in content) else 3
-        return (kind, info["style"] not in ("normal", ""), info["name"])
-
-    candidates = data.clip_indices("test") or data.clip_indices()
-    return min(candidates, key=preference)
-
-
-clip = pick_clip(animate_clip)
+clip = overview.pick_clip(data, animate_clip)
 clip_info = data.clips[clip]
 clip_quats, clip_roots = data.clip_frames(clip)
 clip_frames = features.motion_frames(clip_quats, clip_roots, skeleton)
@@ -258,11 +198,7 @@ print(f"clip {clip_info['name']}: split {clip_info['split']}, content {clip_info
 GROUP_NAMES = {"hip": "hip", "lower": "lower body L", "upper": "upper body U"}
 colors = plots.joint_group_colors(skeleton)
 
-# Total rotation angle (rad) of the non-root joints per frame: the smallest is the most rest-like.
-rotation_angles = 2 * np.arccos(np.clip(np.abs(data.local_quats[:, 1:, 0].numpy()), 0, 1)).sum(axis=1)
-rest_index = int(rotation_angles.argmin())
-rest_clip = int(np.searchsorted(data.clip_starts, rest_index, side="right") - 1)
-rest_frame = rest_index - int(data.clip_starts[rest_clip])
+rest_index, rest_clip, rest_frame = overview.rest_pose_frame(data)
 rest = features.motion_frames(data.local_quats[rest_index:rest_index + 1], data.root_positions[rest_index:rest_index + 1],
                               skeleton)
 pose = rest.positions[0].clone()
@@ -288,15 +224,11 @@ fig.subplots_adjust(left=0.0, right=1.0, wspace=0.0, bottom=0.1, top=0.9)
 plt.show()
 
 # %%
-def joint_group(j):
-    return "hip" if j == 0 else "lower" if j in skeleton.lower else "upper"
-
-
 joints = pd.DataFrame(
     {
         "name": skeleton.names,
         "parent": ["—" if p < 0 else skeleton.names[p] for p in skeleton.parents],
-        "group": [GROUP_NAMES[joint_group(j)] for j in range(skeleton.num_joints)],
+        "group": [GROUP_NAMES[overview.joint_group(skeleton, j)] for j in range(skeleton.num_joints)],
         # The root's offset is where the hip sits, not a bone.
         "bone length (cm)": np.concatenate(([np.nan], skeleton.bone_lengths()[1:])).round(2),
         "in p_L (positional)": [j in skeleton.lower_positional for j in range(skeleton.num_joints)],
@@ -419,7 +351,7 @@ display(comparison.style.format(precision=4, na_rep="—"))
 # published table has no foot-skate column.
 
 # %%
-(out / "baselines.json").write_text(json.dumps(results, indent=2))
+atomic.write_text(out / "baselines.json", json.dumps(results, indent=2))
 table.to_csv(out / "baselines.csv")
 
 summary = {
@@ -449,7 +381,7 @@ summary = {
     "planted_toe_height_cm": {"animated_clip": planted_clip, "benchmark_training_windows": bench.toe_ground_height},
     "benchmark_test_windows": results["n_windows"],
 }
-(out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+atomic.write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
 print("wrote", ", ".join(sorted(p.name for p in out.iterdir())), "to", output_dir)
 
 # %% [markdown]

@@ -30,6 +30,8 @@ ss_epochs = 2.0
 warmup_epochs = 2.0
 lr = 1e-3
 lr_final = 1e-4
+# Stage 2 warms up to this rate; 0: back to lr (the paper's schedule).
+stage2_lr = 0.0
 # Wall-clock budget of this call in minutes; 0 or None: no budget.
 max_minutes = 2.0
 # Torch threads; 0: leave torch's default.
@@ -53,7 +55,7 @@ release_checkpoint = ""
 eval_sequence_length = 27
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
@@ -68,11 +70,16 @@ import pandas as pd
 import torch
 from IPython.display import Markdown, display
 
-from motion_transition import conventions, manifold_eval, plots
-from motion_transition.datasets import load_motion_data, select_split
-from motion_transition.hardware import hardware_record
-from motion_transition.checkpoints import file_sha256, load_manifold
-from motion_transition.train import PAPER_MANIFOLD_ITERATIONS, TrainConfig, Trainer
+from motion_transition import conventions
+from motion_transition.util import atomic
+from motion_transition.evaluation import manifold as manifold_eval
+from motion_transition.study import plots
+from motion_transition.data.datasets import load_motion_data, select_split
+from motion_transition.util.hardware import hardware_record
+from motion_transition.util.atomic import file_sha256
+from motion_transition.models.checkpoints import load_manifold
+from motion_transition.training.config import PAPER_MANIFOLD_ITERATIONS, TrainConfig
+from motion_transition.training.trainer import Trainer
 
 run_dir = Path(run_dir or f"build/runs/{dataset}/manifold")
 output_dir = Path(output_dir)
@@ -127,7 +134,7 @@ data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), s
 config = TrainConfig(
     kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed, split=split,
     batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
-    ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final,
+    ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final, stage2_lr=stage2_lr,
     max_minutes=max_minutes or 0.0, threads=threads, progress=False, device=device, precision=precision,
     kl_weight=kl_weight, kl_normalisation=kl_normalisation, kl_free_bits=kl_free_bits, mirror=mirror,
     model={"latent_size": latent_size, "experts": experts},
@@ -172,12 +179,14 @@ budget = pd.DataFrame({
 }, index=["stage 1", "stage 2", "total"])
 display(budget)
 schedule = pd.DataFrame({
-    "paper": ["1e-4 → 1e-5 over 50,000 it.", "5 epochs (k = 5)", "5 epochs", "10 epochs"],
+    "paper": ["1e-4 → 1e-5 over 50,000 it.", "5 epochs (k = 5)", "5 epochs", "10 epochs", "back to 1e-4"],
     "this run": [f"{lr:g} → {lr_final:g} over {stage1_iterations} it.",
                  f"{ss_epochs:g} epochs = {ss_epochs * per_epoch:.0f} it.",
                  f"{ss_epochs:g} epochs = {ss_epochs * per_epoch:.0f} it.",
-                 f"{warmup_epochs:g} epochs = {warmup_epochs * per_epoch:.0f} it."],
-}, index=["learning rate (stage 1)", "teacher forcing", "sampling probability 0 → 1", "stage 2 warm-up"])
+                 f"{warmup_epochs:g} epochs = {warmup_epochs * per_epoch:.0f} it.",
+                 f"to {stage2_lr or lr:g}" + (" (back to lr)" if not stage2_lr else " (stage2_lr)")],
+}, index=["learning rate (stage 1)", "teacher forcing", "sampling probability 0 → 1", "stage 2 warm-up",
+          "stage 2 peak rate"])
 display(schedule)
 training = {"steps_done": final["step"], "finished": final["step"] >= stage1_iterations + stage2_iterations,
             "elapsed_seconds": final["elapsed_seconds"], "iterations_per_epoch": per_epoch,
@@ -412,7 +421,7 @@ if release_checkpoint:
     release = {"path": str(release_checkpoint), "sha256": sha256, "step": final["step"],
                "dataset": dataset, "train_config": json.loads(json.dumps(dataclasses.asdict(config))),
                "model_config": dataclasses.asdict(final_model.cfg)}
-    (output_dir / "release.json").write_text(json.dumps(release, indent=1))
+    atomic.write_text(output_dir / "release.json", json.dumps(release, indent=1))
     assert file_sha256(release_checkpoint) == sha256
     print(f"exported {release_checkpoint} (sha256 {sha256})")
 else:
@@ -423,7 +432,8 @@ summary = {
     "iterations": {"stage1": stage1_iterations, "stage2": stage2_iterations, **training,
                    "epochs": (stage1_iterations + stage2_iterations) / per_epoch,
                    "percent_of_paper_50000": 100 * (stage1_iterations + stage2_iterations) / PAPER_MANIFOLD_ITERATIONS},
-    "schedule": {"lr": lr, "lr_final": lr_final, "ss_epochs": ss_epochs, "warmup_epochs": warmup_epochs},
+    "schedule": {"lr": lr, "lr_final": lr_final, "stage2_lr": stage2_lr, "ss_epochs": ss_epochs,
+                 "warmup_epochs": warmup_epochs},
     "model": dataclasses.asdict(final_model.cfg),
     "hardware": hardware,
     "loss_scales": final["loss_scales"],
@@ -431,6 +441,6 @@ summary = {
     "posterior_beats_constant_velocity": verdict,
     "stage1": stage1_eval.summary() if stage1_eval is not None else None,
 }
-(output_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+atomic.write_text(output_dir / "summary.json", json.dumps(summary, indent=1))
 display(pd.DataFrame({m: {"mean error (cm)": v["mean"], f"error at {evaluation.horizons[-1]} frames (cm)": v["last"]}
                       for m, v in summary["evaluation"]["position_error_cm"].items()}).T)

@@ -69,7 +69,7 @@ n_samples = 4
 durations = [5, 8, 15, 30, 45, 60, 90]  # changed-duration checks (training range: 5-30)
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
@@ -84,13 +84,16 @@ import pandas as pd
 import torch
 from IPython.display import Markdown, display
 
-from motion_transition import atomic, benchmark, evaluation, plots
-from motion_transition.hardware import hardware_record
-from motion_transition.datasets import load_motion_data, select_split
-from motion_transition.model import SamplerConfig, target_noise_scale
-from motion_transition.checkpoints import file_sha256
-from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig, Trainer
-from motion_transition.transition import TransitionGenerator, benchmark_method
+from motion_transition.util import atomic
+from motion_transition.evaluation import benchmark, experiments as evaluation
+from motion_transition.study import plots
+from motion_transition.util.hardware import hardware_record
+from motion_transition.data.datasets import load_motion_data, select_split
+from motion_transition.models.model import target_noise_scale
+from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS, TrainConfig
+from motion_transition.training.trainer import Trainer
+from motion_transition.inference.transition import TransitionGenerator
+from motion_transition.evaluation.benchmark import benchmark_method
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -205,7 +208,7 @@ skel = bench.skeleton
 
 
 def sequence_positions(quats, roots):
-    from motion_transition.skeleton import forward_kinematics_quat
+    from motion_transition.data.skeleton import forward_kinematics_quat
 
     return forward_kinematics_quat(np.asarray(quats, np.float64), np.asarray(roots, np.float64), skel.offsets, skel.parents)[1]
 
@@ -289,7 +292,7 @@ if evaluate:
     C = bench.context
     legs = data.skeleton.lower
     own = latent_methods["sampler z"](bench.local_quats, bench.root_positions, C, 30)
-    from motion_transition.skeleton import forward_kinematics_quat
+    from motion_transition.data.skeleton import forward_kinematics_quat
 
     _, own_positions = forward_kinematics_quat(own[0], own[1], data.skeleton.offsets, data.skeleton.parents)
     leg_shift = {}

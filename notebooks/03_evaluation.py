@@ -37,7 +37,7 @@ inference_paths = ["compact-onnx", "compact-int8", "compact-int8-all"]
 inference_batch = 256
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
@@ -45,16 +45,17 @@ import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
 import torch
 from IPython.display import Markdown, display
 
-from motion_transition import atomic, benchmark, evaluation
-from motion_transition.datasets import load_motion_data, select_split
-from motion_transition.hardware import hardware_record
-from motion_transition.train import PAPER_SAMPLER_ITERATIONS
-from motion_transition.transition import TransitionGenerator, benchmark_method
+from motion_transition.util import atomic
+from motion_transition.evaluation import benchmark, experiments as evaluation
+from motion_transition.data.datasets import load_motion_data, select_split
+from motion_transition.util.hardware import hardware_record
+from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
+from motion_transition.inference.transition import TransitionGenerator
+from motion_transition.evaluation.benchmark import benchmark_method
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -77,7 +78,7 @@ display(Markdown(
 # %%
 methods = {**benchmark.BASELINES, "model": benchmark_method(sampler_checkpoint, device=device)}
 results = benchmark.evaluate(bench, methods, lengths)
-(out / "benchmark.json").write_text(json.dumps(results, indent=1))
+atomic.write_text(out / "benchmark.json", json.dumps(results, indent=1))
 table = benchmark.results_table(results)
 table.to_csv(out / "benchmark.csv")
 table.round(4)
@@ -210,7 +211,7 @@ def one_call():
 
 timing = evaluation.time_per_frame(one_call, repeats=timing_repeats)
 timing.update({**hardware_record(), "note": "includes the 9 warm-up frames of context per call"})
-(out / "timing.json").write_text(json.dumps(timing, indent=1))
+atomic.write_text(out / "timing.json", json.dumps(timing, indent=1))
 summary = {"trained": trained, "n_windows": bench.num_windows, "benchmark": results,
            "model_beats_interp_L2P": {str(k): bool(v) for k, v in beats.items()},
            "model_beats_interp_foot_skate": {str(k): bool(v) for k, v in beats_skate.items()}, "timing": timing}
@@ -227,7 +228,7 @@ pd.Series(timing)
 # %% [markdown]
 # ### What the faster paths cost in quality
 #
-# The compact graph (`motion_transition.realtime`) computes the same function as the model
+# The compact graph (`motion_transition.inference.realtime`) computes the same function as the model
 # in fewer operations, so in float32 it differs only by rounding. Its int8 forms do not: every
 # large weight product runs with int8 weights and per-call int8 activations. By default the
 # products that read the input features stay float32 (`compact-int8`); `compact-int8-all`
@@ -238,7 +239,7 @@ path_methods = {"model": methods["model"],
                 **{f"model:{b}": benchmark_method(sampler_checkpoint, backend=b, batch_size=inference_batch)
                    for b in inference_paths}}
 path_results, divergence = evaluation.compare_paths(bench, path_methods, "model", lengths)
-(out / "inference_paths.json").write_text(json.dumps(path_results, indent=1))
+atomic.write_text(out / "inference_paths.json", json.dumps(path_results, indent=1))
 path_table = benchmark.results_table(path_results).drop(index="ground_truth", errors="ignore")
 path_table.to_csv(out / "inference_paths.csv")
 divergence.to_csv(out / "inference_paths_divergence.csv")

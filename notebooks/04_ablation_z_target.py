@@ -28,7 +28,7 @@ data_path = "build/synthetic"
 output_dir = "reports/synthetic/04_ablation_z_target_data"
 profile = "tiny"
 seed = 0
-# The sweep budget (motion_transition.sweeps.SWEEP_PROFILES): "tiny" or "full".
+# The sweep budget (motion_transition.study.sweeps.SWEEP_PROFILES): "tiny" or "full".
 profile_budget = "tiny"
 # Variant names; [] = the sweep's default list for the budget (tiny: two of them; full: all).
 variants = []
@@ -40,29 +40,22 @@ manifold_checkpoint = None
 run_sweeps = True
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
-
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition import sweeps
+from motion_transition.study import sweep_results
 
 SWEEP = "z_target"
-out = Path(output_dir)
-out.mkdir(parents=True, exist_ok=True)
-reports_dir = Path(output_dir).parents[1]  # the sweep's reports sit beside this notebook's
-chosen = sweeps.select_variants(SWEEP, variants, profile_budget)
-base = sweeps.base_parameters(profile_budget, dataset, data_path,
-                              {"seed": seed, "iterations": iterations, "batch_size": batch_size,
-                               "manifold_checkpoint": manifold_checkpoint})
-pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
-               "seed": v.parameters.get("seed", base["seed"])} for v in chosen])
+setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
+                                     iterations, batch_size, manifold_checkpoint)
+out = setup.out
+setup.variants_table()
 
 # %% [markdown]
 # ## Running the sweep
@@ -73,19 +66,10 @@ pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.descripti
 # whose exact configuration the other sweep (notebook 05) has finished is copied from it.
 
 # %%
-if run_sweeps:
-    records = sweeps.run_sweep(SWEEP, chosen, base, dataset, reports_dir=reports_dir)
-    failed = sweeps.failures(records)
-    if failed:
-        raise RuntimeError("variants failed:\n" + "\n".join(failed))
-    display(pd.DataFrame(records)[["variant", "status", "wall_s", "html"]])
-table = sweeps.collect_sweep(SWEEP, dataset, reports_dir, variants=[v.name for v in chosen])
-if table.empty:
-    raise RuntimeError(f"no results of sweep {SWEEP} for {dataset} yet: run with run_sweeps=True")
-table.to_csv(out / "z_target_table.csv", index=False)
-configs = sweeps.collect_configs(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+records, table, configs = setup.run(run_sweeps)
 groups = list(dict.fromkeys(table["group"]))
-print(f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {', '.join(groups)}")
+print(setup.describe(table))
+records
 
 # %% [markdown]
 # ## The noise decay `λ(dt)` of every variant
@@ -100,7 +84,7 @@ dts = np.arange(0, 91)
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 curves = {}
 for name, config in configs.items():
-    lam = sweeps.noise_decay_curve(config, dts)
+    lam = sweep_results.noise_decay_curve(config, dts)
     curves[name] = lam
     std = config.get("target_noise_std", 0.5) if config.get("target_noise", True) else 0.0
     axes[0].plot(dts, lam, label=name)
@@ -124,7 +108,7 @@ pd.DataFrame({"dt": dts, **curves}).to_csv(out / "noise_decay.csv", index=False)
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
 for ax, metric in zip(axes, ("L2P", "foot_skate")):
-    sweeps.spread_bars(ax, table, metric, "benchmark", "model", hue="length", reference="interp")
+    sweep_results.spread_bars(ax, table, metric, "benchmark", "model", hue="length", reference="interp")
 plt.tight_layout()
 plt.show()
 bench = table[(table["section"] == "benchmark") & (table["method"] == "model")]
@@ -143,14 +127,14 @@ wide.round(4)
 # %%
 fig, axes = plt.subplots(2, 2, figsize=(14, 8))
 for ax, metric in zip(axes[0], ("foot_skate", "last_frame_to_target_cm")):
-    sweeps.spread_bars(ax, table, metric, "far_targets", "model", hue="condition", reference="interp")
+    sweep_results.spread_bars(ax, table, metric, "far_targets", "model", hue="condition", reference="interp")
 for ax, metric in zip(axes[1], ("foot_skate", "last_frame_to_target_cm")):
-    sweeps.spread_bars(ax, table, metric, "changed_duration", "model", hue="length", reference="interp")
+    sweep_results.spread_bars(ax, table, metric, "changed_duration", "model", hue="length", reference="interp")
 plt.tight_layout()
 plt.show()
 robust = table[table["section"].isin(["far_targets", "changed_duration"]) & (table["method"] == "model")
                & table["metric"].isin(["foot_skate", "last_frame_to_target_cm"])]
-robust = robust.sort_values(["section", "metric", "length", "condition"]).assign(setting=lambda t: sweeps.setting_label(t))
+robust = robust.sort_values(["section", "metric", "length", "condition"]).assign(setting=lambda t: sweep_results.setting_label(t))
 robust_wide = robust.pivot_table(index="group", columns=["section", "metric", "setting"], values="value",
                                  aggfunc="mean", sort=False).reindex(groups)
 robust_wide.to_csv(out / "robustness_by_group.csv")
@@ -159,15 +143,20 @@ robust_wide.round(3)
 # %% [markdown]
 # ## Training losses of all variants
 #
-# Colour: the group; line style: the seed. The noise makes the task harder during training,
+# Colour: the group; line style: the seed. Each step trains on one random transition length
+# (5-30 frames), which moves the loss more than hundreds of steps of training do, so the
+# curves are rolling medians within three length bins (runs logged before the length was
+# recorded show one panel, "all"); first against iterations, then against wall-clock time. The noise makes the task harder during training,
 # so a higher training loss with noise is expected and is not by itself a worse model.
 
 # %%
-losses = sweeps.collect_losses(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+losses = setup.losses()
 losses.to_csv(out / "losses_all.csv", index=False)
-fig, ax = plt.subplots(figsize=(8, 4))
-sweeps.plot_losses(ax, losses)
-plt.show()
+for x in ("step", "seconds"):   # against iterations, then against wall-clock time
+    fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), squeeze=False)
+    sweep_results.plot_loss_curves(axes[0], losses, x=x)
+    plt.tight_layout()
+    plt.show()
 
 # %% [markdown]
 # ## Which differences exceed the seed spread
@@ -181,13 +170,12 @@ plt.show()
 comparisons = []
 for section in ("benchmark", "far_targets", "changed_duration"):
     metrics = ["L2P", "foot_skate"] if section == "benchmark" else ["foot_skate", "last_frame_to_target_cm"]
-    comparison = sweeps.compare_to_reference(table, "paper", section, "model", metrics)
+    comparison = sweep_results.compare_to_reference(table, "paper", section, "model", metrics)
     comparison.insert(0, "section", section)
     comparisons.append(comparison)
 comparison = pd.concat(comparisons, ignore_index=True)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
-text = [f"Trained with `{profile_budget}` budgets: {int(base['iterations'])} iterations of batch "
-        f"{int(base['batch_size'])} per variant on `{dataset}`."]
+text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
-    text.append(f"\n**{section}**\n\n" + sweeps.describe_comparison(part.drop(columns="section")))
+    text.append(f"\n**{section}**\n\n" + sweep_results.describe_comparison(part.drop(columns="section")))
 display(Markdown("\n".join(text)))

@@ -26,7 +26,7 @@ data_path = "build/synthetic"
 output_dir = "reports/synthetic/05_ablation_z_dt_data"
 profile = "tiny"
 seed = 0
-# The sweep budget (motion_transition.sweeps.SWEEP_PROFILES): "tiny" or "full".
+# The sweep budget (motion_transition.study.sweeps.SWEEP_PROFILES): "tiny" or "full".
 profile_budget = "tiny"
 # Variant names; [] = the sweep's default list for the budget (tiny: two of them; full: all).
 variants = []
@@ -38,30 +38,23 @@ manifold_checkpoint = None
 run_sweeps = True
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
-
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition import sweeps
-from motion_transition.model import SamplerConfig
+from motion_transition.study import sweep_results
+from motion_transition.models.model import SamplerConfig
 
 SWEEP = "z_dt"
-out = Path(output_dir)
-out.mkdir(parents=True, exist_ok=True)
-reports_dir = Path(output_dir).parents[1]  # the sweep's reports sit beside this notebook's
-chosen = sweeps.select_variants(SWEEP, variants, profile_budget)
-base = sweeps.base_parameters(profile_budget, dataset, data_path,
-                              {"seed": seed, "iterations": iterations, "batch_size": batch_size,
-                               "manifold_checkpoint": manifold_checkpoint})
-pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
-               "seed": v.parameters.get("seed", base["seed"])} for v in chosen])
+setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
+                                     iterations, batch_size, manifold_checkpoint)
+out = setup.out
+setup.variants_table()
 
 # %% [markdown]
 # ## Running the sweep
@@ -73,19 +66,10 @@ pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.descripti
 # from it.
 
 # %%
-if run_sweeps:
-    records = sweeps.run_sweep(SWEEP, chosen, base, dataset, reports_dir=reports_dir)
-    failed = sweeps.failures(records)
-    if failed:
-        raise RuntimeError("variants failed:\n" + "\n".join(failed))
-    display(pd.DataFrame(records)[["variant", "status", "wall_s", "html"]])
-table = sweeps.collect_sweep(SWEEP, dataset, reports_dir, variants=[v.name for v in chosen])
-if table.empty:
-    raise RuntimeError(f"no results of sweep {SWEEP} for {dataset} yet: run with run_sweeps=True")
-table.to_csv(out / "z_dt_table.csv", index=False)
-configs = sweeps.collect_configs(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+records, table, configs = setup.run(run_sweeps)
 groups = list(dict.fromkeys(table["group"]))
-print(f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {', '.join(groups)}")
+print(setup.describe(table))
+records
 
 # %% [markdown]
 # ## `z_dt` over `dt` = 0..90 for each variant
@@ -101,7 +85,7 @@ print(f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {', '.
 
 # %%
 dts = np.arange(0, 91)
-maps = {name: sweeps.time_embedding_map(config, dts) for name, config in configs.items()}
+maps = {name: sweep_results.time_embedding_map(config, dts) for name, config in configs.items()}
 fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6), squeeze=False)
 for ax, (name, z) in zip(axes[0], maps.items()):
     ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1, extent=(0, 90, 0, z.shape[1]))
@@ -129,7 +113,7 @@ plt.show()
 fig, axes = plt.subplots(1, 2, figsize=(13, 4))
 for ax, metric in zip(axes, ("last_frame_to_target_cm", "frames_late")):
     if (table["metric"] == metric).any():
-        sweeps.spread_lines(ax, table, metric, "changed_duration", "model", groups)
+        sweep_results.spread_lines(ax, table, metric, "changed_duration", "model", groups)
         ax.axvspan(5, 30, color="0.9", zorder=0)
 plt.tight_layout()
 plt.show()
@@ -148,9 +132,9 @@ arrival_wide.round(3)
 
 # %%
 fig, axes = plt.subplots(1, 3, figsize=(17, 4))
-sweeps.spread_lines(axes[0], table, "L2P", "benchmark", "model", groups)
-sweeps.spread_lines(axes[1], table, "foot_skate", "benchmark", "model", groups)
-sweeps.spread_lines(axes[2], table, "foot_skate", "changed_duration", "model", groups)
+sweep_results.spread_lines(axes[0], table, "L2P", "benchmark", "model", groups)
+sweep_results.spread_lines(axes[1], table, "foot_skate", "benchmark", "model", groups)
+sweep_results.spread_lines(axes[2], table, "foot_skate", "changed_duration", "model", groups)
 for ax in axes:
     ax.axvspan(5, 30, color="0.9", zorder=0)
 plt.tight_layout()
@@ -162,13 +146,20 @@ wide.round(4)
 
 # %% [markdown]
 # ## Training losses of all variants
+#
+# Colour: the group; line style: the seed. Each step trains on one random transition length
+# (5-30 frames), which moves the loss more than hundreds of steps of training do, so the
+# curves are rolling medians within three length bins (runs logged before the length was
+# recorded show one panel, "all"); first against iterations, then against wall-clock time.
 
 # %%
-losses = sweeps.collect_losses(SWEEP, dataset, reports_dir, [v.name for v in chosen])
+losses = setup.losses()
 losses.to_csv(out / "losses_all.csv", index=False)
-fig, ax = plt.subplots(figsize=(8, 4))
-sweeps.plot_losses(ax, losses)
-plt.show()
+for x in ("step", "seconds"):   # against iterations, then against wall-clock time
+    fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), squeeze=False)
+    sweep_results.plot_loss_curves(axes[0], losses, x=x)
+    plt.tight_layout()
+    plt.show()
 
 # %% [markdown]
 # ## Which differences exceed the seed spread
@@ -182,13 +173,12 @@ plt.show()
 comparisons = []
 for section, metrics in (("benchmark", ["L2P", "foot_skate"]),
                          ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"])):
-    comparison = sweeps.compare_to_reference(table, "paper", section, "model", metrics)
+    comparison = sweep_results.compare_to_reference(table, "paper", section, "model", metrics)
     comparison.insert(0, "section", section)
     comparisons.append(comparison)
 comparison = pd.concat(comparisons, ignore_index=True)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
-text = [f"Trained with `{profile_budget}` budgets: {int(base['iterations'])} iterations of batch "
-        f"{int(base['batch_size'])} per variant on `{dataset}`."]
+text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
-    text.append(f"\n**{section}**\n\n" + sweeps.describe_comparison(part.drop(columns="section")))
+    text.append(f"\n**{section}**\n\n" + sweep_results.describe_comparison(part.drop(columns="section")))
 display(Markdown("\n".join(text)))

@@ -41,7 +41,7 @@ bf16_check = True
 bench_json = ""
 
 # %%
-from motion_transition.repository import enter_root
+from motion_transition.util.repository import enter_root
 
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
@@ -52,9 +52,10 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition import hardware, speed
-from motion_transition.datasets import load_motion_data
-from motion_transition.train import PAPER_SAMPLER_ITERATIONS, TrainConfig
+from motion_transition.util import hardware
+from motion_transition.training import speed
+from motion_transition.data.datasets import load_motion_data
+from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS, TrainConfig
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)

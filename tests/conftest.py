@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from motion_transition.datasets import load_motion_data
-from motion_transition.synthetic import generate_synthetic
+from motion_transition.data.datasets import load_motion_data
+from motion_transition.data.synthetic import generate_synthetic
 
 
 @pytest.fixture(autouse=True)

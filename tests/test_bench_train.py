@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from motion_transition.profiles import PROFILES
+from motion_transition.study.profiles import PROFILES
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_train.py"
 

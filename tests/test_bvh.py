@@ -1,4 +1,4 @@
-"""Tests of motion_transition.bvh against independent truth: BVH texts written out by hand
+"""Tests of motion_transition.data.bvh against independent truth: BVH texts written out by hand
 here, scipy's Euler conventions, and line numbers counted in the texts themselves."""
 
 from __future__ import annotations
@@ -11,22 +11,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from motion_transition import bvh as bvh_module
-from motion_transition.bvh import (
-    BVH,
-    BVHError,
-    BVHSource,
-    format_bvh,
-    from_local_transforms,
-    list_bvh_sources,
-    local_transforms,
-    parse_bvh,
-    read_bvh,
-    read_bvh_bytes,
-    read_bvh_source,
-    rotation_order,
-    write_bvh,
-)
+from motion_transition.data.bvh import files as bvh_files, motion as bvh_motion
+from motion_transition.data.bvh import (BVH, BVHError, BVHSource, format_bvh, from_local_transforms, list_bvh_sources,
+                                        local_transforms, parse_bvh, read_bvh, read_bvh_bytes, read_bvh_source,
+                                        rotation_order, write_bvh)
 
 POS = ("Xposition", "Yposition", "Zposition")
 LAFAN_ROOT = POS + ("Zrotation", "Yrotation", "Xrotation")
@@ -630,7 +618,7 @@ def test_single_file_source(tmp_path):
 
 def _read_all_in_child(archive):
     data = [s.read_bytes() for s in list_bvh_sources(archive)]
-    return [pid for _, pid in bvh_module._open_zips], data
+    return [pid for _, pid in bvh_files._open_zips], data
 
 
 @pytest.mark.skipif("fork" not in __import__("multiprocessing").get_all_start_methods(), reason="needs fork")
@@ -664,9 +652,9 @@ def test_fast_and_slow_paths_agree_bit_for_bit(decimals):
     motion[0, :3] = [-0.0, 0.0, -1e-7]  # signs of zero and values that print as zero
     block = motion_block(bvh_text(joints, motion, number=lambda v: f"{v:.{decimals}f}"))
     width = motion.shape[1]
-    fixed = bvh_module._parse_fixed_decimals(block, 20, width)
-    general = bvh_module._parse_any_numbers(block, 20, width)
-    slow = bvh_module._scan_motion_lines(block, 20, width, 1, "x.bvh")
+    fixed = bvh_motion._parse_fixed_decimals(block, 20, width)
+    general = bvh_motion._parse_any_numbers(block, 20, width)
+    slow = bvh_motion._scan_motion_lines(block, 20, width, 1, "x.bvh")
     assert fixed is not None and general is not None
     np.testing.assert_array_equal(fixed, slow)
     np.testing.assert_array_equal(general, slow)

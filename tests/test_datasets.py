@@ -1,4 +1,4 @@
-"""Tests of motion_transition.datasets on tiny BVH files written here: the split and window
+"""Tests of motion_transition.data.datasets on tiny BVH files written here: the split and window
 rules, the folding of Bandai-Namco-2's joint_Root, the labels, the cache and its manifest,
 and a clear error (naming the file, leaving no cache behind) for each kind of bad input.
 Also the command line data_prep/build_dataset.py."""
@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from motion_transition import datasets
-from motion_transition import rotations as rot
-from motion_transition.bvh import BVHError
-from motion_transition.datasets import DataError, build_motion_data, cache_path, load_motion_data
+from motion_transition.data import datasets
+from motion_transition.data import rotations as rot
+from motion_transition.data.bvh.format import BVHError
+from motion_transition.data.datasets import DataError, build_motion_data, cache_path, load_motion_data
 
 REPO = Path(__file__).resolve().parents[1]
 BAD_INPUT = (DataError, BVHError)
@@ -331,7 +331,7 @@ def test_a_temp_file_stranded_by_a_killed_build_is_removed(tmp_path, capsys):
 
 
 def test_two_first_time_builds_of_the_synthetic_set_at_once_both_succeed(tmp_path):
-    script = ("import sys; from motion_transition.datasets import load_motion_data; "
+    script = ("import sys; from motion_transition.data.datasets import load_motion_data; "
               "d = load_motion_data('synthetic', sys.argv[1], cache_dir=sys.argv[2]); print(len(d.local_quats))")
     runs = [subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "synthetic"), str(tmp_path / "cache")],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
@@ -469,8 +469,8 @@ def test_build_dataset_command_line(tmp_path):
 
 
 def test_heldout_content_split_holds_whole_classes_out_of_training(tmp_path):
-    from motion_transition.datasets import HELDOUT_CONTENT, DataError, load_motion_data, with_heldout_content
-    from motion_transition.synthetic import generate_synthetic
+    from motion_transition.data.datasets import HELDOUT_CONTENT, DataError, load_motion_data, with_heldout_content
+    from motion_transition.data.synthetic import generate_synthetic
 
     generate_synthetic(tmp_path / "set", clips_per_subject=2, frames_per_clip=120)
     data = load_motion_data("synthetic", tmp_path / "set", cache_dir=tmp_path / "cache")
@@ -493,7 +493,7 @@ def test_heldout_content_split_holds_whole_classes_out_of_training(tmp_path):
 def test_a_cache_build_reports_its_progress_file_by_file(tmp_path):
     import io
 
-    from motion_transition.progress import Progress
+    from motion_transition.util.progress import Progress
 
     folder = write_lafan_set(tmp_path / "lafan")
     calls = []

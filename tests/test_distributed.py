@@ -9,10 +9,11 @@ import sys
 
 import torch
 
-from motion_transition.datasets import load_motion_data
-from motion_transition.synthetic import generate_synthetic
-from motion_transition.checkpoints import load_manifold
-from motion_transition.train import TrainConfig, Trainer
+from motion_transition.data.datasets import load_motion_data
+from motion_transition.data.synthetic import generate_synthetic
+from motion_transition.models.checkpoints import load_manifold
+from motion_transition.training.config import TrainConfig
+from motion_transition.training.trainer import Trainer
 
 TOY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 STEPS = 4

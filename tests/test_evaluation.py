@@ -1,13 +1,13 @@
-"""Tests of :func:`motion_transition.evaluation.compare_paths` against hand-built truths: a
+"""Tests of :func:`motion_transition.evaluation.experiments.compare_paths` against hand-built truths: a
 method identical to the reference drifts 0 cm and scores the same; one whose root is moved by
 a known vector drifts by exactly that vector's length in every window."""
 
 import numpy as np
 import pytest
 
-from motion_transition import metrics
-from motion_transition.benchmark import evaluate, load_benchmark
-from motion_transition.evaluation import compare_paths
+from motion_transition.evaluation import metrics
+from motion_transition.evaluation.benchmark import evaluate, load_benchmark
+from motion_transition.evaluation.experiments import compare_paths
 
 
 @pytest.fixture(scope="module")
@@ -37,3 +37,22 @@ def test_compare_paths_scores_like_evaluate_and_measures_the_drift(bench):
     assert (divergence.loc["same"] == 0).all()
     np.testing.assert_allclose(divergence.loc["shifted"].to_numpy(), 5.0, rtol=1e-9)
     assert set(divergence.columns) == {(k, n) for k in ("mean cm", "max cm") for n in (5, 15)}
+
+
+def test_arrival_counts_the_frame_from_which_the_hip_stays_at_the_target():
+    from motion_transition.evaluation.experiments import arrival, travelling
+
+    target = np.zeros((3, 3))
+    n = 10
+    x = np.zeros((3, n, 3))
+    x[0, :, 0] = np.linspace(100.0, 0.0, n)        # reaches 0 at the last frame: on time
+    x[1, :, 0] = np.r_[np.linspace(100.0, 0.0, 6), np.zeros(4)]   # there at frame 5: 4 frames early
+    x[2, :, 0] = np.linspace(100.0, 40.0, n)       # 40 cm short, 6.67 cm/frame at the end
+    x[1, 2, 0] = 5.0                               # passing through the radius early does not count
+    miss, late = arrival(x, target, radius_cm=10.0)
+    # frame 8 of row 0 is at 11.1 cm, frame 9 at 0: arrives at the last frame
+    assert late[0] == 0 and late[1] == -4
+    assert late[2] == pytest.approx(1 + (40.0 - 10.0) / (60.0 / 9))
+    assert miss.tolist() == pytest.approx([0.0, 0.0, 40.0])
+    start = np.array([[100.0, 0, 0], [25.0, 0, 0], [0, 50.0, 5.0]])
+    assert travelling(start, target, radius_cm=10.0).tolist() == [True, False, False]  # only XZ counts

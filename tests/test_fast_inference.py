@@ -1,5 +1,5 @@
 """Tests of :mod:`motion_transition.fast_inference`: the fast per-frame path generates the same
-transitions as the eager :class:`~motion_transition.transition.TransitionGenerator` (largest
+transitions as the eager :class:`~motion_transition.inference.transition.TransitionGenerator` (largest
 absolute difference of global joint positions under 1e-4 cm over a 100-frame transition), by
 either blending of the experts, with and without seeded target noise, through TorchScript and
 tracing; the ONNX export run by onnxruntime matches PyTorch to the same 1e-4 cm; the FLOP
@@ -19,14 +19,17 @@ import pytest
 import torch
 import torch.nn as nn
 
-from motion_transition.fast_inference import (FastGenerator, FastStepper, OnnxStepper, count_flops, example_inputs,
-                                              expert_flops, export_onnx, fk_flops, gemm_shapes, linear_flops,
-                                              lstm_cell_flops, module_flops, STEP_INPUTS, STEP_OUTPUTS)
-from motion_transition.model import ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler
-from motion_transition.skeleton import depth_levels
-from motion_transition.checkpoints import load_sampler
-from motion_transition.train import TrainConfig, Trainer
-from motion_transition.transition import TransitionGenerator
+from motion_transition.inference.cost import (count_flops, expert_flops, fk_flops, gemm_shapes, linear_flops,
+                                              lstm_cell_flops, module_flops)
+from motion_transition.inference.export import OnnxStepper, export_onnx
+from motion_transition.inference.fast import FastGenerator
+from motion_transition.inference.stepper import STEP_INPUTS, STEP_OUTPUTS, FastStepper, example_inputs
+from motion_transition.models.model import ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler
+from motion_transition.data.skeleton import depth_levels
+from motion_transition.models.checkpoints import load_sampler
+from motion_transition.training.config import TrainConfig
+from motion_transition.training.trainer import Trainer
+from motion_transition.inference.transition import TransitionGenerator
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=3, gate_hidden=8)
 TINY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
@@ -162,7 +165,7 @@ def test_other_configurations_equal_the_eager_generator(sampler, request_frames,
 
 def test_one_step_outputs_match_the_eager_step(sampler):
     """Every output of one FastStepper frame against sampler.step + state_positions."""
-    from motion_transition.model import CharacterState, state_positions
+    from motion_transition.models.model import CharacterState, state_positions
 
     stepper = FastStepper(sampler)
     x = example_inputs(stepper, batch=3, seed=1)
@@ -271,8 +274,8 @@ def test_flop_primitives_by_hand():
 
 
 def test_count_flops_of_a_hand_computed_model():
-    from motion_transition.synthetic import synthetic_skeleton
-    from motion_transition.skeleton import Skeleton
+    from motion_transition.data.synthetic_body import synthetic_skeleton
+    from motion_transition.data.skeleton import Skeleton
 
     names, parents, offsets = synthetic_skeleton()
     sk = Skeleton(names=list(names), parents=parents, offsets=offsets)

@@ -1,4 +1,4 @@
-"""Tests of :mod:`motion_transition.metrics` against hand-computed values on tiny arrays."""
+"""Tests of :mod:`motion_transition.evaluation.metrics` against hand-computed values on tiny arrays."""
 
 import math
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion_transition import metrics
-from motion_transition.metrics import (
+from motion_transition.evaluation import metrics
+from motion_transition.evaluation.metrics import (
     LAFAN1_REFERENCE,
     foot_skate,
     foot_skate_per_window,
@@ -348,7 +348,7 @@ def test_reference_constants_are_the_official_lafan1_values_of_the_spec():
 
 
 def test_arrival_error_by_hand():
-    from motion_transition.metrics import arrival_error
+    from motion_transition.evaluation.metrics import arrival_error
 
     true = np.zeros((2, 3, 2, 3))
     pred = np.zeros((2, 3, 2, 3))

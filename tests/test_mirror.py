@@ -5,8 +5,8 @@ joints, on the synthetic skeleton and on a skeleton whose right limbs point the 
 import numpy as np
 import pytest
 
-from motion_transition import mirror
-from motion_transition.skeleton import Skeleton, forward_kinematics_quat
+from motion_transition.data import mirror
+from motion_transition.data.skeleton import Skeleton, forward_kinematics_quat
 
 
 def test_partners_are_read_from_the_names():

@@ -1,4 +1,4 @@
-"""Tests of :mod:`motion_transition.model`: shapes and gradients of every module, the exact
+"""Tests of :mod:`motion_transition.models.model`: shapes and gradients of every module, the exact
 identities the model relies on (gate weights sum to 1, one expert blended by weights equals
 one blended by outputs, a still step leaves the pose alone), the hand-checked schedules of the
 sampler, and that the manifold decoder stays frozen while a sampler trains.
@@ -12,15 +12,17 @@ import math
 import pytest
 import torch
 
-from motion_transition import rotations as rot
-from motion_transition.datasets import load_motion_data
-from motion_transition.features import heading, motion_frames, rotation_to_character
-from motion_transition.model import (PLU, CharacterState, ExpertLayer, ManifoldConfig, MixtureDecoder, MotionManifold,
+from motion_transition.data import rotations as rot
+from motion_transition.data.datasets import load_motion_data
+from motion_transition.data.features import heading, motion_frames, rotation_to_character
+from motion_transition.models.model import (PLU, CharacterState, ExpertLayer, ManifoldConfig, MixtureDecoder, MotionManifold,
                                      SamplerConfig, TransitionSampler, advance, condition_inputs, condition_size,
                                      target_noise_scale, time_to_arrival_embedding)
-from motion_transition.skeleton import Skeleton
-from motion_transition.synthetic import generate_synthetic, synthetic_skeleton
-from motion_transition.train import TrainConfig, Trainer
+from motion_transition.data.skeleton import Skeleton
+from motion_transition.data.synthetic import generate_synthetic
+from motion_transition.data.synthetic_body import synthetic_skeleton
+from motion_transition.training.config import TrainConfig
+from motion_transition.training.trainer import Trainer
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=3, gate_hidden=8)
 TINY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)

@@ -1,4 +1,4 @@
-"""Tests of :mod:`motion_transition.realtime`: the compact graph computes the eager model's
+"""Tests of :mod:`motion_transition.inference.realtime`: the compact graph computes the eager model's
 frame (every output of one step within float32 rounding of ``sampler.step``; a whole 100-frame
 transition within 5e-3 cm of the eager generator) for every configuration branch it folds;
 its float32 ONNX export runs in onnxruntime to the same tolerance; the int8 export quantizes
@@ -16,10 +16,12 @@ import torch
 
 from test_fast_inference import TINY_MANIFOLD, TINY_SAMPLER, centred_request, largest_position_difference, train_sampler
 
-from motion_transition.fast_inference import STEP_INPUTS, STEP_OUTPUTS, FastGenerator, OnnxStepper, example_inputs
-from motion_transition.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
-from motion_transition.realtime import FEATURE_PRODUCTS, CompactStepper, export_compact_onnx, quantized_products
-from motion_transition.transition import TransitionGenerator
+from motion_transition.inference.stepper import STEP_INPUTS, STEP_OUTPUTS, example_inputs
+from motion_transition.inference.fast import FastGenerator
+from motion_transition.inference.export import OnnxStepper
+from motion_transition.models.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
+from motion_transition.inference.realtime import FEATURE_PRODUCTS, CompactStepper, export_compact_onnx, quantized_products
+from motion_transition.inference.transition import TransitionGenerator
 
 N_FRAMES = 100
 # Over 100 free-running frames the recurrence grows float32 rounding (a reordered sum here, another
@@ -192,7 +194,7 @@ def test_export_is_atomic_and_checks_its_weights_argument(sampler, tmp_path):
 def test_bound_loop_repeats_the_onnx_steps_exactly(sampler, exported):
     """Frames on bound buffers (outputs written into the next frame's inputs) equal frames of
     OnnxStepper fed by hand; the state can be read back; a restart starts over."""
-    from motion_transition.realtime import BoundLoop
+    from motion_transition.inference.realtime import BoundLoop
 
     x = [t.numpy() for t in example_inputs(CompactStepper(sampler), batch=2, seed=4)]
     loop = BoundLoop(exported["int8"], batch=2)
@@ -215,7 +217,7 @@ def test_bound_loop_refuses_a_graph_that_is_not_a_step(tmp_path):
     import onnx
     from onnx import TensorProto, helper
 
-    from motion_transition.realtime import BoundLoop
+    from motion_transition.inference.realtime import BoundLoop
 
     graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "g",
                               [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],

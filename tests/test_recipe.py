@@ -7,9 +7,10 @@ import math
 import pytest
 import torch
 
-from motion_transition.model import CharacterState
-from motion_transition.train import (CENTIMETRES_PER_METRE, TrainConfig, Trainer, foot_loss, kl_loss,
-                                     kl_per_dimension, stack_states)
+from motion_transition.models.model import CharacterState
+from motion_transition.training.config import CENTIMETRES_PER_METRE, TrainConfig
+from motion_transition.training.trainer import Trainer
+from motion_transition.training.losses import foot_loss, kl_loss, kl_per_dimension, stack_states
 
 TOY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 TOY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
@@ -119,6 +120,10 @@ def test_learning_rate_schedules_and_the_batch_size_rule(data, tmp_path, manifol
     warm = math.ceil(per_epoch)
     assert m.learning_rate(100) == pytest.approx(1e-3 / per_epoch)       # first stage-2 step: (k + 1) / warm-up
     assert m.learning_rate(100 + warm) == pytest.approx(max(1e-4, 1e-3 - 9e-6 * (warm - per_epoch)))
+    low = manifold_trainer(data, tmp_path, stage2_lr=2e-4)   # stage 2 warms up to 2e-4 instead
+    assert low.learning_rate(99) == pytest.approx(m.learning_rate(99))
+    assert low.learning_rate(100) == pytest.approx(2e-4 / per_epoch)
+    assert low.learning_rate(100 + warm) == pytest.approx(max(1e-4, 2e-4 - 9e-6 * (warm - per_epoch)))
     s = sampler_trainer(data, tmp_path, manifold_file, batch_size=16, lr_batch_rule="sqrt", lr_reference_batch=4)
     assert s.lr_factor == pytest.approx(2.0) and s.learning_rate(37) == pytest.approx(2e-3)
     linear = sampler_trainer(data, tmp_path, manifold_file, batch_size=16, lr_batch_rule="linear", lr_reference_batch=4)
@@ -151,7 +156,7 @@ def test_fused_sampler_step_computes_the_per_frame_losses(data, tmp_path, manifo
 def test_runs_of_different_batches_are_compared_under_one_set_of_effective_weights():
     import pandas as pd
 
-    from motion_transition.speed import comparable_total
+    from motion_transition.training.speed import comparable_total
 
     log = pd.DataFrame({"rot": [1.0, 2.0], "pos": [10.0, 20.0], "step": [1, 2]})
     # rot x 1 + pos (cm) x 0.5 / 100: 1 + 0.05 and 2 + 0.1, the step column ignored

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from motion_transition.checkpoints import file_sha256, load_manifold, load_sampler
+from motion_transition.util.atomic import file_sha256
+from motion_transition.models.checkpoints import load_manifold, load_sampler
 
 ROOT = Path(__file__).resolve().parents[1]
 RELEASES = sorted((ROOT / "checkpoints").glob("*/SHA256SUMS"))

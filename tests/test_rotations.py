@@ -1,4 +1,4 @@
-"""Tests of motion_transition.rotations against scipy.spatial.transform.Rotation and
+"""Tests of motion_transition.data.rotations against scipy.spatial.transform.Rotation and
 rotations whose result is known by hand.
 
 scipy quaternions are scalar-last (x, y, z, w); ours are w-first, hence ``_to_scipy`` /
@@ -15,7 +15,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from motion_transition import rotations as rot
+from motion_transition.data import rotations as rot
 
 ORDERS = ["".join(p) for p in itertools.permutations("XYZ")]
 
@@ -290,7 +290,7 @@ def test_quat_between_opposite_directions_is_a_half_turn():
 
 
 def test_fix_sign_keeps_a_single_frame():
-    from motion_transition import rotations as rot
+    from motion_transition.data import rotations as rot
 
     q = torch.tensor([[[0.0, 0.0, 0.0, -1.0], [1.0, 0.0, 0.0, 0.0]]])   # (T=1, J=2, 4)
     assert torch.equal(rot.quat_fix_sign(q, 0), q)

@@ -1,4 +1,4 @@
-"""Tests of motion_transition.skeleton: forward kinematics against positions worked out by
+"""Tests of motion_transition.data.skeleton: forward kinematics against positions worked out by
 hand, the two FK forms against each other, IK against FK, the facing angle of known hip
 yaws, and the recognition of the leg joints."""
 
@@ -11,9 +11,9 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from motion_transition import rotations as rot
-from motion_transition import synthetic
-from motion_transition.skeleton import (
+from motion_transition.data import rotations as rot
+from motion_transition.data import synthetic
+from motion_transition.data.skeleton import (
     LOWER_BODY_NAMES,
     Skeleton,
     SkeletonError,

@@ -15,7 +15,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from motion_transition import profiles, study
+from motion_transition.study import notebooks as study_notebooks, profiles, reports as study_reports, runner as study
 
 FIXTURES = Path(__file__).parent / "fixtures" / "notebooks"
 REPO = Path(__file__).resolve().parents[1]
@@ -204,17 +204,17 @@ def test_notebook_parameters_rejects_bad_input():
 
 
 def test_select_notebooks_by_stem_or_number_in_name_order():
-    available = study.discover_notebooks(FIXTURES)
+    available = study_notebooks.discover_notebooks(FIXTURES)
     assert [p.stem for p in available] == ["00_hello", "01_boom", "02_never"]
-    chosen = study.select_notebooks(available, ["02", "00_hello"])
+    chosen = study_notebooks.select_notebooks(available, ["02", "00_hello"])
     assert [p.stem for p in chosen] == ["00_hello", "02_never"]
     with pytest.raises(ValueError, match="available"):
-        study.select_notebooks(available, ["07"])
+        study_notebooks.select_notebooks(available, ["07"])
 
 
 def test_declared_parameters_come_from_the_tagged_cell(tmp_path):
-    converted = study.convert_notebook(FIXTURES / "00_hello.py", tmp_path)
-    declared = study.declared_parameters(converted)
+    converted = study_notebooks.convert_notebook(FIXTURES / "00_hello.py", tmp_path)
+    declared = study_notebooks.declared_parameters(converted)
     assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail"}
 
 
@@ -227,7 +227,7 @@ def test_a_failure_keeps_the_last_good_report_link():
         "01_x", "failed", 1.0, "2024-02-01T00:00:00+00:00", "tiny", {},
         failure=study.CellFailure(4, "fit()", "RuntimeError", "nan loss"),
     )  # fmt: skip
-    row = study.index_row(failed, study.index_row(ok))
+    row = study_reports.index_row(failed, study_reports.index_row(ok))
     assert row["status"] == "failed" and row["error"] == "cell 4: RuntimeError: nan loss"
     assert row["html"] == "01_x.html" and row["last_ok"] == "2024-01-01T00:00:00+00:00"
 
@@ -235,10 +235,10 @@ def test_a_failure_keeps_the_last_good_report_link():
 def test_check_pairing_and_sync(tmp_path):
     for py in FIXTURES.glob("*.py"):
         shutil.copy(py, tmp_path)
-    assert len(study.check_pairing(tmp_path)) == 3  # no .ipynb yet
-    assert len(study.sync_notebooks(tmp_path)) == 3
-    assert study.check_pairing(tmp_path) == []
-    assert study.sync_notebooks(tmp_path) == []  # in step: nothing rewritten
+    assert len(study_notebooks.check_pairing(tmp_path)) == 3  # no .ipynb yet
+    assert len(study_notebooks.sync_notebooks(tmp_path)) == 3
+    assert study_notebooks.check_pairing(tmp_path) == []
+    assert study_notebooks.sync_notebooks(tmp_path) == []  # in step: nothing rewritten
 
     stale = tmp_path / "01_boom.ipynb"
     nb = nbformat.read(stale, as_version=4)
@@ -250,14 +250,14 @@ def test_check_pairing_and_sync(tmp_path):
     nbformat.write(nb, run)
     (tmp_path / "09_orphan.ipynb").write_text(nbformat.writes(nbformat.v4.new_notebook()))
 
-    problems = study.check_pairing(tmp_path)
+    problems = study_notebooks.check_pairing(tmp_path)
     assert any(p.startswith("01_boom.ipynb: out of date") for p in problems)
     assert any(p.startswith("02_never.ipynb: carries outputs") for p in problems)
     assert any(p.startswith("09_orphan.ipynb") for p in problems)
     assert len(problems) == 3
 
-    assert sorted(p.name for p in study.sync_notebooks(tmp_path)) == ["01_boom.ipynb", "02_never.ipynb"]
-    assert study.check_pairing(tmp_path) == ["09_orphan.ipynb: has no 09_orphan.py, the source of truth"]
+    assert sorted(p.name for p in study_notebooks.sync_notebooks(tmp_path)) == ["01_boom.ipynb", "02_never.ipynb"]
+    assert study_notebooks.check_pairing(tmp_path) == ["09_orphan.ipynb: has no 09_orphan.py, the source of truth"]
 
 
 def test_sync_from_the_command_line(tmp_path):
@@ -276,7 +276,7 @@ def test_unknown_notebook_is_a_usage_error(tmp_path, capsys):
 
 
 def test_a_heldout_content_study_publishes_beside_the_headline_not_over_it():
-    from motion_transition.profiles import notebook_parameters
+    from motion_transition.study.profiles import notebook_parameters
 
     assert study.report_folder({"dataset": "bandai-namco-2"}) == "bandai-namco-2"
     assert study.report_folder({"dataset": "bandai-namco-2", "split": "standard"}) == "bandai-namco-2"
@@ -293,11 +293,11 @@ def test_a_heldout_content_study_publishes_beside_the_headline_not_over_it():
 
 def test_tiny_budgets_are_iterations_not_minutes():
     # A wall-clock stop on a busy machine would cut a stage and still report "ok".
-    from motion_transition.profiles import notebook_parameters
+    from motion_transition.study.profiles import notebook_parameters
 
     for notebook in ("01_manifold", "02_sampler"):
         params = notebook_parameters("tiny", notebook)
-        declared = study.declared_parameters(study.convert_notebook(REPO / "notebooks" / f"{notebook}.py",
+        declared = study_notebooks.declared_parameters(study_notebooks.convert_notebook(REPO / "notebooks" / f"{notebook}.py",
                                                                     Path(tempfile.mkdtemp())))
         assert "max_minutes" in declared
         assert params.get("max_minutes", None) == 0.0, notebook

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion_transition import study, sweeps
+from motion_transition.study import reports, runner as study, sweep_results, sweeps
 
 SAMPLER_PY = study.REPO_ROOT / "notebooks" / "02_sampler.py"
 
@@ -35,7 +35,7 @@ SAMPLER_PARAMETERS = _parameters_cell_names(SAMPLER_PY)
 
 def test_the_parameters_cell_parses_and_agrees_with_notebook_defaults():
     assert {"target_noise", "t_zero", "time_embedding_size", "seed", "iterations", "run_dir"} <= SAMPLER_PARAMETERS
-    assert set(sweeps.notebook_defaults(SAMPLER_PY)) == SAMPLER_PARAMETERS
+    assert set(sweeps.sampler_defaults(SAMPLER_PY.parent)) == SAMPLER_PARAMETERS
 
 
 @pytest.mark.parametrize("name", sorted(sweeps.SWEEPS))
@@ -95,13 +95,13 @@ def test_profiles_and_selection():
 
 def test_noise_curves_and_embeddings():
     dts = np.arange(0, 61)
-    paper = sweeps.noise_decay_curve(sweeps.Z_TARGET_VARIANTS[0].parameters, dts)
+    paper = sweep_results.noise_decay_curve(sweeps.Z_TARGET_VARIANTS[0].parameters, dts)
     assert paper[5] == 0 and paper[30] == 1 and paper[60] == 1 and 0 < paper[17] < 1
-    assert not sweeps.noise_decay_curve({"target_noise": False}, dts).any()
-    assert (sweeps.noise_decay_curve({"target_noise": True, "noise_decay": False}, dts) == 1).all()
-    z = sweeps.time_embedding_map({"time_embedding_size": 64, "time_embedding_clamp": 30.0}, np.arange(91))
+    assert not sweep_results.noise_decay_curve({"target_noise": False}, dts).any()
+    assert (sweep_results.noise_decay_curve({"target_noise": True, "noise_decay": False}, dts) == 1).all()
+    z = sweep_results.time_embedding_map({"time_embedding_size": 64, "time_embedding_clamp": 30.0}, np.arange(91))
     assert z.shape == (91, 256) and not z[:, 64:].any() and np.allclose(z[30], z[90])
-    assert not sweeps.time_embedding_map({"time_embedding": False}, np.arange(5)).any()
+    assert not sweep_results.time_embedding_map({"time_embedding": False}, np.arange(5)).any()
 
 
 # --------------------------------------------------------------------------- the done marker
@@ -144,7 +144,7 @@ class FakeRunner:
         run_dir = study.REPO_ROOT / parameters["run_dir"]
         resumed = (run_dir / "checkpoint.pt").exists()
         (run_dir / "checkpoint.pt").write_text("weights")
-        result = study.NotebookResult(name, "ok", 0.5, study._now(), profile, parameters, data_dir=data_dir)
+        result = study.NotebookResult(name, "ok", 0.5, reports.now_utc(), profile, parameters, data_dir=data_dir)
         if name in self.fail:
             result.status = "failed"
             result.failure = study.CellFailure(3, "trainer.run()", "TrainingError", "boom")
@@ -292,8 +292,8 @@ def _fabricate(root, variants):
 
 def test_collect_sweep_builds_the_long_table(sandbox):
     _fabricate(sandbox, [("paper-s0", 0, 1.0), ("paper-s1", 1, 1.0), ("none-s0", 0, 2.0), ("constant", 0, 1.001)])
-    table = sweeps.collect_sweep("z_target", "synthetic")
-    assert list(table.columns) == sweeps.TABLE_COLUMNS
+    table = sweep_results.collect_sweep("z_target", "synthetic")
+    assert list(table.columns) == sweep_results.TABLE_COLUMNS
     assert set(table["variant"]) == {"paper-s0", "paper-s1", "none-s0", "constant"}
     assert dict(zip(table["variant"], table["group"])) == {"paper-s0": "paper", "paper-s1": "paper",
                                                           "none-s0": "none", "constant": "constant"}
@@ -313,32 +313,32 @@ def test_collect_sweep_builds_the_long_table(sandbox):
     final = table[(table["metric"] == "final_loss")].set_index("variant")["value"]
     assert final["none-s0"] == 2.0
 
-    assert set(sweeps.collect_sweep("z_target", "synthetic", variants=["none-s0"])["variant"]) == {"none-s0"}
-    losses = sweeps.collect_losses("z_target", "synthetic")
+    assert set(sweep_results.collect_sweep("z_target", "synthetic", variants=["none-s0"])["variant"]) == {"none-s0"}
+    losses = sweep_results.collect_losses("z_target", "synthetic")
     assert set(losses["variant"]) == {"paper-s0", "paper-s1", "none-s0", "constant"} and len(losses) == 8
 
 
 def test_seed_groups_and_the_comparison_with_the_reference(sandbox):
     _fabricate(sandbox, [("paper-s0", 0, 1.0), ("paper-s1", 1, 1.0), ("none-s0", 0, 2.0), ("constant", 0, 1.001)])
-    table = sweeps.collect_sweep("z_target", "synthetic")
-    spread = sweeps.seed_spread(table[table["section"] == "benchmark"])
+    table = sweep_results.collect_sweep("z_target", "synthetic")
+    spread = sweep_results.seed_spread(table[table["section"] == "benchmark"])
     paper = spread[(spread["group"] == "paper") & (spread["method"] == "model") & (spread["metric"] == "L2P")
                    & (spread["length"] == 30)].iloc[0]
     assert paper["n_seeds"] == 2 and paper["mean"] == pytest.approx(3.005) and paper["range"] == pytest.approx(0.01)
 
-    comparison = sweeps.compare_to_reference(table, metrics=["L2P"])
+    comparison = sweep_results.compare_to_reference(table, metrics=["L2P"])
     by = comparison.set_index(["group", "length"])
     assert bool(by.loc[("none", 30), "exceeds"]) is True      # 6.0 vs 3.005 ± 0.01
     assert bool(by.loc[("constant", 30), "exceeds"]) is False  # 3.003 vs 3.005 ± 0.01
-    text = sweeps.describe_comparison(comparison)
+    text = sweep_results.describe_comparison(comparison)
     assert "**none**" in text and "4 of 4 differences exceed" in text
     assert "**constant**" in text and "none of the 4 differences" in text
 
     # One seed of the reference: nothing is judged.
     single = table[table["variant"] != "paper-s1"]
-    comparison = sweeps.compare_to_reference(single, metrics=["L2P"])
+    comparison = sweep_results.compare_to_reference(single, metrics=["L2P"])
     assert comparison["exceeds"].isna().all()
-    assert "not judged" in sweeps.describe_comparison(comparison)
+    assert "not judged" in sweep_results.describe_comparison(comparison)
 
 
 def test_a_loss_curve_of_one_logged_point_is_still_drawn():
@@ -350,9 +350,25 @@ def test_a_loss_curve_of_one_logged_point_is_still_drawn():
     losses = pd.DataFrame({"variant": ["paper-s0", "none-s0"], "group": ["paper", "none"], "step": [10, 10],
                            "loss": [2.0, 1.5]})
     fig, ax = plt.subplots()
-    sweeps.plot_losses(ax, losses)
+    sweep_results.plot_losses(ax, losses)
     assert len(ax.lines) == 2
     for line in ax.lines:
         # A single point with no marker renders nothing.
         assert line.get_marker() not in (None, "None", "", " ") and len(line.get_xdata()) == 1
     plt.close(fig)
+
+
+def test_loss_curves_are_binned_by_transition_length_and_smoothed():
+    steps = np.arange(10, 130, 10)
+    lengths = np.array([5, 30, 15, 5, 30, 15, 5, 30, 15, 5, 30, 15])
+    log = pd.DataFrame({"variant": "paper-s0", "group": "paper", "seed": 0, "step": steps, "seconds": steps / 2.0,
+                        "loss": lengths * 0.01 + np.where(steps == 70, 5.0, 0.0), "transition": lengths})
+    curves = sweep_results.loss_curves(log, window=3)
+    assert list(dict.fromkeys(curves["bin"])) == ["5-12 frames", "13-21 frames", "22-30 frames"]
+    short = curves[curves["bin"] == "5-12 frames"]
+    assert short["step"].tolist() == [10, 40, 70, 100]
+    # the outlier at step 70 is gone under the rolling median of three (its neighbours are 0.05)
+    assert short["value"].tolist()[1:3] == pytest.approx([0.05, 0.05])
+    assert curves[curves["bin"] == "22-30 frames"]["value"].tolist() == pytest.approx([0.30] * 4)
+    old = log.drop(columns="transition")
+    assert set(sweep_results.loss_curves(old, x="seconds")["bin"]) == {"all"}

@@ -1,4 +1,4 @@
-"""Tests of :mod:`motion_transition.synthetic`: the files it writes, read back through the
+"""Tests of :mod:`motion_transition.data.synthetic`: the files it writes, read back through the
 BVH reader, and the physical plausibility of the motion in them (forward kinematics here)."""
 
 import re
@@ -9,15 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion_transition import rotations
-from motion_transition.bvh import local_transforms, read_bvh
-from motion_transition.synthetic import (
-    JOINT_NAMES,
-    clip_names,
-    generate_synthetic,
-    synthetic_end_sites,
-    synthetic_skeleton,
-)
+from motion_transition.data import rotations
+from motion_transition.data.bvh.write import local_transforms
+from motion_transition.data.bvh.files import read_bvh
+from motion_transition.data.synthetic_body import JOINT_NAMES, synthetic_end_sites, synthetic_skeleton
+from motion_transition.data.synthetic import clip_names, generate_synthetic
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")

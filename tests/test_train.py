@@ -14,9 +14,11 @@ import hashlib
 import pytest
 import torch
 
-from motion_transition.model import ManifoldConfig
-from motion_transition.checkpoints import file_sha256, load_manifold
-from motion_transition.train import TrainConfig, Trainer, TrainingError
+from motion_transition.models.model import ManifoldConfig
+from motion_transition.util.atomic import file_sha256
+from motion_transition.models.checkpoints import load_manifold
+from motion_transition.training.config import TrainConfig, TrainingError
+from motion_transition.training.trainer import Trainer
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 STEPS = 8   # N: stage 1 is 3 steps, so both halves of an interrupted run span a stage boundary or stage 2
@@ -215,7 +217,7 @@ def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
 def test_atomic_writes_respect_the_umask(tmp_path):
     import os
 
-    from motion_transition import atomic
+    from motion_transition.util import atomic
 
     before = os.umask(0o022)
     try:

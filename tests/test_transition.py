@@ -5,9 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion_transition import bvh as bvh_io
-from motion_transition.train import TrainConfig, Trainer
-from motion_transition.transition import TransitionGenerator, main, write_clip_bvh
+from motion_transition.data import bvh as bvh_io
+from motion_transition.training.config import TrainConfig
+from motion_transition.training.trainer import Trainer
+from motion_transition.inference.transition import TransitionGenerator
+from motion_transition.inference.cli import main, write_clip_bvh
 
 TOY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 TOY_SAMPLER = dict(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)
@@ -123,7 +125,7 @@ def test_command_line_names_every_checkpoint_problem_in_one_line(data, checkpoin
 
 
 def test_benchmark_command_line_names_every_checkpoint_problem_in_one_line(data, checkpoint, tmp_path, capsys):
-    from motion_transition.benchmark import main as benchmark_main
+    from motion_transition.evaluation.benchmark import main as benchmark_main
 
     for path, message in _broken_checkpoints(checkpoint, tmp_path).items():
         code = benchmark_main(["--dataset", "synthetic", "--data", str(tmp_path / "unused"), "--methods", "interp,model",
@@ -148,9 +150,9 @@ def test_a_single_pose_target_and_another_frame_rate(data, checkpoint, tmp_path,
 def test_target_placement_ahead_of_the_context_or_where_the_file_has_it(data):
     import torch
 
-    from motion_transition import rotations as rot
-    from motion_transition.features import heading
-    from motion_transition.transition import place_target
+    from motion_transition.data import rotations as rot
+    from motion_transition.data.features import heading
+    from motion_transition.inference.cli import place_target
 
     quats, roots = (x.numpy() for x in data.clip_frames(0))
     context_q, context_p = quats[:10], roots[:10]

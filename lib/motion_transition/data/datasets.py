@@ -1,0 +1,384 @@
+"""Motion data sets: LaFAN1, Bandai-Namco-2 and the project's synthetic set.
+
+Each data set is built once from its BVH files into a cached tensor file (``build/cache``)
+that carries a manifest (per source file its size and a content key, the code version); the
+cache is rebuilt, saying what changed, when a source or the code that reads them changes, and
+when the cache file cannot be read. A zip member's content key is the CRC-32 its zip records; a
+file in a folder is keyed on size and modification time, with its SHA-256 as the fallback
+when only the time changed. Builds of one cache take turns under a file lock. Splits and windows follow the spec (section 5):
+
+* ``lafan1`` (and ``synthetic``, which has the LaFAN1 file layout): subjects 1-4 train,
+  subject 5 test.
+* ``bandai-namco-2``: the clips whose three-digit take number is divisible by 10 are the test
+  split, all others train; ``joint_Root`` is folded into ``Hips`` (21 joints).
+
+Windows use the LaFAN1 reference rule: a window starts at every multiple of ``offset`` while
+``start + window < clip length`` (strictly less).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from motion_transition.data import bvh as bvh_io
+from motion_transition.data import rotations as rot
+from motion_transition.data.skeleton import Skeleton, SkeletonError
+from motion_transition.util import atomic
+
+DATASETS = ("lafan1", "bandai-namco-2", "synthetic")
+LAFAN1_URL = "https://github.com/ubisoft/ubisoft-laforge-animation-dataset"
+CACHE_FORMAT = 2
+# Offsets of a data set's files must agree to this many cm, else the hierarchy "differs".
+OFFSET_TOLERANCE_CM = 0.1
+
+
+class DataError(ValueError):
+    """A data set that cannot be built; the message names the file or folder."""
+
+
+@dataclass
+class MotionData:
+    """All clips of a data set, concatenated along frames.
+
+    local_quats    : (N, J, 4) float32 parent-relative rotations, w-first, sign-continuous.
+    root_positions : (N, 3) float32 hip positions in cm.
+    clip_starts    : (C + 1,) int64, clip ``c`` spans frames ``clip_starts[c]:clip_starts[c+1]``.
+    clips          : per clip a dict: name, split ("train"/"test"), content, style, subject, take.
+    """
+
+    name: str
+    skeleton: Skeleton
+    local_quats: torch.Tensor
+    root_positions: torch.Tensor
+    clip_starts: np.ndarray
+    clips: list[dict]
+    manifest: dict = field(default_factory=dict)
+
+    @property
+    def num_clips(self) -> int:
+        return len(self.clips)
+
+    def clip_length(self, c: int) -> int:
+        return int(self.clip_starts[c + 1] - self.clip_starts[c])
+
+    def clip_frames(self, c: int) -> tuple[torch.Tensor, torch.Tensor]:
+        s, e = self.clip_starts[c], self.clip_starts[c + 1]
+        return self.local_quats[s:e], self.root_positions[s:e]
+
+    def clip_indices(self, split: str | None = None) -> list[int]:
+        return [c for c, info in enumerate(self.clips) if split is None or info["split"] == split]
+
+    def window_starts(self, split: str, window: int, offset: int) -> list[tuple[int, int]]:
+        """(clip, start frame) of every window of the split (LaFAN1 reference rule)."""
+        starts = []
+        for c in self.clip_indices(split):
+            start = 0
+            while start + window < self.clip_length(c):
+                starts.append((c, start))
+                start += offset
+        return starts
+
+    def windows(self, split: str, window: int, offset: int):
+        """Stacked windows: (local_quats (W, window, J, 4), root_positions (W, window, 3),
+        clip index per window (W,))."""
+        starts = self.window_starts(split, window, offset)
+        if not starts:
+            return (torch.zeros(0, window, self.skeleton.num_joints, 4), torch.zeros(0, window, 3), np.zeros(0, np.int64))
+        index = torch.as_tensor([self.clip_starts[c] + s for c, s in starts])[:, None] + torch.arange(window)
+        clip_of = np.asarray([c for c, _ in starts], dtype=np.int64)
+        return self.local_quats[index], self.root_positions[index], clip_of
+
+    def summary(self) -> dict:
+        lengths = np.diff(self.clip_starts)
+        out = {"dataset": self.name, "clips": self.num_clips, "frames": int(lengths.sum()), "joints": self.skeleton.num_joints}
+        for split in ("train", "test"):
+            idx = self.clip_indices(split)
+            out[f"{split}_clips"] = len(idx)
+            out[f"{split}_frames"] = int(lengths[idx].sum()) if idx else 0
+        return out
+
+
+# --- reading one file ------------------------------------------------------------------------
+
+
+def clip_from_bvh(bvh: bvh_io.BVH, fold_root: str | None):
+    """Skeleton, local quats (F, J, 4) and root positions (F, 3) of one parsed file."""
+    quats, translations = bvh_io.local_transforms(bvh)
+    names, parents, offsets = list(bvh.names), np.asarray(bvh.parents), np.asarray(bvh.offsets, dtype=np.float64)
+    end_sites = dict(bvh.end_sites)
+    if fold_root is not None and names[0] == fold_root:
+        if len(names) < 2 or parents[1] != 0 or (parents[2:] == 0).any():
+            raise DataError(f"{bvh.source}: {fold_root} must have exactly one child (the hip) to be folded into it")
+        # The hip's world transform is the composition of joint_Root's and its own.
+        hip_q = rot.quat_mul(quats[:, 0], quats[:, 1])
+        hip_p = translations[:, 0] + rot.quat_rotate(quats[:, 0], translations[:, 1])
+        quats = np.concatenate((hip_q[:, None], quats[:, 2:]), axis=1)
+        translations = np.concatenate((hip_p[:, None], translations[:, 2:]), axis=1)
+        names, offsets = names[1:], offsets[1:].copy()
+        parents = np.concatenate(([-1], parents[2:] - 1))
+        end_sites = {j - 1: v for j, v in end_sites.items() if j >= 1}
+    try:
+        skeleton = Skeleton(names=names, parents=parents, offsets=offsets, end_sites=end_sites)
+    except SkeletonError as err:
+        raise DataError(f"{bvh.source}: {err}") from None
+    quats = rot.quat_fix_sign(rot.quat_normalize(quats), 0)
+    return skeleton, quats.astype(np.float32), translations[:, 0].astype(np.float32)
+
+
+_LAFAN1_NAME = re.compile(r"^(?P<content>[A-Za-z]+?)(?P<take>\d*)_subject(?P<subject>\d+)\.bvh$", re.IGNORECASE)
+_BANDAI_NAME = re.compile(r"^dataset-2_(?P<content>[a-z-]+)_(?P<style>[a-z]+)_(?P<take>\d{3})\.bvh$")
+
+
+def _lafan1_info(name: str) -> dict:
+    m = _LAFAN1_NAME.match(name)
+    if not m:
+        raise DataError(f"{name}: not a LaFAN1 file name (expected <action><take>_subject<N>.bvh)")
+    subject = int(m["subject"])
+    return {"content": m["content"].lower(), "style": "", "subject": subject, "take": int(m["take"] or 0),
+            "split": "test" if subject == 5 else "train"}
+
+
+def _bandai_info(name: str, labels: dict | None) -> dict:
+    m = _BANDAI_NAME.match(name)
+    if not m:
+        raise DataError(f"{name}: not a Bandai-Namco-2 file name (expected dataset-2_<content>_<style>_<NNN>.bvh)")
+    take = int(m["take"])
+    info = {"content": m["content"], "style": m["style"], "subject": 0, "take": take,
+            "split": "test" if take % 10 == 0 else "train"}
+    if labels:
+        info["content_id"] = labels.get("content")
+        info["style_id"] = labels.get("style")
+    return info
+
+
+# The held-out-content split: whole content classes the model never trains on (a gait, a turn
+# and a gesture of Bandai-Namco-2's ten), to tell users how it does on motion unlike its
+# training set. The standard split stays the headline.
+HELDOUT_CONTENT = {"bandai-namco-2": ("run", "walk-turn-left", "wave-both-hands")}
+
+
+def with_heldout_content(data: "MotionData", classes=None) -> "MotionData":
+    """The data set with the held-out-content split: ``train`` is the standard training clips
+    of the other classes, ``test`` every clip (of either standard split) of ``classes``; the
+    standard test clips of the other classes become ``unused``. ``classes`` defaults to
+    :data:`HELDOUT_CONTENT` of the data set."""
+    classes = tuple(classes if classes is not None else HELDOUT_CONTENT.get(data.name, ()))
+    if not classes:
+        raise DataError(f"{data.name}: no held-out content classes are defined (HELDOUT_CONTENT)")
+    known = {c["content"] for c in data.clips}
+    missing = sorted(set(classes) - known)
+    if missing:
+        raise DataError(f"{data.name}: held-out content classes {missing} are not in the data set ({sorted(known)})")
+    clips = []
+    for info in data.clips:
+        info = dict(info)
+        if info["content"] in classes:
+            info["split"] = "test"
+        elif info["split"] == "test":
+            info["split"] = "unused"
+        clips.append(info)
+    return dataclasses.replace(data, clips=clips)
+
+
+SPLITS = ("standard", "heldout-content")
+
+
+def select_split(data: "MotionData", split: str) -> "MotionData":
+    """``data`` with the named split: ``"standard"`` (the data set's own, as built) or
+    ``"heldout-content"`` (:func:`with_heldout_content`). Applying it twice changes nothing."""
+    if split == "standard":
+        return data
+    if split == "heldout-content":
+        return with_heldout_content(data)
+    raise DataError(f"split must be one of {', '.join(SPLITS)}, not {split!r}")
+
+
+# --- building and caching --------------------------------------------------------------------
+
+
+def _code_version() -> str:
+    here = Path(__file__).parent
+    digest = hashlib.sha256()
+    # Everything that shapes a cached clip: the BVH reader, the skeleton and rotation maths.
+    modules = sorted((here / "bvh").glob("*.py")) + [here / m for m in ("datasets.py", "skeleton.py", "rotations.py")]
+    for module in modules:
+        digest.update(module.read_bytes())
+    digest.update(str(CACHE_FORMAT).encode())
+    return digest.hexdigest()[:16]
+
+
+def _fingerprint(src: bvh_io.BVHSource, raw: bytes | None = None) -> dict:
+    """What the cache remembers of one source file: its member path, size, content key and,
+    when its bytes are at hand, their SHA-256."""
+    entry = {"member": src.member, "size": int(src.size)}
+    if src.crc32 is not None:
+        entry["crc32"] = int(src.crc32)
+    else:
+        entry["mtime_ns"] = int(src.mtime_ns)
+    if raw is not None:
+        entry["sha256"] = hashlib.sha256(raw).hexdigest()
+    return entry
+
+
+def _source_changes(manifest: dict, sources) -> list[str]:
+    """How the sources differ from those a cache was built from (empty: the cache is current)."""
+    if manifest.get("code_version") != _code_version():
+        return ["the code that reads the data changed"]
+    stored = {f["member"]: f for f in manifest.get("files", [])}
+    current = {src.member: src for src in sources}
+    changes = [f"{m} was removed" for m in sorted(stored.keys() - current.keys())]
+    changes += [f"{m} was added" for m in sorted(current.keys() - stored.keys())]
+    for member in sorted(stored.keys() & current.keys()):
+        old, src, now = stored[member], current[member], _fingerprint(current[member])
+        if old["size"] != now["size"]:
+            changes.append(f"{member} changed size ({old['size']} -> {now['size']} bytes)")
+        elif "crc32" in now:
+            if old.get("crc32") != now["crc32"]:
+                changes.append(f"{member} changed content (CRC-32)")
+        elif old.get("mtime_ns") != now["mtime_ns"]:
+            # Touched, copied or edited in place at the same size: only the bytes can tell.
+            if hashlib.sha256(src.read_bytes()).hexdigest() != old.get("sha256"):
+                changes.append(f"{member} changed content (same size)")
+    return changes
+
+
+def _read_cache(cache: Path) -> tuple[dict | None, str]:
+    """The stored cache dictionary, or ``None`` and why it cannot be used."""
+    try:
+        stored = torch.load(cache, weights_only=False)
+    except Exception as err:  # truncated, zero bytes, foreign: any of torch.load's failures
+        return None, f"cannot be read ({type(err).__name__})"
+    if not isinstance(stored, dict) or not isinstance(stored.get("manifest"), dict):
+        return None, "is not a data-set cache"
+    return stored, ""
+
+
+def _list_sources(dataset: str, data_path: Path):
+    if not data_path.exists():
+        hint = f" Download lafan1.zip from {LAFAN1_URL} and pass its path." if dataset == "lafan1" else ""
+        raise DataError(f"no data set at {data_path}: the path does not exist.{hint}")
+    try:
+        return bvh_io.list_bvh_sources(data_path)
+    except bvh_io.BVHError as err:
+        raise DataError(str(err)) from None
+
+
+def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None) -> MotionData:
+    """Read every BVH file of ``data_path`` (a folder or a zip) into one :class:`MotionData`.
+
+    ``progress(done, total, note)``, when given, is called before each file and once at the end
+    (a :class:`motion_transition.util.progress.Progress` prints it)."""
+    if dataset not in DATASETS:
+        raise DataError(f"unknown data set {dataset!r}; choose one of {', '.join(DATASETS)}")
+    data_path = Path(data_path)
+    sources = _list_sources(dataset, data_path)
+    fold_root = "joint_Root" if dataset == "bandai-namco-2" else None
+    skeleton, all_quats, all_roots, clips, starts, fingerprints = None, [], [], [], [0], []
+    for k, src in enumerate(sources):
+        if progress:
+            progress(k, len(sources), src.name)
+        if dataset == "bandai-namco-2":
+            info = _bandai_info(src.name, src.open_json_sibling())
+        else:
+            info = _lafan1_info(src.name)
+        raw = src.read_bytes()
+        fingerprints.append(_fingerprint(src, raw))
+        parsed = bvh_io.read_bvh_bytes(raw, src.source)
+        clip_skeleton, quats, roots = clip_from_bvh(parsed, fold_root)
+        if skeleton is None:
+            skeleton = clip_skeleton
+        elif not skeleton.same_hierarchy(clip_skeleton):
+            raise DataError(
+                f"{src.name}: its hierarchy differs from the rest of the data set "
+                f"({len(clip_skeleton.names)} joints vs {len(skeleton.names)} in {sources[0].name})"
+            )
+        elif np.abs(skeleton.offsets[1:] - clip_skeleton.offsets[1:]).max() > OFFSET_TOLERANCE_CM:
+            worst = int(np.abs(skeleton.offsets[1:] - clip_skeleton.offsets[1:]).max(-1).argmax()) + 1
+            raise DataError(f"{src.name}: the offset of joint {skeleton.names[worst]} differs from {sources[0].name}'s")
+        if len(quats) < 2:
+            raise DataError(f"{src.name}: a clip needs at least 2 frames, it has {len(quats)}")
+        all_quats.append(quats)
+        all_roots.append(roots)
+        clips.append({"name": src.name, **info})
+        starts.append(starts[-1] + len(quats))
+    if progress:
+        progress(len(sources), len(sources), "files read")
+    return MotionData(
+        name=dataset,
+        skeleton=skeleton,
+        local_quats=torch.from_numpy(np.concatenate(all_quats)),
+        root_positions=torch.from_numpy(np.concatenate(all_roots)),
+        clip_starts=np.asarray(starts, dtype=np.int64),
+        clips=clips,
+        manifest={"dataset": dataset, "source": str(data_path.resolve()), "files": fingerprints,
+                  "code_version": _code_version()},
+    )
+
+
+def cache_path(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache") -> Path:
+    key = hashlib.sha256(str(Path(data_path).resolve()).encode()).hexdigest()[:10]
+    return Path(cache_dir) / f"{dataset}-{key}.pt"
+
+
+def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache",
+                     rebuild: bool = False, verbose: bool = False, progress=None) -> MotionData:
+    """The data set from its cache, (re)built from the sources when missing or stale
+    (``progress``: see :func:`build_motion_data`; ``verbose`` prints a progress line every few
+    seconds of a build when none is given).
+
+    ``synthetic`` is generated into ``data_path`` first when that folder does not exist.
+    """
+    data_path = Path(data_path)
+    cache = cache_path(dataset, data_path, cache_dir)
+    manifest_path = cache.with_suffix(".manifest.json")
+    with atomic.exclusive(cache.with_suffix(".lock")):
+        if dataset == "synthetic" and not data_path.exists():
+            from motion_transition.data.synthetic import generate_synthetic
+
+            generate_synthetic(data_path)
+        for stranded in atomic.remove_stranded(cache) + atomic.remove_stranded(manifest_path):
+            print(f"removed {stranded}, left by an interrupted cache build")
+        sources = _list_sources(dataset, data_path)
+        if cache.exists() and not rebuild:
+            stored, problem = _read_cache(cache)
+            if stored is not None:
+                changes = _source_changes(stored["manifest"], sources)
+                if not changes:
+                    return _from_stored(stored)
+                problem = "is stale: " + "; ".join(changes[:5]) + (f"; {len(changes) - 5} more" if len(changes) > 5 else "")
+            print(f"cache {cache} {problem}; rebuilding")
+        t0 = time.perf_counter()
+        if progress is None and verbose:
+            from motion_transition.util.progress import Progress
+
+            progress = Progress(f"building the {dataset} cache", len(sources))
+        data = build_motion_data(dataset, data_path, progress=progress)
+        data.manifest["build_seconds"] = round(time.perf_counter() - t0, 2)
+        data.manifest["built_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+        atomic.torch_save(_to_stored(data), cache)
+        atomic.write_text(manifest_path, json.dumps({**data.manifest, "summary": data.summary()}, indent=1))
+    if verbose:
+        print(f"built {dataset} from {data_path} in {data.manifest['build_seconds']} s -> {cache}")
+    return data
+
+
+def _to_stored(data: MotionData) -> dict:
+    return {"name": data.name, "skeleton": data.skeleton.to_dict(), "local_quats": data.local_quats,
+            "root_positions": data.root_positions, "clip_starts": data.clip_starts, "clips": data.clips,
+            "manifest": data.manifest}
+
+
+def _from_stored(d: dict) -> MotionData:
+    return MotionData(name=d["name"], skeleton=Skeleton.from_dict(d["skeleton"]), local_quats=d["local_quats"],
+                      root_positions=d["root_positions"], clip_starts=np.asarray(d["clip_starts"]), clips=d["clips"],
+                      manifest=d["manifest"])

@@ -1,0 +1,212 @@
+"""Evaluations of transition methods beyond the benchmark table (spec section 5, Tables 6-7).
+
+Every function takes methods with the benchmark's signature
+(:data:`motion_transition.evaluation.benchmark.TransitionMethod`) and a prepared
+:class:`~motion_transition.evaluation.benchmark.BenchmarkSet`, so the baselines and the model are scored
+by the same code.
+
+* :func:`per_content` — the benchmark per content group (the paper's Table 6).
+* :func:`changed_duration` — the same target reached in another number of frames than the
+  data took (Table 7: the 30-frame transition done in 8, 15, 60 frames, and 100 times slower).
+* :func:`far_targets` — the target moved further forward or behind the character; foot skate
+  and how far from the target the last generated frame lands.
+* :func:`time_per_frame` — wall time per generated frame.
+* :func:`compare_paths` — the benchmark for other implementations of one model (the fast or
+  int8 inference paths), with how far each one's transitions are from the reference's.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pandas as pd
+
+from motion_transition.data.skeleton import forward_kinematics_quat
+from motion_transition.evaluation import metrics
+from motion_transition.evaluation.benchmark import (BenchmarkSet, evaluate, ground_truth_foot_skate, lift_above_ground,
+                                                    score)
+
+# Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
+CONTENT_GROUPS = {
+    "walk": "walk", "walk-turn-left": "turns", "walk-turn-right": "turns", "run": "run",
+    "wave-both-hands": "hand motions", "wave-left-hand": "hand motions", "wave-right-hand": "hand motions",
+    "raise-up-both-hands": "hand motions", "raise-up-left-hand": "hand motions", "raise-up-right-hand": "hand motions",
+}
+
+
+def content_group(content: str) -> str:
+    return CONTENT_GROUPS.get(content, content)
+
+
+def per_content(bench: BenchmarkSet, methods: dict, lengths=(5, 15, 30)) -> pd.DataFrame:
+    """Long table: group, method, metric, length, value, n_windows."""
+    groups = np.asarray([content_group(c) for c in bench.contents])
+    rows = []
+    for group in sorted(set(groups)):
+        sub = bench.subset(groups == group)
+        res = evaluate(sub, methods, lengths)
+        for method, per_metric in res.items():
+            if not isinstance(per_metric, dict):
+                continue
+            for metric, values in per_metric.items():
+                for n, v in values.items():
+                    rows.append({"group": group, "method": method, "metric": metric, "length": int(n), "value": v,
+                                 "n_windows": sub.num_windows})
+    return pd.DataFrame(rows)
+
+
+def _query(bench: BenchmarkSet, n_frames: int, source_target: int, root_shift=None, index=None):
+    """Windows reduced to context + ``n_frames`` fillers + the target taken from frame
+    ``context + source_target``; optionally the target's root moved by ``root_shift (B, 3)``."""
+    c = bench.context
+    q = bench.local_quats if index is None else bench.local_quats[index]
+    p = bench.root_positions if index is None else bench.root_positions[index]
+    target_q = q[:, c + source_target]
+    target_p = p[:, c + source_target].copy()
+    if root_shift is not None:
+        target_p = target_p + root_shift
+    filler_q = np.repeat(target_q[:, None], n_frames + 1, axis=1)
+    filler_p = np.repeat(target_p[:, None], n_frames + 1, axis=1)
+    return np.concatenate((q[:, :c], filler_q), 1), np.concatenate((p[:, :c], filler_p), 1)
+
+
+def _generated_globals(bench, pq, pp):
+    return forward_kinematics_quat(np.asarray(pq, np.float64), np.asarray(pp, np.float64), bench.skeleton.offsets,
+                                   bench.skeleton.parents)
+
+
+def _skate(bench: BenchmarkSet, previous_positions, generated_positions):
+    both = np.concatenate((previous_positions[:, None], generated_positions), axis=1)
+    return float(metrics.foot_skate(lift_above_ground(both, bench.toe_ground_height), bench.skeleton.toes))
+
+
+def arrival(roots, target_root, radius_cm: float = 10.0):
+    """How a generated hip trajectory (B, n, 3) arrives at the target hip (B, 3).
+
+    Returns (distance of the last frame to the target, cm (B,), frames early (< 0) or late
+    (> 0) (B,)). The hip has arrived at the first frame from which it stays within
+    ``radius_cm`` of the target (horizontally) to the end; that frame is compared with the
+    last generated frame ``n - 1``. A trajectory whose last frame is still outside counts as
+    late by the remaining distance at its last speed (at least one frame). Only meaningful for
+    a hip that starts outside the radius: see :func:`travelling`.
+    """
+    roots = np.asarray(roots)
+    gap = np.linalg.norm((roots - target_root[:, None])[..., [0, 2]], axis=-1)      # (B, n)
+    n = roots.shape[1]
+    outside = gap > radius_cm
+    # one past the last frame outside the radius (0 when the hip never left it)
+    settled = np.where(outside.any(1), n - outside[:, ::-1].argmax(1), 0)
+    late = (settled - (n - 1)).astype(float)
+    speed = np.linalg.norm((roots[:, -1] - roots[:, -2])[:, [0, 2]], axis=-1) if n > 1 else np.ones(len(roots))
+    never = outside[:, -1]
+    late = np.where(never, 1 + (gap[:, -1] - radius_cm) / np.maximum(speed, 1e-3), late)
+    return gap[:, -1], late
+
+
+def travelling(start_root, target_root, radius_cm: float = 10.0, factor: float = 3.0):
+    """(B,) the windows whose hip has to travel: the target hip lies more than ``factor``
+    arrival radii from the hip of the last context frame (horizontally), so that the frame of
+    arrival says something (a standing gesture is "there" from its first frame)."""
+    travel = np.linalg.norm((np.asarray(target_root) - np.asarray(start_root))[..., [0, 2]], axis=-1)
+    return travel > factor * radius_cm
+
+
+def changed_duration(bench: BenchmarkSet, methods: dict, durations=(8, 15, 60), source_length: int = 30,
+                     slow_factor: int = 100, slow_windows: int = 16, arrive_radius_cm: float = 10.0) -> pd.DataFrame:
+    """Foot skate when the ``source_length``-frame transition of each window is generated in
+    other durations; ``slow_factor`` x slower on the first ``slow_windows`` windows (it is long).
+    Also how the hip arrives: the mean distance of the last generated frame to the target,
+    and the median frames early or late (:func:`arrival`) over the ``travel_windows`` windows
+    whose hip has to travel (:func:`travelling`; NaN when there are none)."""
+    c = bench.context
+    rows = []
+    plans = [(d, None) for d in durations]
+    if slow_factor:
+        plans.append((source_length * slow_factor, np.arange(min(slow_windows, bench.num_windows))))
+    for n, index in plans:
+        q, p = _query(bench, n, source_length, index=index)
+        prev = (bench.global_positions if index is None else bench.global_positions[index])[:, c - 1]
+        for name, method in methods.items():
+            t0 = time.perf_counter()
+            pq, pp = method(q, p, c, n)
+            seconds = time.perf_counter() - t0
+            _, gp = _generated_globals(bench, pq, pp)
+            miss, late = arrival(pp, p[:, c + n], arrive_radius_cm)
+            moving = travelling(p[:, c - 1], p[:, c + n], arrive_radius_cm)
+            rows.append({"method": name, "frames": n, "speed": f"{source_length / n:g}x", "foot_skate": _skate(bench, prev, gp),
+                         "last_frame_to_target_cm": float(miss.mean()),
+                         "frames_late": float(np.median(late[moving])) if moving.any() else float("nan"),
+                         "travel_windows": int(moving.sum()), "n_windows": len(q), "seconds": seconds})
+    return pd.DataFrame(rows)
+
+
+def far_targets(bench: BenchmarkSet, methods: dict, n_frames: int = 30, factors=(2.0, -1.0)) -> pd.DataFrame:
+    """Targets moved along the ground: the target's horizontal offset from the last context
+    frame scaled by each factor (2 = twice as far forward, -1 = as far behind). Reports foot
+    skate and the distance (cm, horizontal) from the last generated hip to the target's hip."""
+    c = bench.context
+    start = bench.root_positions[:, c - 1]
+    offset = bench.root_positions[:, c + n_frames] - start
+    offset[:, 1] = 0.0
+    rows = []
+    for factor in (1.0, *factors):
+        shift = offset * (factor - 1.0)
+        q, p = _query(bench, n_frames, n_frames, root_shift=shift)
+        target_root = p[:, c + n_frames]
+        prev = bench.global_positions[:, c - 1]
+        for name, method in methods.items():
+            pq, pp = method(q, p, c, n_frames)
+            _, gp = _generated_globals(bench, pq, pp)
+            # One more step at the generated velocity is where the next (target) frame would be.
+            last = np.asarray(pp)[:, -1]
+            miss = np.linalg.norm((target_root - last)[:, [0, 2]], axis=-1)
+            step = np.linalg.norm((np.asarray(pp)[:, -1] - np.asarray(pp)[:, -2])[:, [0, 2]], axis=-1) if n_frames > 1 else 0
+            rows.append({"method": name, "target": f"{factor:g}x", "target_distance_cm": float(np.linalg.norm(offset[:, [0, 2]] * factor, axis=-1).mean()),
+                         "foot_skate": _skate(bench, prev, gp), "last_frame_to_target_cm": float(miss.mean()),
+                         "last_step_cm": float(np.mean(step))})
+    return pd.DataFrame(rows)
+
+
+def time_per_frame(generate_fn, repeats: int = 5) -> dict:
+    """Median wall time of ``generate_fn()`` (which returns the number of frames it made)."""
+    generate_fn()
+    times, frames = [], 1
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        frames = generate_fn()
+        times.append(time.perf_counter() - t0)
+    median = float(np.median(times))
+    return {"seconds_per_call": median, "frames": frames, "ms_per_frame": 1000.0 * median / max(1, frames)}
+
+
+def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", lengths=(5, 15, 30, 45)):
+    """Score implementations of one model and measure how far they drift from the reference.
+
+    ``methods`` includes ``reference``. Returns ``(results, divergence)``: ``results`` as
+    :func:`~motion_transition.evaluation.benchmark.evaluate` gives them; ``divergence`` a table (method x
+    length) of the largest joint-position distance (cm, over the frames and joints of a
+    window) from the reference's transition of the same window: its mean and its maximum over
+    the windows. Each method runs once per length."""
+    results, outputs = {}, {}
+    for n in lengths:
+        for name, method in methods.items():
+            pq, pp = method(bench.local_quats, bench.root_positions, bench.context, n)
+            for metric, value in score(bench, pq, pp, n).items():
+                results.setdefault(name, {}).setdefault(metric, {})[str(n)] = value
+            outputs[name] = _generated_globals(bench, pq, pp)[1]
+        for name, positions in outputs.items():
+            if name == reference:
+                continue
+            largest = np.linalg.norm(positions - outputs[reference], axis=-1).max(axis=(1, 2))
+            results.setdefault(name, {}).setdefault("_divergence", {})[str(n)] = (float(largest.mean()),
+                                                                                   float(largest.max()))
+    results["ground_truth"] = {"foot_skate": {str(n): ground_truth_foot_skate(bench, n) for n in lengths}}
+    results["n_windows"] = bench.num_windows
+    rows = {}
+    for name, per in results.items():
+        if isinstance(per, dict) and "_divergence" in per:
+            d = per.pop("_divergence")
+            rows[name] = {**{("mean cm", int(n)): v[0] for n, v in d.items()},
+                          **{("max cm", int(n)): v[1] for n, v in d.items()}}
+    return results, pd.DataFrame.from_dict(rows, orient="index").sort_index(axis=1)

@@ -1,0 +1,174 @@
+"""Publishing a run: the executed notebook as one HTML report with a header cell (revision,
+profile, parameters, time), and the report index (``index.json`` and ``index.html``) of a
+dataset's folder, merged with the rows earlier runs left."""
+
+import copy
+import datetime
+import html
+import json
+from pathlib import Path
+
+import nbformat
+from nbconvert import HTMLExporter
+
+from motion_transition import __version__
+from motion_transition.util import atomic
+
+# Study notebooks are numbered; other .py files in notebooks/ (helpers) are not run.
+
+
+# --------------------------------------------------------------------------- publishing
+
+
+
+def now_utc():
+    """The current time in UTC, to the second, as ISO 8601."""
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def _header_cell(result, revision):
+    """A markdown cell that says how the report was made."""
+    facts = [
+        f"profile `{result.profile}`",
+        result.date.replace("T", " ").replace("+00:00", " UTC"),
+        f"{result.wall_s:.1f} s",
+        f"motion_transition {__version__}",
+    ]
+    if revision:
+        facts.append(f"revision `{revision}`")
+    text = "\n".join(
+        [
+            f"*Report of `{result.name}`: " + ", ".join(facts) + ". Parameters:*",
+            "",
+            "```json",
+            json.dumps(result.parameters, indent=1, sort_keys=True),
+            "```",
+        ]
+    )
+    return nbformat.v4.new_markdown_cell(text, id="study-run-header")
+
+
+def _with_header(nb, header):
+    """A copy of ``nb`` with ``header`` after its title cell (or first, without a title)."""
+    nb = copy.deepcopy(nb)
+    cells = nb.cells
+    has_title = cells and cells[0].cell_type == "markdown" and cells[0].source.lstrip().startswith("#")
+    cells.insert(1 if has_title else 0, header)
+    return nb
+
+
+def render_html(nb, title):
+    """The HTML page of an executed notebook: no prompts, images embedded."""
+    exporter = HTMLExporter(exclude_input_prompt=True, exclude_output_prompt=True, embed_images=True)
+    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": title}})
+    return body
+
+
+def publish(nb, result, dataset_dir, revision, executed_dir):
+    """Write the HTML page of an executed notebook into ``dataset_dir`` (the report a reader
+    opens, the one form the repository keeps) and the executed notebook itself into
+    ``executed_dir`` (``build/executed/<dataset>/``: for opening in Jupyter; not committed,
+    since with its embedded animations it doubles the size of every report)."""
+    ipynb = Path(executed_dir) / f"{result.name}.ipynb"
+    page = dataset_dir / f"{result.name}.html"
+    atomic.write_text(ipynb, nbformat.writes(nb))
+    atomic.write_text(page, render_html(_with_header(nb, _header_cell(result, revision)), result.name))
+    return ipynb, page
+
+
+# --------------------------------------------------------------------------- index
+
+
+def load_index(dataset_dir):
+    """The index an earlier run left in ``dataset_dir`` (an empty one if none)."""
+    path = Path(dataset_dir) / "index.json"
+    if path.is_file():
+        return json.loads(path.read_text(encoding="utf-8"))
+    return {"dataset": Path(dataset_dir).name, "notebooks": {}}
+
+
+def index_row(result, previous=None):
+    """The index entry of ``result``; a failure keeps the links of the last good report."""
+    row = {
+        "status": result.status,
+        "date": result.date,
+        "wall_s": round(result.wall_s, 1),
+        "profile": result.profile,
+        "parameters": result.parameters,
+    }
+    if result.ignored:
+        row["ignored"] = result.ignored
+    if result.ok:
+        row.update(html=result.html.name, data_dir=f"{result.data_dir.name}/")
+        return row
+    failure = result.failure
+    where = "" if failure.index is None else f"cell {failure.index}: "
+    row["error"] = f"{where}{failure.ename}: {failure.evalue}"
+    previous = previous or {}
+    if previous.get("html"):
+        row.update({key: previous[key] for key in ("html", "data_dir") if key in previous})
+        row["last_ok"] = previous["date"] if previous.get("status") == "ok" else previous.get("last_ok")
+    return row
+
+
+def update_index(dataset_dir, dataset, result):
+    """Merge the row of ``result`` into ``dataset_dir/index.json`` and rewrite ``index.html``."""
+    index = load_index(dataset_dir)
+    index["dataset"] = dataset
+    rows = index.setdefault("notebooks", {})
+    rows[result.name] = index_row(result, rows.get(result.name))
+    index["notebooks"] = dict(sorted(rows.items()))
+    index["updated"] = now_utc()
+    atomic.write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
+    atomic.write_text(Path(dataset_dir) / "index.html", render_index(index))
+    return index
+
+
+_INDEX_STYLE = """
+body { font-family: sans-serif; margin: 2em; }
+table { border-collapse: collapse; }
+th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+code { font-size: 0.85em; white-space: pre-wrap; }
+.ok { color: #1a7f37; } .failed { color: #cf222e; }
+"""
+
+
+def _index_cells(name, row):
+    """The table cells of one notebook's row, escaped."""
+    esc = html.escape
+    link = f'<a href="{esc(row["html"])}">{esc(name)}</a>' if row.get("html") else esc(name)
+    status = f'<span class="{esc(row["status"])}">{esc(row["status"])}</span>'
+    if row.get("error"):
+        status += f"<br>{esc(row['error'])}"
+    if row.get("last_ok"):
+        status += f"<br>report shown: last ok run, {esc(row['last_ok'])}"
+    data = f'<a href="{esc(row["data_dir"])}">{esc(row["data_dir"])}</a>' if row.get("data_dir") else ""
+    parameters = esc(json.dumps(row.get("parameters", {}), sort_keys=True))
+    return [
+        link,
+        status,
+        f"{row.get('wall_s', 0):.1f} s",
+        esc(row.get("date", "")),
+        esc(row.get("profile", "")),
+        f"<code>{parameters}</code>",
+        data,
+    ]
+
+
+def render_index(index):
+    """The HTML page of an index."""
+    title = f"Study reports: {html.escape(index.get('dataset', ''))}"
+    columns = ("Notebook", "Status", "Wall time", "Date", "Profile", "Parameters", "Data")
+    header = "".join(f"<th>{column}</th>" for column in columns)
+    rows = "\n".join(
+        "<tr>" + "".join(f"<td>{cell}</td>" for cell in _index_cells(name, row)) + "</tr>"
+        for name, row in index.get("notebooks", {}).items()
+    )
+    return (
+        f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{title}</title>"
+        f"<style>{_INDEX_STYLE}</style></head>\n<body><h1>{title}</h1>\n"
+        f"<p>Updated {html.escape(index.get('updated', ''))}.</p>\n"
+        f"<table><tr>{header}</tr>\n{rows}\n</table></body></html>\n"
+    )
+
+

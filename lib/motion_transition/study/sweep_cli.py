@@ -1,0 +1,78 @@
+"""The sweep command line, ``python -m motion_transition.sweeps``: train and render the chosen
+variants of a sweep (:mod:`motion_transition.study.sweeps`), then print its table
+(:mod:`motion_transition.study.sweep_results`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from motion_transition.study import runner as study
+from motion_transition.study.sweep_results import collect_sweep
+from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, get_sweep, run_sweep,
+                                            select_variants, sweep_dir)
+from motion_transition.util import repository
+
+# --------------------------------------------------------------------------- command line
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="python -m motion_transition.sweeps",
+                                     description="Run an ablation sweep of 02_sampler and gather its results.")
+    add = parser.add_argument
+    add("--sweep", required=True, choices=sorted(SWEEPS))
+    add("--profile", default="tiny", choices=sorted(SWEEP_PROFILES), help="sweep budget (default: %(default)s)")
+    add("--dataset", help="data set, overriding the profile's")
+    add("--data", metavar="PATH", help="data set location (data_path)")
+    add("--only", metavar="NAMES", help="comma-separated variants to run (default: the profile's list)")
+    add("--all", action="store_true", help="run every variant of the sweep")
+    add("-p", "--parameter", action="append", default=[], metavar="KEY=VALUE",
+        help="02_sampler parameter for every variant; VALUE is JSON if it parses (repeatable)")
+    add("--reports-dir", default="reports")
+    add("--build-dir", default=None, help=f"default: ${repository.BUILD_DIR_ENV} or build/")
+    add("--force", action="store_true", help="rerun variants from scratch even when done")
+    add("--list", action="store_true", help="only list the sweep's variants")
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    if args.build_dir is not None:
+        os.environ[repository.BUILD_DIR_ENV] = str(Path(args.build_dir).resolve())
+    if args.list:
+        default = set(SWEEP_PROFILES[args.profile]["variants"].get(args.sweep) or [v.name for v in get_sweep(args.sweep)])
+        for variant in get_sweep(args.sweep):
+            mark = "*" if variant.name in default else " "
+            print(f"{mark} {variant.name:12s} {json.dumps(variant.parameters)}  {variant.description}")
+        print(f"(* = run by default under --profile {args.profile})")
+        return 0
+    try:
+        overrides = dict(study.parse_override(text) for text in args.parameter)
+        for key in ("dataset", "run_dir", "output_dir"):
+            if key in overrides:
+                raise ValueError(f"parameter {key!r} is set by the sweep; use --dataset for the data set")
+        base = base_parameters(args.profile, args.dataset, args.data, overrides)
+        names = [n.strip() for n in (args.only or "").split(",") if n.strip()]
+        variants = get_sweep(args.sweep) if args.all else select_variants(args.sweep, names, args.profile)
+        records = run_sweep(args.sweep, variants, base, base["dataset"], args.reports_dir, args.build_dir,
+                            force=args.force)
+    except (KeyError, ValueError, RuntimeError) as error:
+        print(f"sweeps: {error.args[0] if error.args else error}", file=sys.stderr)
+        return 2
+    table = collect_sweep(args.sweep, base["dataset"], args.reports_dir, [r["variant"] for r in records])
+    wide = table[(table["section"] == "benchmark") & (table["method"] == "model") & table["metric"].isin(["L2P", "foot_skate"])]
+    if len(wide):
+        print(wide.pivot_table(index="variant", columns=["metric", "length"], values="value").round(4).to_string())
+    bad = failures(records)
+    for message in bad:
+        print(f"sweeps: {message}", file=sys.stderr)
+    print(f"{len(records) - len(bad)} of {len(records)} variant(s) ok; reports in "
+          f"{study._shown(sweep_dir(args.sweep, base['dataset'], args.reports_dir))}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,399 @@
+"""What a finished sweep says: its variants' summaries gathered into one long table, effects
+against the paper's setting with their spread over seeds, the noise and time-embedding curves
+each variant's config implies, the figures of notebooks 04 and 05, and the set-up they share
+(:func:`sweep_notebook`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from motion_transition.models.model import SamplerConfig
+from motion_transition.study.sweeps import (SWEEPS, Variant, base_parameters, failures, group_of, read_json, run_sweep,
+                                            sampler_defaults, select_variants, sweep_dir)
+
+# --------------------------------------------------------------------------- collecting
+
+TABLE_COLUMNS = ["variant", "group", "seed", "section", "method", "metric", "length", "condition", "value"]
+
+
+def _summaries(sweep_name, dataset, reports_dir, variants):
+    directory = sweep_dir(sweep_name, dataset, reports_dir)
+    names = None if variants is None else [v.name if isinstance(v, Variant) else v for v in variants]
+    order = {variant.name: i for i, variant in enumerate(SWEEPS.get(sweep_name, ()))}
+    found = sorted(directory.glob("*_data/summary.json"),
+                   key=lambda p: (order.get(p.parent.name[: -len("_data")], len(order)), p.parent.name))
+    for path in found:
+        name = path.parent.name[: -len("_data")]
+        if names is not None and name not in names:
+            continue
+        summary = read_json(path)
+        if summary is not None:
+            yield name, path.parent, summary
+
+
+def summary_rows(variant, summary, losses=None):
+    """The long-table rows of one variant's ``summary.json`` (and its loss log)."""
+    seed = summary.get("seed")
+    base = {"variant": variant, "group": group_of(variant), "seed": seed}
+    rows = []
+
+    def add(section, method, metric, value, length=None, condition=None):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            rows.append({**base, "section": section, "method": method, "metric": metric,
+                         "length": length, "condition": condition, "value": float(value)})
+
+    for method, per_metric in summary.get("benchmark", {}).items():
+        if isinstance(per_metric, dict):
+            for metric, values in per_metric.items():
+                for n, value in values.items():
+                    add("benchmark", method, metric, value, length=int(n))
+    for record in summary.get("far_targets", []):
+        for metric, value in record.items():
+            if metric not in ("method", "target"):
+                add("far_targets", record.get("method"), metric, value, condition=record.get("target"))
+    for record in summary.get("changed_duration", []):
+        for metric, value in record.items():
+            if metric not in ("method", "frames", "speed", "n_windows"):
+                add("changed_duration", record.get("method"), metric, value, length=int(record["frames"]),
+                    condition=record.get("speed"))
+    schedule = summary.get("schedule", {})
+    for metric in ("iterations_done", "training_seconds", "epochs"):
+        add("training", "model", metric, schedule.get(metric))
+    if losses is not None and len(losses) and "loss" in losses:
+        add("training", "model", "final_loss", float(losses["loss"].iloc[-1]))
+    return rows
+
+
+def collect_sweep(sweep_name, dataset, reports_dir="reports", variants=None):
+    """Every variant's ``summary.json`` of a sweep in one long table.
+
+    Columns: ``variant``, ``group`` (the name without its seed suffix), ``seed``, ``section``
+    ("benchmark", "far_targets", "changed_duration", "training"), ``method`` ("model",
+    "interp", "ground_truth"), ``metric``, ``length`` (transition frames: the benchmark length,
+    or the requested duration), ``condition`` (the far target's factor, "2x", or the duration's
+    speed), ``value``. ``variants``: names (or :class:`Variant`) to keep; None keeps all found.
+    """
+    rows = []
+    for name, data_dir, summary in _summaries(sweep_name, dataset, reports_dir, variants):
+        losses_path = data_dir / "losses.csv"
+        losses = pd.read_csv(losses_path) if losses_path.is_file() else None
+        rows.extend(summary_rows(name, summary, losses))
+    table = pd.DataFrame(rows, columns=TABLE_COLUMNS)
+    table["length"] = table["length"].astype("Int64")
+    table["seed"] = table["seed"].astype("Int64")
+    return table
+
+
+def collect_losses(sweep_name, dataset, reports_dir="reports", variants=None):
+    """The ``losses.csv`` of every variant, stacked, with ``variant``, ``group`` and ``seed``."""
+    frames = []
+    for name, data_dir, summary in _summaries(sweep_name, dataset, reports_dir, variants):
+        path = data_dir / "losses.csv"
+        if path.is_file():
+            log = pd.read_csv(path)
+            log.insert(0, "seed", summary.get("seed"))
+            log.insert(0, "group", group_of(name))
+            log.insert(0, "variant", name)
+            frames.append(log)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["variant", "group", "seed", "step", "loss"])
+
+
+def collect_configs(sweep_name, dataset, reports_dir="reports", variants=None):
+    """``{variant: sampler config}`` as each run recorded it (``summary.json``'s ``config``)."""
+    return {name: summary.get("config", {}) for name, _, summary in _summaries(sweep_name, dataset, reports_dir, variants)}
+
+
+# --------------------------------------------------------------------------- analysis
+
+
+def setting_label(table):
+    """A readable label of each row's setting: "30 frames" (a length) or "target 2x" (a condition)."""
+    length = table["length"].astype("string").fillna("")
+    condition = table["condition"].astype("string").fillna("")
+    return np.where(length != "", length + " frames", np.where(condition != "", "target " + condition, ""))
+
+
+def seed_spread(table, by=("section", "method", "metric", "length", "condition")):
+    """Per group and measurement: mean, min, max, range (max − min) and number of seeds."""
+    keys = ["group", *by]
+    table = table.copy()
+    for key in by:  # groupby drops rows whose key is missing
+        table[key] = table[key].astype(object).where(table[key].notna(), "")
+    grouped = table.groupby(keys, sort=False)["value"]
+    out = grouped.agg(mean="mean", min="min", max="max", n_seeds="count").reset_index()
+    out["range"] = out["max"] - out["min"]
+    return out
+
+
+def compare_to_reference(table, reference="paper", section="benchmark", method="model", metrics=None):
+    """Each group's mean against the ``reference`` group's, with the seed spread.
+
+    ``exceeds`` is True when |difference| is larger than the seed spread: the largest range over
+    seeds of the reference group and of the group itself (groups run with one seed have range
+    0). It is None (not judged) when the reference has fewer than two seeds.
+    """
+    sub = table[(table["section"] == section) & (table["method"] == method)]
+    if metrics is not None:
+        sub = sub[sub["metric"].isin(metrics)]
+    spread = seed_spread(sub)
+    keys = ["section", "method", "metric", "length", "condition"]
+    ref = spread[spread["group"] == reference].set_index(keys)
+    rows = []
+    for _, row in spread[spread["group"] != reference].iterrows():
+        key = tuple(row[k] for k in keys)
+        if key not in ref.index:
+            continue
+        r = ref.loc[key]
+        difference = row["mean"] - r["mean"]
+        noise = max(float(r["range"]), float(row["range"]))
+        judged = int(r["n_seeds"]) >= 2
+        rows.append({"group": row["group"], "metric": row["metric"], "length": row["length"],
+                     "condition": row["condition"], "mean": row["mean"], "reference_mean": r["mean"],
+                     "difference": difference, "relative": difference / r["mean"] if r["mean"] else np.nan,
+                     "seed_spread": noise, "reference_seeds": int(r["n_seeds"]), "n_seeds": int(row["n_seeds"]),
+                     "exceeds": (abs(difference) > noise) if judged else None})
+    return pd.DataFrame(rows)
+
+
+def describe_comparison(comparison, reference="paper"):
+    """Markdown sentences, one per group, saying which differences exceed the seed spread."""
+    if comparison.empty:
+        return f"No variant shares a measurement with the reference `{reference}`: nothing to compare."
+    lines = []
+    for group, rows in comparison.groupby("group", sort=False):
+        def label(r):
+            if r["length"] != "":
+                where = f"{r['metric']}@{r['length']}"
+            else:
+                where = f"{r['metric']} ({r['condition']})" if r["condition"] != "" else str(r["metric"])
+            return f"{where} {r['difference']:+.3g}"
+        judged = rows[rows["exceeds"].notna()]
+        if judged.empty:
+            lines.append(f"- **{group}** vs `{reference}`: not judged, the reference was run with "
+                         f"{int(rows['reference_seeds'].max())} seed(s), so there is no seed spread to compare with "
+                         f"(differences: {', '.join(label(r) for _, r in rows.iterrows())}).")
+            continue
+        above = judged[judged["exceeds"].astype(bool)]
+        below = judged[~judged["exceeds"].astype(bool)]
+        text = f"- **{group}** vs `{reference}`: "
+        if len(above):
+            text += (f"{len(above)} of {len(judged)} differences exceed the seed spread "
+                     f"({', '.join(label(r) for _, r in above.iterrows())})")
+        else:
+            text += f"none of the {len(judged)} differences exceeds the seed spread"
+        if len(below) and len(above):
+            text += f"; within it: {', '.join(label(r) for _, r in below.iterrows())}"
+        lines.append(text + ".")
+    return "\n".join(lines)
+
+
+def noise_decay_curve(config, dts):
+    """``λ(dt)`` of a sampler configuration (a dict with the z_target knobs, as in
+    ``summary.json``'s ``config`` or a variant's parameters): 0 without target noise, 1 at every
+    dt for constant noise, else :func:`motion_transition.models.model.target_noise_scale`."""
+    from motion_transition.models.model import target_noise_scale
+
+    dts = np.asarray(dts, dtype=float)
+    if not config.get("target_noise", True):
+        return np.zeros(len(dts))
+    if not config.get("noise_decay", True):
+        return np.ones(len(dts))
+    return target_noise_scale(dts, config.get("t_zero", 5.0), config.get("t_period", 30.0)).numpy().astype(float)
+
+
+def time_embedding_map(config, dts, total_size=None):
+    """``z_dt`` (len(dts), encoding size) of a configuration; zeros without the embedding."""
+    from motion_transition.models.model import time_to_arrival_embedding
+
+    total = total_size or config.get("encoding_size", SamplerConfig.encoding_size)
+    if not config.get("time_embedding", True):
+        return np.zeros((len(dts), total))
+    return time_to_arrival_embedding(np.asarray(dts, dtype=float), int(config.get("time_embedding_size", 256)), total,
+                                     float(config.get("time_embedding_clamp", SamplerConfig.time_embedding_clamp))).numpy()
+
+
+def variant_config(variant, defaults=None):
+    """A variant's sampler knobs merged over 02_sampler's defaults (for plots before a run)."""
+    defaults = sampler_defaults() if defaults is None else defaults
+    return {**defaults, **variant.parameters}
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _spread_of(table, section, metric, method):
+    sub = table[(table["section"] == section) & (table["metric"] == metric) & (table["method"] == method)]
+    return seed_spread(sub)
+
+
+def spread_bars(ax, table, metric, section="benchmark", method="model", hue="length", reference=None):
+    """Bars of ``metric`` per group (x), one bar per ``hue`` value ("length" or "condition"),
+    at the mean over seeds with the min-max range as error bars. ``reference``: a method
+    (say "interp") drawn as an extra group at the right."""
+    spread = _spread_of(table, section, metric, method)
+    if reference is not None:
+        extra = _spread_of(table, section, metric, reference)
+        extra = extra.groupby([hue], sort=False)[["mean", "min", "max"]].mean().reset_index()
+        extra["group"] = reference
+        spread = pd.concat([spread, extra], ignore_index=True)
+    groups = list(dict.fromkeys(spread["group"]))
+    hues = sorted(set(spread[hue]), key=lambda v: (isinstance(v, str), v))
+    width = 0.8 / max(1, len(hues))
+    for j, h in enumerate(hues):
+        rows = spread[spread[hue] == h].set_index("group").reindex(groups)
+        x = np.arange(len(groups)) + (j - (len(hues) - 1) / 2) * width
+        err = np.vstack([rows["mean"] - rows["min"], rows["max"] - rows["mean"]]).clip(min=0)
+        ax.bar(x, rows["mean"], width, yerr=err, capsize=2, label=f"{h} frames" if hue == "length" else f"target {h}")
+    ax.set_xticks(np.arange(len(groups)), groups, rotation=45, ha="right")
+    ax.set_title(f"{metric} ({section}, {method})")
+    ax.legend(fontsize=7)
+    return spread
+
+
+def spread_lines(ax, table, metric, section="changed_duration", method="model", groups=None):
+    """``metric`` against ``length`` (frames), one line per group at the seed mean with the
+    min-max range as error bars."""
+    spread = _spread_of(table, section, metric, method)
+    for group in groups or list(dict.fromkeys(spread["group"])):
+        rows = spread[spread["group"] == group].sort_values("length")
+        if rows.empty:
+            continue
+        err = np.vstack([rows["mean"] - rows["min"], rows["max"] - rows["mean"]]).clip(min=0)
+        ax.errorbar(rows["length"].astype(float), rows["mean"], yerr=err, marker="o", capsize=3, label=group)
+    ax.set(xlabel="frames", ylabel=metric, title=f"{metric} ({section}, {method})")
+    ax.legend(fontsize=7)
+    return spread
+
+
+# Transition lengths of the sampler's training (5-30 frames) in three bins: a batch's random length
+# moves its loss by more than training does over hundreds of steps, so curves are compared per bin.
+LENGTH_BINS = ((5, 12), (13, 21), (22, 30))
+
+
+def loss_curves(losses: pd.DataFrame, column: str = "loss", x: str = "step", window: int = 9) -> pd.DataFrame:
+    """Each variant's ``column`` smoothed by a centred rolling median of ``window`` logged points,
+    within each transition-length bin of :data:`LENGTH_BINS` when the log has the
+    ``transition`` column (older logs: one bin, "all"). Columns: variant, group, seed, bin,
+    ``x`` ("step" or "seconds"), value."""
+    out = []
+    for variant, log in losses.groupby("variant", sort=False):
+        log = log.sort_values(x)
+        has_length = "transition" in log and log["transition"].notna().any()
+        bins = [(f"{lo}-{hi} frames", log[(log["transition"] >= lo) & (log["transition"] <= hi)]) for lo, hi in LENGTH_BINS] \
+            if has_length else [("all", log)]
+        for label, part in bins:
+            if part.empty:
+                continue
+            smooth = part[column].rolling(window, center=True, min_periods=1).median()
+            out.append(pd.DataFrame({"variant": variant, "group": part["group"].iloc[0] if "group" in part else variant,
+                                     "seed": part["seed"].iloc[0] if "seed" in part else None, "bin": label,
+                                     x: part[x].to_numpy(), "value": smooth.to_numpy()}))
+    return pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=["variant", "group", "seed", "bin", x, "value"])
+
+
+def plot_loss_curves(axes, losses: pd.DataFrame, column: str = "loss", x: str = "step", window: int = 9):
+    """One panel per length bin (``axes``: at least as many as bins), every variant overlaid:
+    one colour per group, one line style per seed; markers where a variant has few points, so
+    that no panel is empty on a short run."""
+    curves = loss_curves(losses, column, x, window)
+    bins = list(dict.fromkeys(curves["bin"]))
+    axes = np.atleast_1d(axes)
+    colours = {g: f"C{i % 10}" for i, g in enumerate(dict.fromkeys(curves["group"]))}
+    styles = ["-", "--", ":", "-."]
+    for ax, label in zip(axes, bins):
+        for variant, curve in curves[curves["bin"] == label].groupby("variant", sort=False):
+            group = curve["group"].iloc[0]
+            seed_index = list(dict.fromkeys(curves[curves["group"] == group]["variant"])).index(variant)
+            ax.plot(curve[x], curve["value"], styles[seed_index % len(styles)], color=colours[group], label=variant,
+                    marker="o" if len(curve) < 30 else None, markersize=3)
+        ax.set(xlabel="iteration" if x == "step" else "training seconds", ylabel=f"{column} (rolling median)",
+               yscale="log", title=f"{column}, transitions of {label}")
+    if bins:
+        axes[0].legend(fontsize=7, ncol=2)
+    for ax in axes[len(bins):]:
+        ax.set_visible(False)
+    return curves
+
+
+def plot_losses(ax, losses, column="loss"):
+    """Every variant's raw training curve on one panel (see :func:`plot_loss_curves` for the
+    binned, smoothed comparison)."""
+    styles = ["-", "--", ":", "-."]
+    colours = {g: f"C{i % 10}" for i, g in enumerate(dict.fromkeys(losses["group"]))}
+    for variant, log in losses.groupby("variant", sort=False):
+        seed_index = list(dict.fromkeys(losses[losses["group"] == log["group"].iloc[0]]["variant"])).index(variant)
+        # A short run logs a point or two, which a bare line would not draw at all.
+        ax.plot(log["step"], log[column], styles[seed_index % len(styles)], color=colours[log["group"].iloc[0]],
+                label=variant, marker="o" if len(log) < 30 else None, markersize=3)
+    ax.set(xlabel="iteration", ylabel=column, yscale="log", title=f"training {column} of every variant")
+    ax.legend(fontsize=7, ncol=2)
+
+
+# --------------------------------------------------------------------------- notebooks 04 and 05
+
+
+@dataclass
+class SweepNotebook:
+    """What notebooks 04 and 05 share: the chosen variants, their base parameters, the
+    notebook's data folder and the reports folder the sweep's variants publish in."""
+
+    sweep: str
+    dataset: str
+    profile_budget: str
+    chosen: list
+    base: dict
+    out: Path
+    reports_dir: Path
+
+    @property
+    def names(self) -> list[str]:
+        return [v.name for v in self.chosen]
+
+    def variants_table(self) -> pd.DataFrame:
+        return pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
+                              "seed": v.parameters.get("seed", self.base["seed"])} for v in self.chosen])
+
+    def run(self, run_sweeps: bool = True):
+        """Run (or resume, or reuse) the variants when ``run_sweeps``, then gather them:
+        (records or None, the long table, each variant's recorded config). The table is
+        written to ``<out>/<sweep>_table.csv``."""
+        records = None
+        if run_sweeps:
+            records = run_sweep(self.sweep, self.chosen, self.base, self.dataset, reports_dir=self.reports_dir)
+            failed = failures(records)
+            if failed:
+                raise RuntimeError("variants failed:\n" + "\n".join(failed))
+            records = pd.DataFrame(records)[["variant", "status", "wall_s", "html"]]
+        table = collect_sweep(self.sweep, self.dataset, self.reports_dir, variants=self.names)
+        if table.empty:
+            raise RuntimeError(f"no results of sweep {self.sweep} for {self.dataset} yet: run with run_sweeps=True")
+        table.to_csv(self.out / f"{self.sweep}_table.csv", index=False)
+        return records, table, collect_configs(self.sweep, self.dataset, self.reports_dir, self.names)
+
+    def describe(self, table: pd.DataFrame) -> str:
+        groups = ", ".join(dict.fromkeys(table["group"]))
+        return f"{table['variant'].nunique()} variants, {len(table)} rows; groups: {groups}"
+
+    def losses(self) -> pd.DataFrame:
+        return collect_losses(self.sweep, self.dataset, self.reports_dir, self.names)
+
+    def budget_line(self) -> str:
+        return (f"Trained with `{self.profile_budget}` budgets: {int(self.base['iterations'])} iterations of batch "
+                f"{int(self.base['batch_size'])} per variant on `{self.dataset}`.")
+
+
+def sweep_notebook(sweep: str, variants, profile_budget: str, dataset: str, data_path: str, output_dir: str,
+                   seed: int = 0, iterations=None, batch_size=None, manifold_checkpoint=None) -> SweepNotebook:
+    """The set-up of notebooks 04 and 05 from their parameters (``None``: the budget's value)."""
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    chosen = select_variants(sweep, variants, profile_budget)
+    base = base_parameters(profile_budget, dataset, data_path,
+                           {"seed": seed, "iterations": iterations, "batch_size": batch_size,
+                            "manifold_checkpoint": manifold_checkpoint})
+    # The sweep's reports sit beside the notebook's own: reports/<dataset>/ablations/<sweep>/.
+    return SweepNotebook(sweep, dataset, profile_budget, chosen, base, out, out.parents[1])
