@@ -48,6 +48,8 @@ loss_units = "si"
 mirror = True
 # Sampler configuration (model.SamplerConfig); the defaults are the paper's.
 lstm_size = 1024
+encoder_hidden = 512
+encoding_size = 256
 target_noise = True
 target_noise_std = 0.5
 t_zero = 5.0
@@ -67,6 +69,9 @@ release_checkpoint = ""
 n_examples = 2
 n_samples = 4
 durations = [5, 8, 15, 30, 45, 60, 90]  # changed-duration checks (training range: 5-30)
+# Time the real-time path (compact int8 graph in the bound loop, batch 1, one thread) on this
+# machine: the latency axis of the size sweep.
+realtime_latency = True
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -87,6 +92,7 @@ from IPython.display import Markdown, display
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
 from motion_transition.study import plots
+from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.util.hardware import hardware_record
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.models.model import target_noise_scale
@@ -125,7 +131,8 @@ print(data.summary())
 # * Adam's β for the sampler are not stated; PyTorch's defaults (0.9, 0.999) are used.
 
 # %%
-sampler_fields = dict(lstm_size=lstm_size, target_noise=target_noise, target_noise_std=target_noise_std,
+sampler_fields = dict(lstm_size=lstm_size, encoder_hidden=encoder_hidden, encoding_size=encoding_size,
+                      target_noise=target_noise, target_noise_std=target_noise_std,
                       t_zero=t_zero, t_period=t_period, noise_decay=noise_decay, noise_on=list(noise_on),
                       time_embedding=time_embedding, time_embedding_size=time_embedding_size,
                       time_embedding_clamp=time_embedding_clamp, context_frames=context_frames)
@@ -208,8 +215,6 @@ skel = bench.skeleton
 
 
 def sequence_positions(quats, roots):
-    from motion_transition.data.skeleton import forward_kinematics_quat
-
     return forward_kinematics_quat(np.asarray(quats, np.float64), np.asarray(roots, np.float64), skel.offsets, skel.parents)[1]
 
 
@@ -292,8 +297,6 @@ if evaluate:
     C = bench.context
     legs = data.skeleton.lower
     own = latent_methods["sampler z"](bench.local_quats, bench.root_positions, C, 30)
-    from motion_transition.data.skeleton import forward_kinematics_quat
-
     _, own_positions = forward_kinematics_quat(own[0], own[1], data.skeleton.offsets, data.skeleton.parents)
     leg_shift = {}
     for name in ("z = 0", "z ~ N(0, I)"):
@@ -304,6 +307,20 @@ if evaluate:
     summary["latent_matters"] = {"benchmark": latent_results, "leg_shift_cm": leg_shift}
     display(Markdown(", ".join(f"{k}: the legs (hip-relative) move {v:.2f} cm on average from the sampler's own"
                                for k, v in leg_shift.items()) + " (30-frame transitions, test windows)."))
+
+# %% [markdown]
+# ## Latency of the real-time path
+#
+# What a game would run per character and frame: the compact graph with int8 weights (the
+# products that read input features stay float32) in onnxruntime's bound-buffer loop, batch 1,
+# one thread, on one benchmark window; median and 90th percentile over 20 transitions of 30
+# frames, on the machine named below. This is the latency axis of the size sweep; the full
+# comparison of inference paths is `benchmarks/bench_inference.py`.
+
+# %%
+if realtime_latency:
+    summary["realtime"] = {**evaluation.realtime_latency(ckpt_for_eval, bench), "processor": hardware["processor"]}
+    display(pd.Series(summary["realtime"]).to_frame("value"))
 
 # %%
 if release_checkpoint:

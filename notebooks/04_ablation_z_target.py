@@ -11,8 +11,8 @@
 #
 # | variant | what it tests |
 # |---|---|
-# | `paper-s0`, `paper-s1` | the paper's schedule, two seeds: their difference is the **seed spread**, the yardstick of every other difference |
-# | `none-s0`, `none-s1` | no target noise: does the noise matter at all? (two seeds, so that this headline difference has a spread of its own) |
+# | `paper-s0`, `paper-s1`, `paper-s2` | the paper's schedule, three seeds: their range is the **seed spread**, the yardstick of every other difference |
+# | `none-s0`, `none-s1`, `none-s2` | no target noise: does the noise matter at all? (three seeds, so that this headline difference has a spread of its own) |
 # | `constant` | noise at every dt (`λ = 1`): is the *decay* what matters, i.e. a clean target near arrival? |
 # | `t_zero=0`, `t_zero=10` | how many noise-free frames before the target the sampler needs to land precisely |
 # | `t_period=15`, `t_period=60` | a shorter or longer ramp: how far away the target may be ignored |

@@ -10,8 +10,8 @@
 #
 # | variant | what it tests |
 # |---|---|
-# | `paper-s0`, `paper-s1` | the paper's sinusoid (`d = 256`) with `dt` clamped at 30 frames (our **[open]** choice), two seeds: the **seed spread** |
-# | `none` | no embedding: can the LSTM count the frames left on its own, and does it then arrive on time? |
+# | `paper-s0`, `paper-s1`, `paper-s2` | the paper's sinusoid (`d = 256`) with `dt` clamped at 30 frames (our **[open]** choice), three seeds: the **seed spread** |
+# | `none-s0`, `none-s1`, `none-s2` | no embedding: can the LSTM count the frames left on its own, and does it then arrive on time? (three seeds) |
 # | `d=64`, `d=128` | a smaller sinusoid (only the first `d` of the 256 encoding dims receive it): does the size matter? |
 # | `clamp=0` | no clamp: durations beyond the training range (45, 60, 90 frames) get embeddings never seen in training |
 # | `clamp=45` | a clamp beyond the trained 30 frames |

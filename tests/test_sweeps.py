@@ -51,8 +51,13 @@ def test_variant_lists_are_well_formed(name):
         seed = sweeps._SEED_SUFFIX.search(variant.name)
         if seed:
             assert variant.parameters.get("seed") == int(seed.group(1)), variant.name
-    # The paper's configuration with two seeds at least, as the seed-spread reference.
-    assert [v.name for v in variants if v.group == "paper"] == ["paper-s0", "paper-s1"]
+    # The paper's configuration with two seeds at least, as the seed-spread reference; three in
+    # the ablations, and three of the headline ablation ("none") too.
+    seeds = {g: [v.name for v in variants if v.group == g] for g in ("paper", "none")}
+    assert seeds["paper"][:2] == ["paper-s0", "paper-s1"]
+    if name in ("z_target", "z_dt"):
+        assert seeds["paper"] == ["paper-s0", "paper-s1", "paper-s2"]
+        assert seeds["none"] == ["none-s0", "none-s1", "none-s2"]
     seeded = {v.group for v in variants if v.group != v.name}
     assert not seeded & {v.name for v in variants}, "a seed group must not share its name with a variant"
 
@@ -61,7 +66,7 @@ def test_z_target_variants_cover_the_brief():
     by = {v.name: v.parameters for v in sweeps.Z_TARGET_VARIANTS}
     assert by["paper-s0"]["t_zero"] == 5 and by["paper-s0"]["t_period"] == 30 and by["paper-s0"]["noise_decay"]
     assert by["none-s0"]["target_noise"] is False and by["none-s1"]["seed"] == 1
-    assert by["constant"]["noise_decay"] is False
+    assert by["constant"]["noise_decay"] is False and by["paper-s2"] == {**by["paper-s0"], "seed": 2}
     assert {by["t_zero=0"]["t_zero"], by["t_zero=10"]["t_zero"]} == {0, 10}
     assert {by["t_period=15"]["t_period"], by["t_period=60"]["t_period"]} == {15, 60}
     assert {by["std=0.25"]["target_noise_std"], by["std=1.0"]["target_noise_std"]} == {0.25, 1.0}
@@ -69,7 +74,7 @@ def test_z_target_variants_cover_the_brief():
 
 def test_z_dt_variants_cover_the_brief():
     by = {v.name: v.parameters for v in sweeps.Z_DT_VARIANTS}
-    assert by["none"]["time_embedding"] is False
+    assert by["none-s0"]["time_embedding"] is False and by["none-s2"]["seed"] == 2
     assert by["paper-s1"] == {**by["paper-s0"], "seed": 1}
     assert by["paper-s0"]["time_embedding_size"] == 256 and by["paper-s0"]["time_embedding_clamp"] == 30
     assert {by["d=64"]["time_embedding_size"], by["d=128"]["time_embedding_size"]} == {64, 128}
@@ -251,9 +256,9 @@ def test_the_same_configuration_in_another_sweep_is_copied_not_retrained(sandbox
     runner = FakeRunner()
     base = sweeps.base_parameters("tiny")
     _run(runner, variants=["paper-s0"], base=base)
-    records = sweeps.run_sweep("z_dt", ["paper-s0", "none"], base, "synthetic", runner=runner)
+    records = sweeps.run_sweep("z_dt", ["paper-s0", "none-s0"], base, "synthetic", runner=runner)
     assert [r["status"] for r in records] == ["copied", "ok"]
-    assert [name for name, _ in runner.calls] == ["paper-s0", "none"]  # z_dt's paper-s0 did not run
+    assert [name for name, _ in runner.calls] == ["paper-s0", "none-s0"]  # z_dt's paper-s0 did not run
     z_dt = sandbox / "reports/synthetic/ablations/z_dt"
     marker = json.loads((z_dt / "paper-s0_data" / sweeps.DONE_MARKER).read_text())
     assert marker["copied_from"] == "reports/synthetic/ablations/z_target/paper-s0_data"
@@ -372,3 +377,12 @@ def test_loss_curves_are_binned_by_transition_length_and_smoothed():
     assert curves[curves["bin"] == "22-30 frames"]["value"].tolist() == pytest.approx([0.30] * 4)
     old = log.drop(columns="transition")
     assert set(sweep_results.loss_curves(old, x="seconds")["bin"]) == {"all"}
+
+
+def test_the_size_sweep_scales_the_encoders_with_the_lstm():
+    by = {v.name: v.parameters for v in sweeps.LSTM_SIZE_VARIANTS}
+    assert by["lstm=512"] == {"lstm_size": 512, "encoder_hidden": 256, "encoding_size": 128, "time_embedding_size": 128}
+    assert by["lstm=256"] == {"lstm_size": 256, "encoder_hidden": 128, "encoding_size": 64, "time_embedding_size": 64}
+    # the paper's setting here is the same run as in the other sweeps (so it is trained once)
+    z_target = {v.name: v.parameters for v in sweeps.Z_TARGET_VARIANTS}
+    assert {k: v for k, v in by["paper-s0"].items() if k in z_target["paper-s0"]} == z_target["paper-s0"]

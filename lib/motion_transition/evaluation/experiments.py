@@ -26,6 +26,7 @@ from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.evaluation import metrics
 from motion_transition.evaluation.benchmark import (BenchmarkSet, evaluate, ground_truth_foot_skate, lift_above_ground,
                                                     score)
+from motion_transition.inference.fast import FastGenerator
 
 # Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
 CONTENT_GROUPS = {
@@ -178,6 +179,31 @@ def time_per_frame(generate_fn, repeats: int = 5) -> dict:
         times.append(time.perf_counter() - t0)
     median = float(np.median(times))
     return {"seconds_per_call": median, "frames": frames, "ms_per_frame": 1000.0 * median / max(1, frames)}
+
+
+def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-int8", n_frames: int = 30,
+                     repeats: int = 20, window: int = 0) -> dict:
+    """Per-frame latency of the real-time path a game would run: ``backend``'s step graph in
+    :class:`~motion_transition.inference.realtime.BoundLoop`, batch 1, one thread, on the
+    benchmark window ``window``. Each repeat plays one ``n_frames`` transition (the context is
+    read once before, as a game reads it when the request arrives); the figures are over all
+    frames of all repeats after one untimed transition. Milliseconds."""
+    gen = FastGenerator.from_checkpoint(checkpoint, backend=backend, threads=1)
+    c = bench.context
+    q, p = bench.local_quats[window:window + 1], bench.root_positions[window:window + 1]
+    context, target = (q[:, :c], p[:, :c]), (q[:, c + n_frames], p[:, c + n_frames])
+    times = []
+    for repeat in range(repeats + 1):
+        loop = gen.start_loop(context, target, n_frames)
+        for k in range(n_frames):
+            t0 = time.perf_counter()
+            loop.step(n_frames + 1 - k)
+            if repeat:
+                times.append(time.perf_counter() - t0)
+    ms = 1000.0 * np.asarray(times)
+    return {"backend": backend, "batch": 1, "threads": 1, "frames": int(ms.size),
+            "ms_per_frame_median": float(np.median(ms)), "ms_per_frame_p90": float(np.percentile(ms, 90)),
+            "ms_per_frame_max": float(ms.max())}
 
 
 def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", lengths=(5, 15, 30, 45)):

@@ -39,6 +39,7 @@ NOTEBOOKS = (
     "04_ablation_z_target",
     "05_ablation_z_dt",
     "06_training_speed",
+    "07_size_sweep",
 )
 
 # Run folders and released checkpoints are per data set; "{dataset}" in a string value is
@@ -80,6 +81,7 @@ PROFILES = {
                               "slow_windows": 2, "timing_repeats": 2},
             "04_ablation_z_target": {"profile_budget": "tiny"},
             "05_ablation_z_dt": {"profile_budget": "tiny"},
+            "07_size_sweep": {"profile_budget": "tiny"},
             "06_training_speed": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt",
                                   "run_root": f"{_RUNS}/speed", "minutes_per_run": 0.05,
                                   "reference": {"batch_size": 4, "threads": 1, "precision": "float32",
@@ -119,6 +121,7 @@ PROFILES = {
                               "inference_benchmark": "reports/{dataset}/bench_inference.json"},
             "04_ablation_z_target": {"profile_budget": "full"},
             "05_ablation_z_dt": {"profile_budget": "full"},
+            "07_size_sweep": {"profile_budget": "full"},
             # 9 min per run: the reference, and the fast settings at batch 32, 128 and 256 with the
             # square-root rule (at 3 min per run the linear rule was the worst of the three).
             "06_training_speed": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_root": f"{_RUNS}/speed",

@@ -60,6 +60,11 @@ def summary_rows(variant, summary, losses=None):
             if metric not in ("method", "frames", "speed", "n_windows"):
                 add("changed_duration", record.get("method"), metric, value, length=int(record["frames"]),
                     condition=record.get("speed"))
+    for metric, value in summary.get("realtime", {}).items():
+        add("realtime", "model", metric, value)
+    config = summary.get("config", {})
+    for metric in ("lstm_size", "encoder_hidden", "encoding_size"):
+        add("size", "model", metric, config.get(metric))
     schedule = summary.get("schedule", {})
     for metric in ("iterations_done", "training_seconds", "epochs"):
         add("training", "model", metric, schedule.get(metric))
@@ -331,6 +336,51 @@ def plot_losses(ax, losses, column="loss"):
                 label=variant, marker="o" if len(log) < 30 else None, markersize=3)
     ax.set(xlabel="iteration", ylabel=column, yscale="log", title=f"training {column} of every variant")
     ax.legend(fontsize=7, ncol=2)
+
+
+# --------------------------------------------------------------------------- the size sweep
+
+FRONTIER_METRICS = (("L2P", 30), ("foot_skate", 30), ("arrival_cm", 30), ("L2P", 5), ("L2P", 45))
+
+
+def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> pd.DataFrame:
+    """One row per group of the size sweep, means over its seeds: the sampler's widths, the
+    real-time latency (ms per frame) and the benchmark scores of :data:`FRONTIER_METRICS`
+    (columns "L2P@30" and so on), smallest LSTM first; ``n_seeds`` counts the seeds."""
+    model = table[table["method"] == "model"]
+    rows = {}
+    for group, part in model.groupby("group", sort=False):
+        row = {"n_seeds": int(part["seed"].nunique())}
+        for metric in ("lstm_size", "encoder_hidden", "encoding_size"):
+            values = part[(part["section"] == "size") & (part["metric"] == metric)]["value"]
+            row[metric] = int(values.iloc[0]) if len(values) else np.nan
+        for metric in (latency, "ms_per_frame_p90"):
+            values = part[(part["section"] == "realtime") & (part["metric"] == metric)]["value"]
+            row[metric] = float(values.mean()) if len(values) else np.nan
+        for metric, length in FRONTIER_METRICS:
+            values = part[(part["section"] == "benchmark") & (part["metric"] == metric) & (part["length"] == length)]["value"]
+            row[f"{metric}@{length}"] = float(values.mean()) if len(values) else np.nan
+        rows[group] = row
+    frontier = pd.DataFrame.from_dict(rows, orient="index")
+    frontier.index.name = "group"
+    return frontier.sort_values("lstm_size") if len(frontier) else frontier
+
+
+def plot_frontier(ax, frontier: pd.DataFrame, metric: str = "L2P@30", latency: str = "ms_per_frame_median",
+                  budget_ms: float = 1.0, reference: float | None = None, reference_label: str = "interpolation"):
+    """Quality against latency, one point per size (labelled by its LSTM width), joined in size
+    order; the per-frame budget as a vertical line and, when given, a baseline's score as a
+    horizontal one."""
+    ax.plot(frontier[latency], frontier[metric], "o-")
+    for group, row in frontier.iterrows():
+        ax.annotate(f"LSTM {int(row['lstm_size'])}" if np.isfinite(row["lstm_size"]) else group,
+                    (row[latency], row[metric]), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    ax.axvline(budget_ms, color="k", ls="--", lw=1, label=f"{budget_ms:g} ms per frame")
+    if reference is not None:
+        ax.axhline(reference, color="0.5", ls=":", label=reference_label)
+    ax.set(xlabel=f"{latency.replace('_', ' ')} (compact int8, batch 1, one thread)", ylabel=metric,
+           title=f"{metric} against real-time latency")
+    ax.legend(fontsize=8)
 
 
 # --------------------------------------------------------------------------- notebooks 04 and 05

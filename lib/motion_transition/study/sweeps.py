@@ -115,8 +115,10 @@ PAPER_EMBEDDING = "the paper's sinusoid, d = 256, with dt clamped at 30 frames (
 Z_TARGET_VARIANTS = (
     Variant("paper-s0", {**_noise(), "seed": 0}, PAPER_NOISE + " (seed 0)"),
     Variant("paper-s1", {**_noise(), "seed": 1}, PAPER_NOISE + " (seed 1)"),
+    Variant("paper-s2", {**_noise(), "seed": 2}, PAPER_NOISE + " (seed 2)"),
     Variant("none-s0", {**_noise(target_noise=False), "seed": 0}, "no target noise at all (seed 0)"),
     Variant("none-s1", {**_noise(target_noise=False), "seed": 1}, "no target noise at all (seed 1)"),
+    Variant("none-s2", {**_noise(target_noise=False), "seed": 2}, "no target noise at all (seed 2)"),
     Variant("constant", _noise(decay=False), "noise of std 0.5 at every dt, even at the target (λ = 1)"),
     Variant("t_zero=0", _noise(t_zero=0.0), "noise fades to zero only at the target itself"),
     Variant("t_zero=10", _noise(t_zero=10.0), "the last 10 frames are noise-free"),
@@ -129,14 +131,37 @@ Z_TARGET_VARIANTS = (
 Z_DT_VARIANTS = (
     Variant("paper-s0", {**_embedding(), "seed": 0}, PAPER_EMBEDDING + " (seed 0)"),
     Variant("paper-s1", {**_embedding(), "seed": 1}, PAPER_EMBEDDING + " (seed 1)"),
-    Variant("none", _embedding(on=False), "no time-to-arrival embedding: the sampler must infer dt itself"),
+    Variant("paper-s2", {**_embedding(), "seed": 2}, PAPER_EMBEDDING + " (seed 2)"),
+    Variant("none-s0", {**_embedding(on=False), "seed": 0}, "no time-to-arrival embedding: the sampler must infer dt itself (seed 0)"),
+    Variant("none-s1", {**_embedding(on=False), "seed": 1}, "no time-to-arrival embedding (seed 1)"),
+    Variant("none-s2", {**_embedding(on=False), "seed": 2}, "no time-to-arrival embedding (seed 2)"),
     Variant("d=64", _embedding(size=64), "d = 64: only the first 64 of the 256 encoding dims get the sinusoid"),
     Variant("d=128", _embedding(size=128), "d = 128"),
     Variant("clamp=0", _embedding(clamp=0.0), "no clamp: long transitions get embeddings never seen in training"),
     Variant("clamp=45", _embedding(clamp=45.0), "dt clamped at 45 frames, beyond the trained 30"),
 )
 
-SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS}
+
+
+def _size(lstm_size: int):
+    """The sampler at another LSTM width with its encoders (and the encoding that ``z_dt`` and
+    ``z_target`` are added to) scaled alike; the decoder keeps the paper's widths."""
+    scale = lstm_size / SamplerConfig.lstm_size
+    return {"lstm_size": lstm_size, "encoder_hidden": int(SamplerConfig.encoder_hidden * scale),
+            "encoding_size": int(SamplerConfig.encoding_size * scale),
+            "time_embedding_size": int(SamplerConfig.time_embedding_size * scale)}
+
+
+PAPER_SIZE = "the paper's sampler: LSTM 1024, encoders 512 -> 256"
+
+LSTM_SIZE_VARIANTS = (
+    Variant("paper-s0", {**_noise(), **_embedding(), "seed": 0}, PAPER_SIZE + " (seed 0)"),
+    Variant("paper-s1", {**_noise(), **_embedding(), "seed": 1}, PAPER_SIZE + " (seed 1)"),
+    Variant("lstm=512", _size(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
+    Variant("lstm=256", _size(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
+)
+
+SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS}
 
 # The budgets of a sweep: parameters of 02_sampler common to all variants ("{dataset}" is
 # replaced by the data set), and the variants run by default (None: all of them).
@@ -148,7 +173,8 @@ SWEEP_PROFILES = {
                        "iterations": 10,
                        "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 2, "seed": 0},
-        "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none"]},
+        "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"],
+                     "lstm_size": ["paper-s0", "lstm=256"]},
     },
     "full": {
         "description": "Bandai-Namco-2, 500 iterations of batch 32 per variant, at most 30 min each (~30 min a variant)",
@@ -157,7 +183,7 @@ SWEEP_PROFILES = {
                        "iterations": 500,
                        "batch_size": 32, "max_minutes": 30.0, "checkpoint_every": 50, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 3, "seed": 0},
-        "variants": {"z_target": None, "z_dt": None},
+        "variants": {"z_target": None, "z_dt": None, "lstm_size": None},
     },
 }
 

@@ -1,0 +1,102 @@
+# %% [markdown]
+# # 07 · How small can the sampler be? The quality–latency frontier
+#
+# **The paper has no such sweep**: it trains one sampler (LSTM 1024, encoders 512 → 256) and
+# reports its speed on a GPU. A game team needs the other axis: what a smaller sampler costs in
+# quality, and what it saves per character and frame on a CPU. Each variant is one full
+# training of the sampler (notebook 02 with other parameters, run by `motion_transition.sweeps`)
+# with the same recipe, data, frozen manifold and budget; its report times the real-time path
+# (the compact graph with int8 weights in onnxruntime's bound-buffer loop, batch 1, one
+# thread) on the machine it ran on.
+#
+# | variant | what it tests |
+# |---|---|
+# | `paper-s0`, `paper-s1` | the paper's sampler, two seeds: the **seed spread** (the same runs as in notebooks 04 and 05, copied, not retrained) |
+# | `lstm=512` | LSTM 512 with the encoders and the encoding (and so `z_dt`) halved |
+# | `lstm=256` | LSTM 256, encoders and encoding a quarter of the paper's |
+#
+# The decoder keeps the paper's widths (512, 256) in every variant, so the sweep isolates the
+# recurrent core and its inputs.
+
+# %% tags=["parameters"]
+dataset = "synthetic"
+data_path = "build/synthetic"
+output_dir = "reports/synthetic/07_size_sweep_data"
+profile = "tiny"
+seed = 0
+# The sweep's budget ("tiny" or "full"), variant names ([] = the budget's list), overrides
+# (None = the budget's value) and whether to run first: as in notebooks 04 and 05.
+profile_budget = "tiny"
+variants = []
+iterations = None
+batch_size = None
+manifold_checkpoint = None
+run_sweeps = True
+# The per-frame budget a game team would hold the sampler to (ms, one character, one thread).
+budget_ms = 1.0
+
+# %%
+from motion_transition.util.repository import enter_root
+
+enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
+
+import matplotlib.pyplot as plt
+from IPython.display import Markdown, display
+
+from motion_transition.study import sweep_results
+
+# Each variant trains in build/runs/<dataset>/ablations/lstm_size/<variant>/ and publishes its
+# own report (the full notebook 02) in reports/<dataset>/ablations/lstm_size/; a finished one is
+# reused, and the paper's setting is copied from the other sweeps when they ran it alike.
+sweep = sweep_results.sweep_notebook("lstm_size", variants, profile_budget, dataset, data_path, output_dir, seed,
+                                     iterations, batch_size, manifold_checkpoint)
+display(sweep.variants_table())
+records, table, configs = sweep.run(run_sweeps)
+display(Markdown(sweep.describe(table)))
+out = sweep.out
+
+# %% [markdown]
+# ## The frontier
+#
+# Means over each size's seeds. Latency: the median (and 90th percentile) milliseconds per
+# frame of the real-time path, as each variant's own report measured it. Quality: the
+# benchmark's L2P at 30 frames (left) and foot skate (right), with Interpolation's L2P for
+# scale. The dashed line is the per-frame budget.
+
+# %%
+frontier = sweep_results.size_frontier(table)
+frontier.to_csv(out / "frontier.csv")
+interp = table[(table["section"] == "benchmark") & (table["method"] == "interp") & (table["metric"] == "L2P")
+               & (table["length"] == 30)]["value"].mean()
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+sweep_results.plot_frontier(axes[0], frontier, "L2P@30", budget_ms=budget_ms, reference=interp)
+sweep_results.plot_frontier(axes[1], frontier, "foot_skate@30", budget_ms=budget_ms)
+plt.tight_layout()
+plt.show()
+frontier.round(4)
+
+# %% [markdown]
+# ## What the smaller samplers cost, against the seed spread
+#
+# Each size's mean against the paper's (`paper`); a difference counts only where it exceeds
+# the seed spread, and with a single seed of `paper` nothing is judged.
+
+# %%
+comparison = sweep_results.compare_to_reference(table, "paper", "benchmark", "model", ["L2P", "foot_skate", "arrival_cm"])
+comparison.to_csv(out / "comparison_to_paper.csv", index=False)
+fast_enough = frontier[frontier["ms_per_frame_median"] <= budget_ms]
+lines = [sweep.budget_line(), "",
+         sweep_results.describe_comparison(comparison),
+         "",
+         f"Within {budget_ms:g} ms per frame here: "
+         + (", ".join(f"LSTM {int(r['lstm_size'])} ({r['ms_per_frame_median']:.3f} ms)" for _, r in fast_enough.iterrows())
+            or "none of the sizes") + "."]
+display(Markdown("\n".join(lines)))
+
+# %%
+losses = sweep.losses()
+losses.to_csv(out / "losses_all.csv", index=False)
+fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), squeeze=False)
+sweep_results.plot_loss_curves(axes[0], losses, x="seconds")
+plt.tight_layout()
+plt.show()
