@@ -68,6 +68,9 @@ robustness = True
 release_checkpoint = ""
 n_examples = 2
 n_samples = 4
+# Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
+# (another count may split the products differently, and a long rollout grows the difference).
+evaluation_threads = 2
 durations = [5, 8, 15, 30, 45, 60, 90]  # changed-duration checks (training range: 5-30)
 # Time the real-time path (compact int8 graph in the bound loop, batch 1, one thread) on this
 # machine: the latency axis of the size sweep.
@@ -265,7 +268,8 @@ pd.DataFrame({name: np.linalg.norm(r[:, [0, 2]] - samples["seed 0"][:, [0, 2]], 
 summary = {"dataset": dataset, "profile": profile, "seed": seed, "config": dataclasses.asdict(trainer.model.cfg),
            "schedule": schedule, "run": run}
 if evaluate:
-    methods = {"interp": benchmark.BASELINES["interp"], "model": benchmark_method(ckpt_for_eval, device=str(trainer.device))}
+    model = benchmark_method(ckpt_for_eval, device=str(trainer.device), threads=evaluation_threads)
+    methods = {"interp": benchmark.BASELINES["interp"], "model": model}
     results = benchmark.evaluate(bench, methods, (5, 15, 30, 45))
     summary["benchmark"] = results
     display(benchmark.results_table(results).round(4))
@@ -290,7 +294,8 @@ if evaluate:
 if evaluate:
     torch.manual_seed(seed)
     overrides = {"sampler z": None, "z = 0": "zeros", "z ~ N(0, I)": "prior"}
-    latent_methods = {name: benchmark_method(ckpt_for_eval, device=str(trainer.device), latent_override=o)
+    latent_methods = {name: benchmark_method(ckpt_for_eval, device=str(trainer.device), latent_override=o,
+                                                threads=evaluation_threads)
                       for name, o in overrides.items()}
     latent_results = benchmark.evaluate(bench, latent_methods, (15, 30))
     display(benchmark.results_table(latent_results).round(4))

@@ -29,6 +29,9 @@ slow_windows = 8
 timing_repeats = 5
 # Where the eager model is scored: "auto" is CUDA when present (the timing below is on the CPU).
 device = "auto"
+# Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
+# (another count may split the products differently, and a long rollout grows the difference).
+evaluation_threads = 2
 # JSON written by benchmarks/bench_inference.py on this data set's checkpoint ("" = none).
 inference_benchmark = ""
 # Faster inference paths scored like the model (fast_inference.BACKENDS), and the batch they
@@ -76,7 +79,8 @@ display(Markdown(
 # ## The benchmark table
 
 # %%
-methods = {**benchmark.BASELINES, "model": benchmark_method(sampler_checkpoint, device=device)}
+model = benchmark_method(sampler_checkpoint, device=device, threads=evaluation_threads)
+methods = {**benchmark.BASELINES, "model": model}
 results = benchmark.evaluate(bench, methods, lengths)
 atomic.write_text(out / "benchmark.json", json.dumps(results, indent=1))
 table = benchmark.results_table(results)

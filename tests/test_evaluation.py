@@ -56,3 +56,25 @@ def test_arrival_counts_the_frame_from_which_the_hip_stays_at_the_target():
     assert miss.tolist() == pytest.approx([0.0, 0.0, 40.0])
     start = np.array([[100.0, 0, 0], [25.0, 0, 0], [0, 50.0, 5.0]])
     assert travelling(start, target, radius_cm=10.0).tolist() == [True, False, False]  # only XZ counts
+
+
+def test_an_evaluation_gives_the_same_figures_under_any_ambient_thread_count(data, tmp_path):
+    """benchmark_method(threads=...) pins the count for its calls and restores the caller's."""
+    import torch
+    from test_fast_inference import train_sampler
+
+    from motion_transition.evaluation.benchmark import benchmark_method
+    from motion_transition.evaluation.experiments import changed_duration
+
+    train_sampler(data, tmp_path, "outputs")
+    bench = load_benchmark(data, split="train")
+    method = benchmark_method(tmp_path / "sampler.pt", threads=1)
+    before = torch.get_num_threads()
+    tables = []
+    for ambient in (1, 2):
+        torch.set_num_threads(ambient)
+        tables.append(changed_duration(bench, {"model": method}, durations=(8, 45), slow_factor=10, slow_windows=2))
+        assert torch.get_num_threads() == ambient
+    torch.set_num_threads(before)
+    columns = ["foot_skate", "last_frame_to_target_cm", "frames_late"]
+    assert tables[0][columns].equals(tables[1][columns])

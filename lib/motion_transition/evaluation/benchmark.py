@@ -37,7 +37,7 @@ from motion_transition.data.skeleton import Skeleton, facing_direction, forward_
 from motion_transition.evaluation import metrics
 from motion_transition.inference.fast import BACKENDS, FastGenerator
 from motion_transition.inference.transition import TransitionGenerator
-from motion_transition.util import atomic
+from motion_transition.util import atomic, hardware
 
 # fn(local_quats (B, T, J, 4), root_positions (B, T, 3), n_context, n_transition)
 #   -> (local_quats (B, n, J, 4), root_positions (B, n, 3)) for frames [n_context, n_context + n)
@@ -218,12 +218,14 @@ def results_table(results: dict):
 
 
 def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, backend: str = "eager",
-                     latent_override: str | None = None):
+                     latent_override: str | None = None, threads: int | None = None):
     """The sampler as a benchmark method (see :data:`motion_transition.evaluation.benchmark.TransitionMethod`).
     ``backend``: ``"eager"`` (:class:`TransitionGenerator`; FastGenerator's own ``"eager"``
     gives the same frames bit for bit; ``latent_override`` "zeros" or "prior" replaces the
     sampler's z, to measure what it does) or another of
-    :data:`motion_transition.inference.fast.BACKENDS` (CPU only)."""
+    :data:`motion_transition.inference.fast.BACKENDS` (CPU only). ``threads``: the torch
+    threads every call runs with (:func:`~motion_transition.util.hardware.torch_threads`), so
+    that the figures do not depend on the thread count of whoever evaluates."""
     if backend == "eager":
         gen = TransitionGenerator.from_checkpoint(checkpoint, device)
         gen.sampler.latent_override = latent_override
@@ -234,6 +236,10 @@ def benchmark_method(checkpoint, device: str = "cpu", batch_size: int = 256, bac
         generate = FastGenerator.from_checkpoint(checkpoint, backend=backend).generate
 
     def method(local_quats, root_positions, n_context, n_transition):
+        with hardware.torch_threads(threads):
+            return chunks(local_quats, root_positions, n_context, n_transition)
+
+    def chunks(local_quats, root_positions, n_context, n_transition):
         qs, ps = [], []
         for s in range(0, len(local_quats), batch_size):
             q = local_quats[s:s + batch_size]

@@ -67,7 +67,8 @@ RUN_MARKER = "sweep_run.json"
 # 02_sampler parameters that do not change the trained weights. A change of any other one
 # means that a checkpoint in the run folder belongs to another configuration.
 NON_TRAINING = frozenset({"output_dir", "profile", "cache_dir", "evaluate", "robustness", "release_checkpoint",
-                          "n_examples", "n_samples", "max_minutes", "checkpoint_every", "iterations"})
+                          "n_examples", "n_samples", "max_minutes", "checkpoint_every", "iterations",
+                          "evaluation_threads", "realtime_latency"})
 
 _SEED_SUFFIX = re.compile(r"-s(\d+)$")
 

@@ -11,6 +11,7 @@ only where it is native.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 from pathlib import Path
@@ -106,3 +107,20 @@ def init_distributed(device: str = "auto") -> tuple[int, int]:
     backend = "nccl" if resolve_device(device).type == "cuda" else "gloo"
     dist.init_process_group(backend=backend)
     return dist.get_rank(), dist.get_world_size()
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int | None):
+    """Run the block with ``threads`` torch intra-op threads (None or 0: as they are), then
+    restore the previous count. CPU kernels may split a product differently with another
+    thread count, and a long free-running rollout grows those last-bit differences; so an
+    evaluation that should give the same figures in every notebook fixes its count."""
+    import torch
+
+    previous = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(int(threads))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
