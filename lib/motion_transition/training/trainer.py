@@ -27,7 +27,6 @@ loss terms: :mod:`motion_transition.training.losses`.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -47,6 +46,7 @@ from motion_transition.models.checkpoints import load_manifold, record_release
 from motion_transition.models.model import (CharacterState, MotionManifold, TransitionSampler, blend_states,
                                             condition_inputs, state_positions)
 from motion_transition.training.config import CENTIMETRES_PER_METRE, LR_BATCH_POWER, TrainConfig, TrainingError
+from motion_transition.training.log import append_log, log_fields, truncate_log
 from motion_transition.training.losses import bone_loss, foot_ground_speed, foot_loss, kl_loss, stack_states
 from motion_transition.training.windows import manifold_statistics, sampler_statistics, states_at, training_frames
 from motion_transition.util import atomic, hardware
@@ -439,37 +439,16 @@ class Trainer:
 
     # --- logging ---
 
-    LOG_FIELDS_BASE = ["step", "stage", "lr", "sampling_probability", "loss", "seconds"]
-
     def _log_fields(self):
-        terms = list(self.WEIGHTS[self.config.kind])
         # The sampler's loss depends on the step's random transition length: logged with it, so
         # curves can be binned by length (study.sweep_results.loss_curves).
-        return self.LOG_FIELDS_BASE + terms + (["transition"] if self.config.kind == "sampler" else [])
+        return log_fields(self.WEIGHTS[self.config.kind], with_transition=self.config.kind == "sampler")
 
     def _truncate_log(self, step: int):
-        if not self.log_path.exists():
-            return
-        with open(self.log_path, newline="") as fh:
-            rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= step]
-        self._write_log(rows)
-
-    def _write_log(self, rows):
-        def write(tmp):
-            with open(tmp, "w", newline="") as fh:
-                writer = csv.DictWriter(fh, fieldnames=self._log_fields())
-                writer.writeheader()
-                writer.writerows(rows)
-
-        atomic.write_with(self.log_path, write)
+        truncate_log(self.log_path, step, self._log_fields())
 
     def _append_log(self, row: dict):
-        new = not self.log_path.exists()
-        with open(self.log_path, "a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=self._log_fields())
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
+        append_log(self.log_path, row, self._log_fields())
 
     # --- the loop ---
 
