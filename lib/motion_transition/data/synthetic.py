@@ -77,7 +77,7 @@ def synthesize_clip(
 ) -> BVH:
     """One procedural clip as a :class:`~motion_transition.data.bvh.BVH` of the synthetic skeleton.
 
-    ``kind``: ``"walk"``, ``"run"`` or ``"mixed"`` (see :func:`plan_targets`); ``n_frames`` at
+    ``kind``: ``"walk"``, ``"run"`` or ``"mixed"`` (see :func:`~motion_transition.data.synthetic_body.plan_targets`); ``n_frames`` at
     30 fps; ``rng`` supplies every random choice, so the clip is a function of its state.
     """
     pad = 60  # simulated before and after the clip so that its edges are mid-gait, not a cold start

@@ -23,7 +23,7 @@ Command line::
         [--notebooks-dir notebooks] [--build-dir build] [--sync]
 
 ``--sync`` only regenerates every ``notebooks/NN_name.ipynb`` from its ``.py``;
-:func:`check_pairing` lists the pairs that need it.
+:func:`~motion_transition.study.notebooks.check_pairing` lists the pairs that need it.
 """
 
 import argparse

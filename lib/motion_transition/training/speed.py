@@ -25,7 +25,7 @@ from motion_transition.training.trainer import Trainer
 def train_for_minutes(base: TrainConfig, settings: dict, minutes: float, run_dir, data: MotionData) -> dict:
     """Train ``base`` with ``settings`` applied for ``minutes`` of wall clock, from scratch.
 
-    Returns the run's log (DataFrame, with ``minutes``), its loss scales, its effective
+    Returns the run's log (DataFrame, with ``minutes``), its effective loss weights, its
     learning rate and throughput. An earlier run in ``run_dir`` is removed first.
     """
     run_dir = Path(run_dir)
@@ -42,7 +42,7 @@ def train_for_minutes(base: TrainConfig, settings: dict, minutes: float, run_dir
                             f"({trainer.step} done, one logged every {config.log_every}); give the run more minutes")
     log = pd.read_csv(run_dir / "log.csv")
     log["minutes"] = log["seconds"] / 60.0
-    return {"log": log, "loss_scales": dict(trainer.loss_scales), "effective_weights": trainer.effective_weights(),
+    return {"log": log, "effective_weights": trainer.effective_weights(),
             "lr": trainer.learning_rate(0),
             "iterations": trainer.step, "training_seconds": trainer.elapsed, "wall_seconds": wall,
             "precision": trainer.precision, "batch_size": config.batch_size,

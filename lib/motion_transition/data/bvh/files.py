@@ -158,7 +158,7 @@ def list_bvh_sources(path) -> list[BVHSource]:
     """The BVH files in a folder (recursively) or a ``.zip`` (without extracting it), sorted by
     their path inside it; a single ``.bvh`` path gives a list of one.
 
-    Raises :class:`BVHError` for a missing path, an unreadable zip, or when no BVH file is found.
+    Raises :class:`~motion_transition.data.bvh.format.BVHError` for a missing path, an unreadable zip, or when no BVH file is found.
     """
     path = Path(path)
     if not path.exists():

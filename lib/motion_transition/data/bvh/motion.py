@@ -150,7 +150,7 @@ def _parse_any_numbers(block: bytes, frames: int, width: int) -> np.ndarray | No
 
 def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, source: str,
                        channel_names=None) -> np.ndarray:
-    """Slow, line-by-line parse of the motion block: raises a :class:`BVHError` at the first
+    """Slow, line-by-line parse of the motion block: raises a :class:`~motion_transition.data.bvh.format.BVHError` at the first
     bad line (a non-finite value named by its frame and channel), or returns ``(frames, width)``
     when the block is fine after all (blank lines between frames, number formats the fast paths
     leave alone)."""
