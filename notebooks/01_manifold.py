@@ -44,6 +44,8 @@ precision = "auto"
 kl_weight = 1.0
 kl_normalisation = "per_dimension"
 kl_free_bits = 0.25
+# > 0: the KL weight rises from 0 over this many epochs (a KL warm-up) instead of, or with, free bits.
+kl_warmup_epochs = 0.0
 # Left-right mirror images of the training windows (mirror.py).
 mirror = True
 latent_size = 32
@@ -136,7 +138,8 @@ config = TrainConfig(
     batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
     ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final, stage2_lr=stage2_lr,
     max_minutes=max_minutes or 0.0, threads=threads, progress=False, device=device, precision=precision,
-    kl_weight=kl_weight, kl_normalisation=kl_normalisation, kl_free_bits=kl_free_bits, mirror=mirror,
+    kl_weight=kl_weight, kl_normalisation=kl_normalisation, kl_free_bits=kl_free_bits,
+    kl_warmup_epochs=kl_warmup_epochs, mirror=mirror,
     model={"latent_size": latent_size, "experts": experts},
 )
 

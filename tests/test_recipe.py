@@ -107,6 +107,14 @@ def test_manifold_kl_weight_per_dimension_is_not_divided_by_its_untrained_value(
     trainer = manifold_trainer(data, tmp_path, kl_weight=0.5)
     trainer.loss_scales = {"rec": 4.0, "kl": 0.01, "foot": 2.0, "bone": 0.5}
     assert trainer.effective_weights() == {"rec": 0.25, "kl": 0.5, "foot": 0.5, "bone": 2.0}
+    ramped = manifold_trainer(data, tmp_path, kl_weight=0.5, kl_warmup_epochs=2.0)
+    ramped.loss_scales = trainer.loss_scales
+    per_epoch = ramped.iterations_per_epoch
+    assert ramped.effective_weights()["kl"] == 0.0                      # step 0
+    ramped.step = round(per_epoch)                                       # one epoch of two
+    assert ramped.effective_weights()["kl"] == pytest.approx(0.5 * round(per_epoch) / per_epoch / 2)
+    ramped.step = 10 * round(per_epoch) + 1
+    assert ramped.effective_weights()["kl"] == 0.5 and ramped.effective_weights()["rec"] == 0.25
     paper = manifold_trainer(data, tmp_path, kl_weight=0.5, kl_normalisation="untrained")
     paper.loss_scales = trainer.loss_scales
     assert paper.effective_weights()["kl"] == pytest.approx(50.0)

@@ -64,6 +64,9 @@ class TrainConfig:
     kl_weight: float = 1.0
     kl_normalisation: str = "per_dimension"   # "per_dimension" | "untrained" (the paper's)
     kl_free_bits: float = 0.25                # nats per latent dimension; 0 = none
+    # The other guard against collapse (Bowman et al. 2016): the KL weight rises linearly from 0
+    # to kl_weight over this many epochs of stage 1; 0 = constant from the start.
+    kl_warmup_epochs: float = 0.0
     # Left-right mirror images of the training windows are added to them (mirror.py).
     mirror: bool = True
     # "standard", or "heldout-content": train without the classes of datasets.HELDOUT_CONTENT.

@@ -335,7 +335,7 @@ class Trainer:
         weights = dict(self.WEIGHTS[self.config.kind])
         scales = dict(self.loss_scales)
         if self.config.kind == "manifold":
-            weights["kl"] = self.config.kl_weight
+            weights["kl"] = self.config.kl_weight * self.kl_ramp(self.step)
             if self.config.kl_normalisation == "per_dimension":
                 scales["kl"] = 1.0  # nats per dimension: not divided by its near-zero untrained value
         elif self.config.loss_units == "si":
@@ -343,6 +343,12 @@ class Trainer:
         elif self.config.loss_units != "untrained":
             raise TrainingError(f"loss_units must be 'si' or 'untrained', not {self.config.loss_units!r}")
         return {k: weights[k] / scales[k] for k in weights if k in scales}
+
+    def kl_ramp(self, step: int) -> float:
+        """The KL weight's warm-up factor at ``step``: ``min(1, epoch / kl_warmup_epochs)``."""
+        if self.config.kl_warmup_epochs <= 0:
+            return 1.0
+        return float(min(1.0, step / self.iterations_per_epoch / self.config.kl_warmup_epochs))
 
     def total_loss(self, terms: dict):
         weights = self.effective_weights()
