@@ -259,6 +259,26 @@ pd.DataFrame({name: np.linalg.norm(r[:, [0, 2]] - samples["seed 0"][:, [0, 2]], 
     out / "sample_spread.csv", index_label="frame")
 
 # %% [markdown]
+# ## How loud the noise is, as the sampler receives it
+#
+# `λ(dt)` above is a factor; what matters is the size of the noise next to the encodings it is
+# added to. On the test windows (the state at the last context frame, the target 30 frames
+# later), per `dt`: the mean norm of the scaled noise (8 draws per window) over the mean norm
+# of the target and offset encodings (encoder outputs plus `z_dt`). A ratio near 1 drowns the
+# target's information; near 0 the noise barely moves the encoding.
+
+# %%
+loudness = evaluation.noise_loudness(generator.sampler, bench, seed=seed)
+loudness.to_csv(out / "noise_loudness.csv", index=False)
+fig, ax = plt.subplots(figsize=(6, 3))
+ax.plot(loudness["dt"], loudness["noise_to_target"], label="noise / target encoding")
+ax.plot(loudness["dt"], loudness["noise_to_offset"], label="noise / offset encoding")
+ax.axvspan(min_transition, max_transition, color="0.9", zorder=0)
+ax.set(xlabel="dt (frames to the target)", ylabel="norm ratio", title="z_target against the encodings it is added to")
+ax.legend(fontsize=8)
+plt.show()
+
+# %% [markdown]
 # ## Scores of this run
 #
 # The benchmark (spec section 5) on the test split, and — for the ablations — the robustness
@@ -266,7 +286,7 @@ pd.DataFrame({name: np.linalg.norm(r[:, [0, 2]] - samples["seed 0"][:, [0, 2]], 
 
 # %%
 summary = {"dataset": dataset, "profile": profile, "seed": seed, "config": dataclasses.asdict(trainer.model.cfg),
-           "schedule": schedule, "run": run}
+           "schedule": schedule, "run": run, "noise_loudness": loudness.to_dict(orient="records")}
 if evaluate:
     model = benchmark_method(ckpt_for_eval, device=str(trainer.device), threads=evaluation_threads)
     methods = {"interp": benchmark.BASELINES["interp"], "model": model}

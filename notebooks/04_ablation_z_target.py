@@ -86,7 +86,7 @@ curves = {}
 for name, config in configs.items():
     lam = sweep_results.noise_decay_curve(config, dts)
     curves[name] = lam
-    std = config.get("target_noise_std", 0.5) if config.get("target_noise", True) else 0.0
+    std = sweep_results.variant_noise_std(config)
     axes[0].plot(dts, lam, label=name)
     axes[1].plot(dts, lam * std, label=name)
 for ax, label in zip(axes, ("λ(dt)", "λ(dt) · std")):
@@ -98,6 +98,27 @@ axes[1].set_title("noise standard deviation")
 plt.tight_layout()
 plt.show()
 pd.DataFrame({"dt": dts, **curves}).to_csv(out / "noise_decay.csv", index=False)
+
+# %% [markdown]
+# ## The noise as the model receives it
+#
+# `λ(dt) · std` is a size on its own; next to the encodings it is added to it can be loud or
+# faint. Each variant's report measured, on the test windows, the norm of the scaled noise over
+# the norm of the target encoding (left) and of the offset encoding (right), per `dt` (notebook
+# 02, "How loud the noise is"). Variants without noise lie at 0.
+
+# %%
+loud = table[(table["section"] == "noise") & (table["method"] == "model")]
+fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+for ax, metric in zip(axes, ("noise_to_target", "noise_to_offset")):
+    for name, part in loud[loud["metric"] == metric].groupby("variant", sort=False):
+        ax.plot(part["length"], part["value"], label=name, marker="o" if len(part) < 8 else None, markersize=3)
+    ax.axvspan(5, 30, color="0.9", zorder=0)
+    ax.set(xlabel="dt (frames to the target)", ylabel="noise norm / encoding norm", title=metric.replace("_", " "))
+    ax.legend(fontsize=7)
+plt.tight_layout()
+plt.show()
+loud.to_csv(out / "noise_loudness_all.csv", index=False)
 
 # %% [markdown]
 # ## Benchmark: L2P and foot skate against the variant

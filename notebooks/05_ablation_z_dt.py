@@ -90,7 +90,7 @@ fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6),
 for ax, (name, z) in zip(axes[0], maps.items()):
     ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1, extent=(0, 90, 0, z.shape[1]))
     clamp = configs[name].get("time_embedding_clamp", SamplerConfig.time_embedding_clamp)
-    if configs[name].get("time_embedding", True) and clamp:
+    if configs[name].get("time_embedding", SamplerConfig.time_embedding) and clamp:
         ax.axvline(clamp, color="k", ls="--")
     ax.set(title=name, xlabel="dt", ylabel="dimension")
 for name, z in maps.items():

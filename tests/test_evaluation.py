@@ -78,3 +78,26 @@ def test_an_evaluation_gives_the_same_figures_under_any_ambient_thread_count(dat
     torch.set_num_threads(before)
     columns = ["foot_skate", "last_frame_to_target_cm", "frames_late"]
     assert tables[0][columns].equals(tables[1][columns])
+
+
+def test_noise_loudness_follows_the_schedule(data, tmp_path):
+    import dataclasses
+
+    from test_fast_inference import train_sampler
+
+    from motion_transition.evaluation.experiments import noise_loudness
+
+    sampler = train_sampler(data, tmp_path, "outputs")
+    bench = load_benchmark(data, split="train")
+    cfg = sampler.cfg
+    table = noise_loudness(sampler, bench, dts=(0, 5, 10, 30, 60), draws=64).set_index("dt")
+    e = cfg.encoding_size
+    # λ = 0 up to t_zero (5), 0.2 at 10, 1 from t_period (30); a draw's norm is about std·√e
+    assert table.loc[0, "noise_norm_target"] == 0 and table.loc[5, "noise_norm_offset"] == 0
+    assert table.loc[30, "noise_norm_target"] == pytest.approx(cfg.target_noise_std * np.sqrt(e), rel=0.1)
+    assert table.loc[10, "noise_norm_target"] == pytest.approx(0.2 * table.loc[30, "noise_norm_target"], rel=1e-5)
+    assert table.loc[60, "noise_norm_offset"] == pytest.approx(table.loc[30, "noise_norm_offset"], rel=1e-6)
+    assert (table["noise_to_target"] == table["noise_norm_target"] / table["target_norm"]).all()
+    sampler.cfg = dataclasses.replace(cfg, noise_on=("target",))
+    quiet_offset = noise_loudness(sampler, bench, dts=(30,)).iloc[0]
+    assert quiet_offset["noise_norm_offset"] == 0 and quiet_offset["noise_norm_target"] > 0

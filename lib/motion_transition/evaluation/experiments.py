@@ -21,12 +21,15 @@ import time
 
 import numpy as np
 import pandas as pd
+import torch
 
+from motion_transition.data.features import motion_frames
 from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.evaluation import metrics
 from motion_transition.evaluation.benchmark import (BenchmarkSet, evaluate, ground_truth_foot_skate, lift_above_ground,
                                                     score)
 from motion_transition.inference.fast import FastGenerator
+from motion_transition.models.model import CharacterState
 
 # Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
 CONTENT_GROUPS = {
@@ -179,6 +182,40 @@ def time_per_frame(generate_fn, repeats: int = 5) -> dict:
         times.append(time.perf_counter() - t0)
     median = float(np.median(times))
     return {"seconds_per_call": median, "frames": frames, "ms_per_frame": 1000.0 * median / max(1, frames)}
+
+
+def noise_loudness(sampler, bench: BenchmarkSet, dts=range(0, 61, 2), n_frames: int = 30, draws: int = 8,
+                   seed: int = 0) -> pd.DataFrame:
+    """How loud ``z_target`` is as the sampler receives it: per ``dt``, the mean norm of the
+    noise it adds (``λ(dt)`` times a draw of its ``target_noise_std``, over ``draws`` draws per
+    window) against the mean norms of the target and offset encodings it is added to (encoder
+    outputs plus ``z_dt``), on the benchmark windows: the state at the last context frame, the
+    target ``n_frames`` later. Columns: dt, noise_norm, target_norm, offset_norm,
+    noise_to_target, noise_to_offset. Noise off: noise norms 0."""
+    sampler = sampler.eval()
+    c = bench.context
+    q = torch.as_tensor(bench.local_quats[:, [c - 2, c - 1, c + n_frames - 1, c + n_frames]], dtype=torch.float32)
+    p = torch.as_tensor(bench.root_positions[:, [c - 2, c - 1, c + n_frames - 1, c + n_frames]], dtype=torch.float32)
+    frames = motion_frames(q, p, sampler.skeleton)
+    state, target = CharacterState.from_frames(frames, 1), CharacterState.from_frames(frames, 3)
+    generator = torch.Generator().manual_seed(seed)
+    B = state.hip_position.shape[0]
+    noise = torch.stack([sampler.draw_noise(B, generator) for _ in range(draws)])        # (draws, B, 2, e)
+    rows = []
+    with torch.no_grad():
+        for dt in dts:
+            _, h_target, h_offset, _, _ = sampler.encodings(state, target, float(dt), None)
+            on = sampler.cfg.target_noise
+            scale = float(sampler.noise_scale(torch.tensor([float(dt)]))[0]) if on else 0.0
+            masks = [float("target" in sampler.cfg.noise_on), float("offset" in sampler.cfg.noise_on)]
+            norms = scale * torch.linalg.norm(noise, dim=-1).mean(dim=(0, 1))             # (2,)
+            target_norm = float(torch.linalg.norm(h_target, dim=-1).mean())
+            offset_norm = float(torch.linalg.norm(h_offset, dim=-1).mean())
+            noise_target, noise_offset = float(norms[0]) * masks[0], float(norms[1]) * masks[1]
+            rows.append({"dt": int(dt), "noise_norm_target": noise_target, "noise_norm_offset": noise_offset,
+                         "target_norm": target_norm, "offset_norm": offset_norm,
+                         "noise_to_target": noise_target / target_norm, "noise_to_offset": noise_offset / offset_norm})
+    return pd.DataFrame(rows)
 
 
 def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-int8", n_frames: int = 30,

@@ -482,7 +482,7 @@ class TransitionSampler(nn.Module):
         be discarded) and returns ``z = None``.
         """
         with record_function("sampler.encoders"):
-            h_state, h_target, h_offset, dt, psi = self._encodings(state, target, dt, noise)
+            h_state, h_target, h_offset, dt, psi = self.encodings(state, target, dt, noise)
         with record_function("sampler.lstm"):
             h, c = self.lstm(torch.cat((h_state, h_target, h_offset), -1), hidden)
         if teacher is not None and not decode_teacher:
@@ -506,7 +506,7 @@ class TransitionSampler(nn.Module):
             nxt = self.manifold.decode_next(state, hip_velocity_c, hip_rot6_c, z, upper)
         return nxt, (h, c), z
 
-    def _encodings(self, state: CharacterState, target: CharacterState, dt, noise):
+    def encodings(self, state: CharacterState, target: CharacterState, dt, noise):
         """The three encodings of a step, ``z_dt`` and ``z_target`` added, with ``dt`` and ``ψ_i``."""
         state_in, target_in, offset_in, psi = self.encoder_inputs(state, target)
         dt = torch.as_tensor(dt, dtype=torch.float32).expand(state_in.shape[0])

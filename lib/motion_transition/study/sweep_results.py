@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from motion_transition.models.model import SamplerConfig
+from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
 from motion_transition.study.sweeps import (SWEEPS, Variant, base_parameters, failures, group_of, read_json, run_sweep,
                                             sampler_defaults, select_variants, sweep_dir)
 
@@ -60,6 +60,9 @@ def summary_rows(variant, summary, losses=None):
             if metric not in ("method", "frames", "speed", "n_windows"):
                 add("changed_duration", record.get("method"), metric, value, length=int(record["frames"]),
                     condition=record.get("speed"))
+    for record in summary.get("noise_loudness", []):
+        for metric in ("noise_to_target", "noise_to_offset"):
+            add("noise", "model", metric, record.get(metric), length=int(record["dt"]))
     for metric, value in summary.get("realtime", {}).items():
         add("realtime", "model", metric, value)
     config = summary.get("config", {})
@@ -200,24 +203,29 @@ def noise_decay_curve(config, dts):
     """``λ(dt)`` of a sampler configuration (a dict with the z_target knobs, as in
     ``summary.json``'s ``config`` or a variant's parameters): 0 without target noise, 1 at every
     dt for constant noise, else :func:`motion_transition.models.model.target_noise_scale`."""
-    from motion_transition.models.model import target_noise_scale
-
     dts = np.asarray(dts, dtype=float)
-    if not config.get("target_noise", True):
+    if not config.get("target_noise", SamplerConfig.target_noise):
         return np.zeros(len(dts))
-    if not config.get("noise_decay", True):
+    if not config.get("noise_decay", SamplerConfig.noise_decay):
         return np.ones(len(dts))
-    return target_noise_scale(dts, config.get("t_zero", 5.0), config.get("t_period", 30.0)).numpy().astype(float)
+    return target_noise_scale(dts, config.get("t_zero", SamplerConfig.t_zero),
+                              config.get("t_period", SamplerConfig.t_period)).numpy().astype(float)
+
+
+def variant_noise_std(config: dict) -> float:
+    """The standard deviation of the noise a recorded config adds (0 when its noise is off)."""
+    if not config.get("target_noise", SamplerConfig.target_noise):
+        return 0.0
+    return float(config.get("target_noise_std", SamplerConfig.target_noise_std))
 
 
 def time_embedding_map(config, dts, total_size=None):
     """``z_dt`` (len(dts), encoding size) of a configuration; zeros without the embedding."""
-    from motion_transition.models.model import time_to_arrival_embedding
-
     total = total_size or config.get("encoding_size", SamplerConfig.encoding_size)
-    if not config.get("time_embedding", True):
+    if not config.get("time_embedding", SamplerConfig.time_embedding):
         return np.zeros((len(dts), total))
-    return time_to_arrival_embedding(np.asarray(dts, dtype=float), int(config.get("time_embedding_size", 256)), total,
+    size = int(config.get("time_embedding_size", SamplerConfig.time_embedding_size))
+    return time_to_arrival_embedding(np.asarray(dts, dtype=float), size, total,
                                      float(config.get("time_embedding_clamp", SamplerConfig.time_embedding_clamp))).numpy()
 
 
