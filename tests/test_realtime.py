@@ -237,3 +237,28 @@ def test_start_loop_gives_the_frames_of_generate(sampler, request_frames, export
     assert np.array_equal(frames, whole)
     with pytest.raises(ValueError, match="ONNX backend"):
         FastGenerator(sampler, backend="compact").start_loop(context, target, 12)
+
+
+@pytest.mark.parametrize("backend", ["onnx", "compact-onnx"])
+def test_a_sampler_without_z_dt_keeps_every_step_input(data, backend):
+    """The exporters drop an input the graph does not read; dt must come back, or the bound
+    loop and the positional calls feed h where dt belongs (found by the z_dt sweep's none-s0).
+    The int8 graph is quantized from the float one after the input is restored."""
+    from test_defaults import TINY, _untrained
+
+    from motion_transition.inference.export import onnx_session
+    from motion_transition.inference.stepper import STEP_INPUTS
+    from motion_transition.models.model import SamplerConfig
+
+    torch.manual_seed(3)
+    model = _untrained(SamplerConfig(**TINY, time_embedding=False)).eval()
+    gen = FastGenerator(model, backend=backend)
+    assert [i.name for i in onnx_session(gen.onnx_path).get_inputs()] == list(STEP_INPUTS)
+    context, target = centred_request(data, model.cfg.context_frames, 20)
+    frames = gen.generate(context, target, 20)["global_positions"]
+    loop = gen.start_loop(context, target, 20)
+    looped = np.stack([loop.step(21 - k).copy() for k in range(20)], axis=1)
+    np.testing.assert_allclose(looped, frames, atol=1e-4)
+    if backend == "onnx":
+        eager = TransitionGenerator(model).generate_transition(context, target, 20)["global_positions"]
+        assert np.abs(frames - eager).max() < 1e-3

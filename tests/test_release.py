@@ -12,7 +12,8 @@ from motion_transition.util.atomic import file_sha256
 from motion_transition.models.checkpoints import load_manifold, load_sampler
 
 ROOT = Path(__file__).resolve().parents[1]
-RELEASES = sorted((ROOT / "checkpoints").glob("*/SHA256SUMS"))
+# One list per release folder: checkpoints/<dataset>/ and its variants (heldout-content/, ...).
+RELEASES = sorted((ROOT / "checkpoints").rglob("SHA256SUMS"))
 
 
 def _listed(sums: Path) -> dict[str, str]:
@@ -25,15 +26,18 @@ def _listed(sums: Path) -> dict[str, str]:
 
 def test_every_released_checkpoint_is_listed_with_its_sha256():
     assert RELEASES, "no checkpoints/<dataset>/SHA256SUMS"
+    folders = {sums.parent for sums in RELEASES}
+    for checkpoint in (ROOT / "checkpoints").rglob("*.pt"):
+        assert checkpoint.parent in folders, f"{checkpoint} is in no release list"
     for sums in RELEASES:
         listed = _listed(sums)
-        on_disk = sorted(p.relative_to(sums.parent).as_posix() for p in sums.parent.rglob("*.pt"))
+        on_disk = sorted(p.name for p in sums.parent.glob("*.pt"))
         assert sorted(listed) == on_disk, sums
         for name, digest in listed.items():
             assert file_sha256(sums.parent / name) == digest, f"{sums.parent / name} is not the released file"
 
 
-@pytest.mark.parametrize("sums", RELEASES, ids=lambda p: p.parent.name)
+@pytest.mark.parametrize("sums", RELEASES, ids=lambda p: p.parent.relative_to(ROOT / "checkpoints").as_posix())
 def test_released_checkpoints_hold_inference_weights_only_and_load(sums):
     for name in _listed(sums):
         path = sums.parent / name

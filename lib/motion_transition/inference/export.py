@@ -12,6 +12,7 @@ import torch
 import torch.nn as nn
 
 from motion_transition.inference.stepper import STEP_INPUTS, STEP_OUTPUTS, FastStepper, example_inputs
+from motion_transition.util import atomic
 
 Tensor = torch.Tensor
 
@@ -33,9 +34,26 @@ class _NoNoiseStep(nn.Module):
 
 
 
+def keep_step_inputs(path, example) -> None:
+    """Put back the step inputs an exporter dropped because the graph does not read them
+    (``dt`` when the sampler has no ``z_dt``), unused, so that every step graph takes
+    :data:`STEP_INPUTS` in order. ``example``: the export's example inputs (for the shapes)."""
+    import onnx
+
+    model = onnx.load(str(path))
+    present = {i.name: i for i in model.graph.input}
+    if list(present) == list(STEP_INPUTS):
+        return
+    inputs = [present.get(name) or onnx.helper.make_tensor_value_info(
+        name, onnx.TensorProto.FLOAT, ["batch", *tuple(arg.shape[1:])]) for name, arg in zip(STEP_INPUTS, example)]
+    del model.graph.input[:]
+    model.graph.input.extend(inputs)
+    onnx.save(model, str(path))
+
+
 def export_onnx(stepper: FastStepper, path, opset: int = 17) -> str:
     """Export the per-frame step (inputs :data:`STEP_INPUTS`, outputs :data:`STEP_OUTPUTS`,
-    batch axis dynamic) to ONNX with ``torch.onnx.export``. Returns the path.
+    batch axis dynamic) to ONNX with ``torch.onnx.export``, atomically. Returns the path.
 
     The LSTM cell is written out in elementary operations for the export (the fused ATen op
     has no ONNX form of its own); everything else is the stepper's graph.
@@ -43,30 +61,41 @@ def export_onnx(stepper: FastStepper, path, opset: int = 17) -> str:
     import copy
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     exportable = copy.copy(stepper)
     exportable.lstm_op = False
     exportable.small_matmul = False
     module = _NoNoiseStep(exportable).eval()
     args = example_inputs(stepper, batch=2)
     dynamic = {name: {0: "batch"} for name in STEP_INPUTS + STEP_OUTPUTS}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    kwargs = dict(input_names=list(STEP_INPUTS), output_names=list(STEP_OUTPUTS), opset_version=opset,
+                  do_constant_folding=True)
+    try:
+        import onnxscript  # noqa: F401  (the dynamo exporter needs it)
+        have_onnxscript = True
+    except ImportError:
+        have_onnxscript = False
+
+    def write(tmp):
+        graph = Path(tmp + ".onnx")
         try:
-            import onnxscript  # noqa: F401  (the dynamo exporter needs it)
-            have_onnxscript = True
-        except ImportError:
-            have_onnxscript = False
-        kwargs = dict(input_names=list(STEP_INPUTS), output_names=list(STEP_OUTPUTS), opset_version=opset,
-                      do_constant_folding=True)
-        if have_onnxscript:
-            try:
-                torch.onnx.export(module, args, str(path), dynamo=True, dynamic_axes=dynamic, external_data=False,
-                                  **kwargs)
-                return str(path)
-            except Exception:  # noqa: BLE001  - fall back to the TorchScript-based exporter
-                pass
-        torch.onnx.export(module, args, str(path), dynamo=False, dynamic_axes=dynamic, **kwargs)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                exported = False
+                if have_onnxscript:
+                    try:
+                        torch.onnx.export(module, args, str(graph), dynamo=True, dynamic_axes=dynamic,
+                                          external_data=False, **kwargs)
+                        exported = True
+                    except Exception:  # noqa: BLE001  - fall back to the TorchScript-based exporter
+                        pass
+                if not exported:
+                    torch.onnx.export(module, args, str(graph), dynamo=False, dynamic_axes=dynamic, **kwargs)
+            keep_step_inputs(graph, args)
+            graph.replace(tmp)
+        finally:
+            graph.unlink(missing_ok=True)
+
+    atomic.write_with(path, write)
     return str(path)
 
 

@@ -53,9 +53,10 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from motion_transition.data.skeleton import depth_levels
-from motion_transition.inference.export import onnx_session
+from motion_transition.inference.export import keep_step_inputs, onnx_session
 from motion_transition.inference.stepper import STEP_INPUTS, STEP_OUTPUTS, example_inputs
 from motion_transition.models.model import PLU, TransitionSampler, require_implemented, time_embedding_table
+from motion_transition.util import atomic
 
 Tensor = torch.Tensor
 
@@ -421,8 +422,6 @@ def export_compact_onnx(stepper: CompactStepper, path, weights: str = "float32",
         raise ValueError(f"weights must be one of {WEIGHT_FORMATS}, not {weights!r}")
     import onnx
 
-    from motion_transition.util.atomic import write_with
-
     path = Path(path)
     args = example_inputs(stepper, batch=2)
     dynamic = {name: {0: "batch"} for name in STEP_INPUTS + STEP_OUTPUTS}
@@ -435,6 +434,7 @@ def export_compact_onnx(stepper: CompactStepper, path, weights: str = "float32",
                 torch.onnx.export(_Exportable(stepper).eval(), args, str(float_path), dynamo=False,
                                   input_names=list(STEP_INPUTS), output_names=list(STEP_OUTPUTS),
                                   opset_version=opset, do_constant_folding=True, dynamic_axes=dynamic)
+            keep_step_inputs(float_path, args)
             if weights == "float32":
                 float_path.replace(tmp)
             else:
@@ -443,7 +443,7 @@ def export_compact_onnx(stepper: CompactStepper, path, weights: str = "float32",
         finally:
             float_path.unlink(missing_ok=True)
 
-    write_with(path, write)
+    atomic.write_with(path, write)
     return str(path)
 
 
