@@ -110,16 +110,17 @@ def _embedding(on=SamplerConfig.time_embedding, size=SamplerConfig.time_embeddin
     return {"time_embedding": on, "time_embedding_size": size, "time_embedding_clamp": clamp}
 
 
+def _seeded(group: str, parameters: dict, description: str, seeds=(0, 1, 2)) -> tuple:
+    """The variants ``<group>-s<k>``: one configuration under each seed."""
+    return tuple(Variant(f"{group}-s{k}", {**parameters, "seed": k}, f"{description} (seed {k})") for k in seeds)
+
+
 PAPER_NOISE = "the paper's schedule: std 0.5, no noise within 5 frames of the target, full noise from 30"
 PAPER_EMBEDDING = "the paper's sinusoid, d = 256, with dt clamped at 30 frames (the longest trained transition)"
 
 Z_TARGET_VARIANTS = (
-    Variant("paper-s0", {**_noise(), "seed": 0}, PAPER_NOISE + " (seed 0)"),
-    Variant("paper-s1", {**_noise(), "seed": 1}, PAPER_NOISE + " (seed 1)"),
-    Variant("paper-s2", {**_noise(), "seed": 2}, PAPER_NOISE + " (seed 2)"),
-    Variant("none-s0", {**_noise(target_noise=False), "seed": 0}, "no target noise at all (seed 0)"),
-    Variant("none-s1", {**_noise(target_noise=False), "seed": 1}, "no target noise at all (seed 1)"),
-    Variant("none-s2", {**_noise(target_noise=False), "seed": 2}, "no target noise at all (seed 2)"),
+    *_seeded("paper", _noise(), PAPER_NOISE),
+    *_seeded("none", _noise(target_noise=False), "no target noise at all"),
     Variant("constant", _noise(decay=False), "noise of std 0.5 at every dt, even at the target (λ = 1)"),
     Variant("t_zero=0", _noise(t_zero=0.0), "noise fades to zero only at the target itself"),
     Variant("t_zero=10", _noise(t_zero=10.0), "the last 10 frames are noise-free"),
@@ -130,12 +131,8 @@ Z_TARGET_VARIANTS = (
 )
 
 Z_DT_VARIANTS = (
-    Variant("paper-s0", {**_embedding(), "seed": 0}, PAPER_EMBEDDING + " (seed 0)"),
-    Variant("paper-s1", {**_embedding(), "seed": 1}, PAPER_EMBEDDING + " (seed 1)"),
-    Variant("paper-s2", {**_embedding(), "seed": 2}, PAPER_EMBEDDING + " (seed 2)"),
-    Variant("none-s0", {**_embedding(on=False), "seed": 0}, "no time-to-arrival embedding: the sampler must infer dt itself (seed 0)"),
-    Variant("none-s1", {**_embedding(on=False), "seed": 1}, "no time-to-arrival embedding (seed 1)"),
-    Variant("none-s2", {**_embedding(on=False), "seed": 2}, "no time-to-arrival embedding (seed 2)"),
+    *_seeded("paper", _embedding(), PAPER_EMBEDDING),
+    *_seeded("none", _embedding(on=False), "no time-to-arrival embedding: the sampler must infer dt itself"),
     Variant("d=64", _embedding(size=64), "d = 64: only the first 64 of the 256 encoding dims get the sinusoid"),
     Variant("d=128", _embedding(size=128), "d = 128"),
     Variant("clamp=0", _embedding(clamp=0.0), "no clamp: long transitions get embeddings never seen in training"),
@@ -156,8 +153,7 @@ def _size(lstm_size: int):
 PAPER_SIZE = "the paper's sampler: LSTM 1024, encoders 512 -> 256"
 
 LSTM_SIZE_VARIANTS = (
-    Variant("paper-s0", {**_noise(), **_embedding(), "seed": 0}, PAPER_SIZE + " (seed 0)"),
-    Variant("paper-s1", {**_noise(), **_embedding(), "seed": 1}, PAPER_SIZE + " (seed 1)"),
+    *_seeded("paper", {**_noise(), **_embedding()}, PAPER_SIZE, seeds=(0, 1)),
     Variant("lstm=512", _size(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
     Variant("lstm=256", _size(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
 )
