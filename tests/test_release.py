@@ -13,7 +13,9 @@ from motion_transition.models.checkpoints import load_manifold, load_sampler
 
 ROOT = Path(__file__).resolve().parents[1]
 # One list per release folder: checkpoints/<dataset>/ and its variants (heldout-content/, ...).
-RELEASES = sorted((ROOT / "checkpoints").rglob("SHA256SUMS"))
+# checkpoints/training/ holds resumable training state of a run in progress, not releases.
+TRAINING = ROOT / "checkpoints" / "training"
+RELEASES = sorted(p for p in (ROOT / "checkpoints").rglob("SHA256SUMS") if TRAINING not in p.parents)
 
 
 def _listed(sums: Path) -> dict[str, str]:
@@ -28,6 +30,8 @@ def test_every_released_checkpoint_is_listed_with_its_sha256():
     assert RELEASES, "no checkpoints/<dataset>/SHA256SUMS"
     folders = {sums.parent for sums in RELEASES}
     for checkpoint in (ROOT / "checkpoints").rglob("*.pt"):
+        if TRAINING in checkpoint.parents:
+            continue
         assert checkpoint.parent in folders, f"{checkpoint} is in no release list"
     for sums in RELEASES:
         listed = _listed(sums)
