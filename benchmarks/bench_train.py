@@ -14,7 +14,9 @@ configuration at once and adds their throughputs.
 ``reference`` is the loop as the study first ran it: float32, one thread, batch 32, the
 per-frame sampler loss. ``fast`` is what the ``full`` profile uses now (read from
 :mod:`motion_transition.study.profiles`, so the two cannot drift apart). ``--quick`` divides every
-batch by 8 and times one iteration: it checks that the script runs, its figures mean little.
+batch by 8, times one iteration and does not compile (``compile_step``): it checks that the
+script runs, its figures mean little. A compiled configuration pays its compilation in the
+warm-up iterations (``warmup_seconds``), outside the timed ones.
 
 The JSON: ``{"manifold"|"sampler": {"reference": sps, "fast": sps, "speedup": x,
 "configs": {name: {... "sample_frames_per_second": sps}}}, "cpu": ..., "bf16_native": bool}``.
@@ -41,7 +43,7 @@ from motion_transition.training.trainer import Trainer
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = {"manifold": "01_manifold", "sampler": "02_sampler"}
-SPEED_FIELDS = ("batch_size", "threads", "precision", "fused_step")
+SPEED_FIELDS = ("batch_size", "threads", "precision", "fused_step", "compile_step")
 
 
 def fast_settings(kind: str) -> dict:
@@ -63,6 +65,7 @@ def configurations(kind: str) -> dict[str, dict]:
         configs[f"batch {fast['batch_size']}"] = {**reference, "batch_size": fast["batch_size"]}
     if kind == "sampler":
         configs["fused step"] = {**reference, "fused_step": True}
+        configs["fused, compiled step"] = {**reference, "fused_step": True, "compile_step": True}
     configs["fast"] = fast
     if hardware.cpu_bf16_native():  # what bfloat16 buys, where "auto" chooses it
         configs["fast, float32"] = {**fast, "precision": "float32"}
@@ -72,7 +75,9 @@ def configurations(kind: str) -> dict[str, dict]:
 def make_trainer(kind: str, settings: dict, data, manifold_path: str, transition: int, run_dir: str, quick: bool):
     batch = max(2, settings["batch_size"] // 8) if quick else settings["batch_size"]
     base = dict(kind=kind, dataset=data.name, run_dir=run_dir, seed=0, batch_size=batch, threads=settings["threads"],
-                precision=settings["precision"], fused_step=settings.get("fused_step", True), progress=False,
+                precision=settings["precision"], fused_step=settings.get("fused_step", True),
+                # --quick (CI) skips the minute of compilation; tests/test_recipe.py checks the compiled step
+                compile_step=settings.get("compile_step", False) and not quick, progress=False,
                 device="cpu")
     if kind == "manifold":
         base.update(stage1_iterations=10**6, stage2_iterations=0, ss_epochs=0.0)
@@ -96,8 +101,10 @@ def measure(kind, settings, data, manifold_path, transition, iterations, warmup,
     threads_before = torch.get_num_threads()
     with tempfile.TemporaryDirectory() as run_dir:
         trainer = make_trainer(kind, settings, data, manifold_path, transition, run_dir, quick)
+        start = time.perf_counter()
         for _ in range(warmup):
             trainer.train_step()
+        warmup_seconds = time.perf_counter() - start
         start = time.perf_counter()
         for _ in range(iterations):
             trainer.train_step()
@@ -106,6 +113,7 @@ def measure(kind, settings, data, manifold_path, transition, iterations, warmup,
     frames = frames_per_iteration(trainer, transition) * iterations
     result = {**settings, "batch_size": trainer.config.batch_size, "precision_used": trainer.precision,
               "iterations": iterations, "seconds": round(seconds, 3),
+              "warmup_iterations": warmup, "warmup_seconds": round(warmup_seconds, 3),
               "iterations_per_second": round(iterations / seconds, 4),
               "sample_frames_per_second": round(frames / seconds, 1)}
     del trainer
@@ -232,7 +240,9 @@ def main(argv=None) -> int:
                 print(f"{kind:9s} {'two runs side by side':22s} "
                       f"{results['two runs side by side']['sample_frames_per_second']:10.0f} sample-frames/s", flush=True)
             if args.profile and kind == "sampler":
-                report["sampler_profile"] = profile_iteration(kind, configurations(kind)["fast"], data, manifold_path,
+                # eager: the profiler does not see the labelled scopes inside a compiled graph
+                eager_fast = {**configurations(kind)["fast"], "compile_step": False}
+                report["sampler_profile"] = profile_iteration(kind, eager_fast, data, manifold_path,
                                                               args.transition, max(1, args.iterations // 2), args.quick)
             reference = results["reference"]["sample_frames_per_second"]
             fast = results["fast"]["sample_frames_per_second"]

@@ -36,12 +36,14 @@ max_minutes = 0.0
 checkpoint_every = 50
 threads = 0  # torch threads for training; 0 leaves the default
 # Speed (train.py): CUDA when present / bfloat16 products where native, the batch-size rule of
-# the learning rate (sqrt: lr * sqrt(batch_size / lr_reference_batch)), the fused step.
+# the learning rate (sqrt: lr * sqrt(batch_size / lr_reference_batch)), the fused step, and
+# torch.compile of the per-frame step (about 1.5 min of compilation first; the full profile's).
 device = "auto"
 precision = "auto"
 lr_batch_rule = "none"
 lr_reference_batch = 32
 fused_step = True
+compile_step = False
 # The recipe: loss terms in SI units under the paper's weights ("untrained": each term divided
 # by its untrained value, the first recipe), and mirrored training windows.
 loss_units = "si"
@@ -144,7 +146,8 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
                      threads=threads, progress=False, device=device, precision=precision, lr_batch_rule=lr_batch_rule,
-                     lr_reference_batch=lr_reference_batch, fused_step=fused_step, loss_units=loss_units,
+                     lr_reference_batch=lr_reference_batch, fused_step=fused_step, compile_step=compile_step,
+                     loss_units=loss_units,
                      mirror=mirror, model=sampler_fields)
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "

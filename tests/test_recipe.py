@@ -161,6 +161,25 @@ def test_fused_sampler_step_computes_the_per_frame_losses(data, tmp_path, manifo
         assert float(terms_f[k].detach()) == pytest.approx(float(terms_l[k].detach()), rel=1e-5), k
 
 
+def test_compiled_sampler_step_gives_the_eager_losses_and_gradients(data, tmp_path, manifold_file):
+    eager = sampler_trainer(data, tmp_path, manifold_file)
+    compiled = sampler_trainer(data, tmp_path, manifold_file, compile_step=True)
+    compiled.model.load_state_dict(eager.model.state_dict())
+    for trainer in (eager, compiled):
+        trainer.generator.manual_seed(5)
+    terms = {}
+    for name, trainer in (("eager", eager), ("compiled", compiled)):
+        batch, n = trainer.sample_batch(trainer.generator)
+        result = trainer.raw_losses(batch, n, 1, 1.0, torch.Generator().manual_seed(1))
+        sum(result.values()).backward()
+        terms[name] = {k: float(v.detach()) for k, v in result.items()}
+    for k in terms["eager"]:
+        assert terms["compiled"][k] == pytest.approx(terms["eager"][k], rel=1e-4), k
+    grad_eager = eager.model.lstm.weight_hh.grad
+    grad_compiled = compiled.model.lstm.weight_hh.grad
+    assert torch.allclose(grad_compiled, grad_eager, rtol=1e-3, atol=1e-6 * float(grad_eager.abs().max()))
+
+
 def test_runs_of_different_batches_are_compared_under_one_set_of_effective_weights():
     import pandas as pd
 

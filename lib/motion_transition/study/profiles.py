@@ -116,7 +116,7 @@ PROFILES = {
             "02_sampler": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_dir": f"{_RUNS}/sampler",
                            "iterations": 1600, "max_minutes": 0.0, "checkpoint_every": 25,
                            "release_checkpoint": f"{_RELEASE}/sampler.pt", **_FAST_CPU, "batch_size": 128,
-                           **_BATCH_RULE},
+                           "compile_step": True, **_BATCH_RULE},
             "03_evaluation": {"sampler_checkpoint": f"{_RELEASE}/sampler.pt",
                               "inference_benchmark": "reports/{dataset}/bench_inference.json"},
             "04_ablation_z_target": {"profile_budget": "full"},
@@ -151,6 +151,7 @@ PROFILES["gpu"]["notebooks"]["01_manifold"].update(
     run_dir=f"{_RUNS}/gpu/manifold", release_checkpoint=f"{_RELEASE}/gpu/manifold.pt", **_GPU)
 PROFILES["gpu"]["notebooks"]["02_sampler"].update(
     iterations=300_000, lr_batch_rule="none", checkpoint_every=1000, run_dir=f"{_RUNS}/gpu/sampler",
+    compile_step=False,  # measured on these CPUs only; on CUDA it is untested here
     manifold_checkpoint=f"{_RELEASE}/gpu/manifold.pt", release_checkpoint=f"{_RELEASE}/gpu/sampler.pt", **_GPU)
 PROFILES["gpu"]["notebooks"]["03_evaluation"]["sampler_checkpoint"] = f"{_RELEASE}/gpu/sampler.pt"
 

@@ -14,6 +14,10 @@ Speed (the paper trains on a GPU at batch 32; this study mostly has two CPU core
   (their outputs are discarded) and computes its five loss terms once over all generated
   frames instead of frame by frame; ``False`` is the original loop, kept as the benchmark's
   reference;
+* ``compile_step``: the sampler's per-frame step goes through ``torch.compile`` (TorchInductor's
+  C++ kernels fuse its many small element-wise operations; the matrix products stay MKL's).
+  The first iterations pay the compilation (about a minute and a half on two cores), so the
+  tiny profile leaves it off;
 * ``device``: ``"auto"`` is CUDA when present. Under ``torchrun`` (``WORLD_SIZE`` > 1) the run
   is data-parallel (DDP; NCCL on GPUs, gloo on CPUs): every rank draws the same global batch
   and trains on its share of the rows, so N ranks compute what one process computes on the
@@ -101,6 +105,7 @@ class TrainConfig:
     lr_batch_rule: str = "none"       # "none" | "sqrt" | "linear"
     lr_reference_batch: int = 32      # [paper] the batch size at which ``lr`` is the paper's
     fused_step: bool = True
+    compile_step: bool = False
     model: dict = field(default_factory=dict)  # ManifoldConfig / SamplerConfig fields
 
     def model_config(self):

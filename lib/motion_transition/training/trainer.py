@@ -95,6 +95,8 @@ class Trainer:
         self._seed_everything(config.seed)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.model = self._build_model().to(self.device)
+        if config.compile_step and config.kind == "sampler":
+            self.model.step = compiled_step(self.model)
         self.objective = _Objective(self)
         if self.world > 1:
             self.objective = torch.nn.parallel.DistributedDataParallel(self.objective, broadcast_buffers=False)
@@ -400,10 +402,10 @@ class Trainer:
         self._barrier()
 
     # Fields that may change between a run and its resumption without changing what is trained.
-    # A run may move between machines (device, threads), but not between precisions: that
-    # changes what is computed.
+    # A run may move between machines (device, threads) and in or out of compilation (the same
+    # operations, fused), but not between precisions: that changes what is computed.
     BOOKKEEPING = {"run_dir", "data_path", "max_minutes", "stop_at_step", "checkpoint_every", "log_every", "threads",
-                   "progress", "iterations", "manifold_checkpoint", "device"}
+                   "progress", "iterations", "manifold_checkpoint", "device", "compile_step"}
 
     def load_checkpoint(self):
         ckpt = torch.load(self.checkpoint_path, weights_only=False, map_location=self.device)
@@ -572,6 +574,23 @@ class Trainer:
 
 
 # --- loading trained models ------------------------------------------------------------------
+
+
+def compiled_step(model: TransitionSampler):
+    """``model.step`` through ``torch.compile``, for this model instance only (its state dict
+    and checkpoints are unchanged). ``dt`` reaches the graph as a tensor: as a Python number
+    each transition length would compile a graph of its own. Dynamo keys its cache on the code
+    of ``step``, which every sampler instance shares, and falls back to eager after 8 variants
+    (``recompile_limit``): a process that builds several samplers (a benchmark, a notebook)
+    would reach it, so each compiled sampler starts from an empty cache."""
+    torch._dynamo.reset()
+    compiled = torch.compile(model.step, dynamic=False)
+
+    def step(state, target, dt, hidden, noise=None, **kwargs):
+        if not torch.is_tensor(dt):
+            dt = torch.full((state.hip_position.shape[0],), float(dt), device=state.hip_position.device)
+        return compiled(state, target, dt, hidden, noise, **kwargs)
+    return step
 
 
 def _to_cpu(obj):
