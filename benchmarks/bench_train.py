@@ -67,6 +67,8 @@ def configurations(kind: str) -> dict[str, dict]:
         configs["fused step"] = {**reference, "fused_step": True}
         configs["fused, compiled step"] = {**reference, "fused_step": True, "compile_step": True}
     configs["fast"] = fast
+    if fast.get("compile_step"):  # what compilation buys at the fast configuration's batch
+        configs["fast, eager"] = {**fast, "compile_step": False}
     if hardware.cpu_bf16_native():  # what bfloat16 buys, where "auto" chooses it
         configs["fast, float32"] = {**fast, "precision": "float32"}
     return configs

@@ -166,7 +166,7 @@ def test_checkpoint_carries_config_step_stage_optimiser_rng_and_loss_scales(data
     assert torch.equal(fresh.generator.get_state(), trainer.generator.get_state())
 
 
-def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
+def test_stage1_file_loads_as_the_manifold_at_the_stage_boundary(data, tmp_path):
     paused = Trainer(manifold_config(tmp_path / "boundary", stop_at_step=3), data)
     paused.run()
     stage1 = load_manifold(tmp_path / "boundary" / "stage1.pt")
@@ -212,6 +212,19 @@ def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
     assert stage1["step"] == 3 and "optimizer" not in stage1
     for k, v in trainer.model.state_dict().items():
         assert torch.equal(stage1["model"][k], v), k
+
+
+def test_a_stage1_checkpoint_resumes_under_another_stage2_recipe_and_a_stage2_one_does_not(data, tmp_path):
+    run_dir = tmp_path / "shared-stage1"
+    Trainer(manifold_config(run_dir, stop_at_step=3), data).run()   # the end of stage 1
+    other = Trainer(manifold_config(run_dir, stage2_lr=2e-4, warmup_epochs=0.4), data)
+    other.load_checkpoint()
+    assert other.step == 3
+    with pytest.raises(TrainingError, match="ss_epochs"):   # a stage-1 setting still may not change
+        Trainer(manifold_config(run_dir, ss_epochs=0.2), data).load_checkpoint()
+    Trainer(manifold_config(run_dir, stop_at_step=4), data).run()   # now in stage 2
+    with pytest.raises(TrainingError, match="stage2_lr"):
+        Trainer(manifold_config(run_dir, stage2_lr=2e-4), data).load_checkpoint()
 
 
 def test_atomic_writes_respect_the_umask(tmp_path):

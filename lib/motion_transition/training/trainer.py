@@ -406,6 +406,9 @@ class Trainer:
     # operations, fused), but not between precisions: that changes what is computed.
     BOOKKEEPING = {"run_dir", "data_path", "max_minutes", "stop_at_step", "checkpoint_every", "log_every", "threads",
                    "progress", "iterations", "manifold_checkpoint", "device", "compile_step"}
+    # The manifold's settings that only stage 2 reads: a checkpoint still in stage 1 may be
+    # resumed with others, so that two stage-2 recipes can share one stage 1.
+    STAGE2_ONLY = {"stage2_iterations", "stage2_lr", "warmup_epochs"}
 
     def load_checkpoint(self):
         ckpt = torch.load(self.checkpoint_path, weights_only=False, map_location=self.device)
@@ -419,7 +422,10 @@ class Trainer:
         # A model setting since removed (read by nothing) is not a difference either.
         stored["model"] = {k: v for k, v in stored["model"].items() if k in current["model"]}
         # A field the checkpoint does not know was added later, at its default: not a difference.
-        differ = sorted(k for k in current if k not in self.BOOKKEEPING and k in stored and current[k] != stored[k])
+        ignored = set(self.BOOKKEEPING)
+        if ckpt["kind"] == "manifold" and ckpt["step"] <= stored.get("stage1_iterations", 0):
+            ignored |= self.STAGE2_ONLY   # not yet used: stage 2 may start from here with other settings
+        differ = sorted(k for k in current if k not in ignored and k in stored and current[k] != stored[k])
         if differ:
             raise TrainingError(f"{self.checkpoint_path} was trained with other settings ({', '.join(differ)}); "
                                 f"use another run_dir or the same settings")
