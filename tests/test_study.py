@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import nbformat
@@ -107,7 +108,36 @@ def test_a_failed_run_leaves_the_published_report_data_alone(cli_run, tmp_path):
     assert done.returncode == 1
     assert published.read_text() == before   # the failed run wrote its data into staging only
     assert json.loads(before)["greeting"] == "hi there"
-    assert json.loads((build / "staging" / "synthetic" / "00_hello_data" / "hello.json").read_text())["greeting"] == "second"
+    assert json.loads((build / "failed" / "00_hello_data" / "hello.json").read_text())["greeting"] == "second"
+    assert not list((build / "staging").iterdir())   # the run's scratch folder is gone
+
+
+def test_two_runs_at_once_into_different_reports_folders_keep_their_own_data(tmp_path):
+    build = tmp_path / "build"
+
+    def command(reports, greeting, *extra):
+        return [sys.executable, "-m", "motion_transition.study", "--notebooks-dir", str(FIXTURES),
+                "--reports-dir", str(reports), "--build-dir", str(build), "--notebooks", "00_hello",
+                "-p", f"greeting={greeting}", *extra]
+
+    go = tmp_path / "go"
+    first = subprocess.Popen(command(tmp_path / "first", "first", "-p", f"wait_for={go}"), cwd=tmp_path,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120   # until the first run has staged its data and waits
+        while not list((build / "staging").glob("*/00_hello_data/hello.json")):
+            assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+            time.sleep(0.1)
+        second = subprocess.run(command(tmp_path / "second", "second"), cwd=tmp_path, capture_output=True,
+                                text=True, timeout=300)
+        assert second.returncode == 0, second.stderr[-2000:]
+    finally:
+        go.touch()
+        out, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err[-2000:]
+    for name in ("first", "second"):
+        data = json.loads((tmp_path / name / "synthetic" / "00_hello_data" / "hello.json").read_text())
+        assert data["greeting"] == name
 
 
 def test_index_lists_each_notebook_run(cli_run):
@@ -215,7 +245,7 @@ def test_select_notebooks_by_stem_or_number_in_name_order():
 def test_declared_parameters_come_from_the_tagged_cell(tmp_path):
     converted = study_notebooks.convert_notebook(FIXTURES / "00_hello.py", tmp_path)
     declared = study_notebooks.declared_parameters(converted)
-    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail"}
+    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail", "wait_for"}
 
 
 def test_a_failure_keeps_the_last_good_report_link():

@@ -32,6 +32,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -264,13 +265,6 @@ def _exception_text(exception):
 # --------------------------------------------------------------------------- running
 
 
-def _reset_dir(path):
-    """An empty ``path``, so that a report's data never mixes two runs."""
-    if path.exists():
-        shutil.rmtree(path)
-    path.mkdir(parents=True)
-
-
 def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None):
     """Run one notebook with ``parameters`` (``output_dir`` included) and publish it.
 
@@ -281,11 +275,12 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     name = Path(py_path).stem
     dataset_dir = paths.dataset_dir(report_folder(parameters))
     data_dir = dataset_dir / f"{name}_data"
-    executed = paths.build_dir / "run" / f"{name}.ipynb"
     failed_copy = paths.build_dir / "failed" / f"{name}.ipynb"
-
-    executed.parent.mkdir(parents=True, exist_ok=True)
-    executed.unlink(missing_ok=True)  # a leftover would pass for this run's outcome
+    # This run's own scratch folder (executed notebook, staged data): two runs of one notebook
+    # at once, into different reports folders, must not share (or delete) each other's.
+    (paths.build_dir / "staging").mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f"{report_folder(parameters)}-{name}-", dir=paths.build_dir / "staging"))
+    executed = scratch / f"{name}.ipynb"
     start, date = time.monotonic(), now_utc()
     result = NotebookResult(name, "failed", 0.0, date, profile, {}, data_dir=data_dir)
     progress = _Progress(label)
@@ -298,10 +293,10 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
         # The notebook writes its data into a staging folder, swapped in only if it succeeds: a
         # failed run leaves the published data as it was.
         published = paths.root / result.parameters["output_dir"] if "output_dir" in result.parameters else None
-        staging = paths.build_dir / "staging" / report_folder(parameters) / f"{name}_data"
+        staging = scratch / f"{name}_data"
         run_parameters = dict(result.parameters)
         if published is not None:
-            _reset_dir(staging)
+            staging.mkdir()
             run_parameters["output_dir"] = paths.for_notebook(staging)
         progress.start()  # after the warnings, which would otherwise split the line
         papermill.execute_notebook(
@@ -327,10 +322,15 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
         result.failure = CellFailure(None, "", type(exception).__name__, _exception_text(exception))
 
     if result.failure is not None:
+        failed_copy.parent.mkdir(parents=True, exist_ok=True)
         if nb is not None:
-            failed_copy.parent.mkdir(parents=True, exist_ok=True)
             os.replace(executed, failed_copy)
             result.failed_notebook = failed_copy
+        if published is not None and staging.exists():  # what the failed run wrote, for a look
+            failed_data = failed_copy.parent / f"{name}_data"
+            shutil.rmtree(failed_data, ignore_errors=True)
+            os.replace(staging, failed_data)
+        shutil.rmtree(scratch, ignore_errors=True)
         progress.finish(result)
         return result
 
@@ -340,7 +340,7 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     executed_dir = paths.build_dir / "executed" / dataset_dir.name
     result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root), executed_dir)
     (dataset_dir / f"{name}.ipynb").unlink(missing_ok=True)  # an executed copy of an older layout
-    executed.unlink(missing_ok=True)
+    shutil.rmtree(scratch, ignore_errors=True)
     failed_copy.unlink(missing_ok=True)  # an old failure would only mislead now
     progress.finish(result)
     return result
