@@ -110,11 +110,13 @@ PROFILES = {
                             **{k: v for k, v in _FAST_CPU.items() if k != "fused_step"}},
             # Batch 128, not 256: in notebook 06 (9 min per run) batch 128 reached the loss of
             # batch 32 within 2 % per wall-clock minute while drawing twice its samples, while
-            # batch 256 stayed 11 % above. 1,600 iterations (0.53 % of the paper's 300,000, 2.1 %
-            # of its sample count at batch 32), about 80 min on 2 cores: with the manifold's
+            # batch 256 stayed 11 % above. 2,659 iterations (0.89 % of the paper's 300,000, 3.5 %
+            # of its sample count at batch 32): the released run, 1,600 eager iterations (67 min)
+            # continued with the compiled step for a 45-minute budget (1,059 more). At that run's
+            # 2.2-2.5 s an iteration on 2 cores, about 105 min from scratch: with the manifold's
             # 40 min, within the 2.5 h in which a user should be able to retrain the headline model.
             "02_sampler": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_dir": f"{_RUNS}/sampler",
-                           "iterations": 1600, "max_minutes": 0.0, "checkpoint_every": 25,
+                           "iterations": 2659, "max_minutes": 0.0, "checkpoint_every": 25,
                            "release_checkpoint": f"{_RELEASE}/sampler.pt", **_FAST_CPU, "batch_size": 128,
                            "compile_step": True, **_BATCH_RULE},
             "03_evaluation": {"sampler_checkpoint": f"{_RELEASE}/sampler.pt",
@@ -167,7 +169,8 @@ PROFILES["heldout"]["notebooks"] = {name: PROFILES["heldout"]["notebooks"][name]
                                     ("00_data", "01_manifold", "02_sampler", "03_evaluation")}
 PROFILES["heldout"]["notebooks"]["01_manifold"].update(run_dir=f"{_RUNS}/{_HELD}/manifold",
                                                        release_checkpoint=f"{_RELEASE}/{_HELD}/manifold.pt")
-PROFILES["heldout"]["notebooks"]["02_sampler"].update(manifold_checkpoint=f"{_RELEASE}/{_HELD}/manifold.pt",
+PROFILES["heldout"]["notebooks"]["02_sampler"].update(iterations=1600,   # its released run
+                                                      manifold_checkpoint=f"{_RELEASE}/{_HELD}/manifold.pt",
                                                       run_dir=f"{_RUNS}/{_HELD}/sampler",
                                                       release_checkpoint=f"{_RELEASE}/{_HELD}/sampler.pt")
 PROFILES["heldout"]["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_RELEASE}/{_HELD}/sampler.pt",
