@@ -7,6 +7,7 @@ counts its calls, so that reuse, rerun and resume decisions are checked in milli
 
 import ast
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -145,7 +146,8 @@ class FakeRunner:
         assert Path(py_path).read_text() == SAMPLER_PY.read_text()  # a copy of 02_sampler, named after the variant
         data_dir = paths.dataset_dir(parameters["dataset"]) / f"{name}_data"
         assert data_dir == study.REPO_ROOT / parameters["output_dir"]
-        study._reset_dir(data_dir)  # as run_notebook does
+        shutil.rmtree(data_dir, ignore_errors=True)  # a published run's data replaces the old
+        data_dir.mkdir(parents=True)
         run_dir = study.REPO_ROOT / parameters["run_dir"]
         resumed = (run_dir / "checkpoint.pt").exists()
         (run_dir / "checkpoint.pt").write_text("weights")

@@ -45,6 +45,7 @@ from motion_transition.data.features import MotionFrames, next_hip_in_current_ax
 from motion_transition.models.checkpoints import load_manifold, record_release
 from motion_transition.models.model import (CharacterState, MotionManifold, TransitionSampler, blend_states,
                                             condition_inputs, state_positions)
+from motion_transition.training.compiled import compiled_step
 from motion_transition.training.config import CENTIMETRES_PER_METRE, LR_BATCH_POWER, TrainConfig, TrainingError
 from motion_transition.training.log import append_log, log_fields, truncate_log
 from motion_transition.training.losses import bone_loss, foot_ground_speed, foot_loss, kl_loss, stack_states
@@ -580,23 +581,6 @@ class Trainer:
 
 
 # --- loading trained models ------------------------------------------------------------------
-
-
-def compiled_step(model: TransitionSampler):
-    """``model.step`` through ``torch.compile``, for this model instance only (its state dict
-    and checkpoints are unchanged). ``dt`` reaches the graph as a tensor: as a Python number
-    each transition length would compile a graph of its own. Dynamo keys its cache on the code
-    of ``step``, which every sampler instance shares, and falls back to eager after 8 variants
-    (``recompile_limit``): a process that builds several samplers (a benchmark, a notebook)
-    would reach it, so each compiled sampler starts from an empty cache."""
-    torch._dynamo.reset()
-    compiled = torch.compile(model.step, dynamic=False)
-
-    def step(state, target, dt, hidden, noise=None, **kwargs):
-        if not torch.is_tensor(dt):
-            dt = torch.full((state.hip_position.shape[0],), float(dt), device=state.hip_position.device)
-        return compiled(state, target, dt, hidden, noise, **kwargs)
-    return step
 
 
 def _to_cpu(obj):
