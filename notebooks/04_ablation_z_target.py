@@ -17,6 +17,10 @@
 # | `t_zero=0`, `t_zero=10` | how many noise-free frames before the target the sampler needs to land precisely |
 # | `t_period=15`, `t_period=60` | a shorter or longer ramp: how far away the target may be ignored |
 # | `std=0.25`, `std=1.0` | the noise level (the paper's "variance 0.5" is ambiguous; 0.5 is used as a std) |
+# | `paper@1024-s0`, `none@1024-s0` | the paper's size (`full` budget only): the check of a sweep run smaller |
+#
+# **Scale.** The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128); the table
+# below gives the sizes that run. Why, and the check at the paper's size: the last section.
 #
 # The paper's claim for `z_target` is robustness: transitions that stay natural when the
 # target is far or odd, and variety between samples. Hence the robustness checks (far targets,
@@ -26,6 +30,8 @@
 dataset = "synthetic"
 data_path = "build/synthetic"
 output_dir = "reports/synthetic/04_ablation_z_target_data"
+# Set by the runner: the reports folder of this run, where the variants publish.
+reports_dir = "reports"
 profile = "tiny"
 seed = 0
 # The sweep budget (motion_transition.study.sweeps.SWEEP_PROFILES): "tiny" or "full".
@@ -53,7 +59,7 @@ from motion_transition.study import sweep_results
 
 SWEEP = "z_target"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
-                                     iterations, batch_size, manifold_checkpoint)
+                                     iterations, batch_size, manifold_checkpoint, reports_dir)
 out = setup.out
 setup.variants_table()
 
@@ -180,6 +186,27 @@ for x in ("step", "seconds"):   # against iterations, then against wall-clock ti
     plt.show()
 
 # %% [markdown]
+# ## Is the budget enough?
+#
+# Every variant trains to one budget, meant to be where the paper's setting has stopped
+# improving and beats Interpolation at every length. Per transition-length bin, how much the
+# smoothed training loss of each `paper` run still fell in the last quarter of its wall clock
+# (a plateau: near 0 per 10 minutes), and the L2P of `paper` (seed mean) over Interpolation's
+# at each benchmark length (< 1: better).
+
+# %%
+flattening = sweep_results.loss_flattening(losses[losses["group"].str.startswith("paper")])
+flattening.to_csv(out / "paper_loss_flattening.csv", index=False)
+display(flattening.round(4))
+l2p = table[(table["section"] == "benchmark") & (table["metric"] == "L2P") & table["group"].str.startswith("paper")]
+ratio = (l2p[l2p["method"] == "model"].groupby(["group", "length"])["value"].mean()
+         / l2p[l2p["method"] == "interp"].groupby(["group", "length"])["value"].mean()).unstack("length")
+ratio.to_csv(out / "paper_l2p_over_interpolation.csv")
+display(Markdown(setup.budget_line() + " L2P / Interpolation of the paper's setting: "
+                 + "; ".join(f"`{group}` " + ", ".join(f"{r:.2f} at {n}" for n, r in row.items())
+                             for group, row in ratio.iterrows()) + "."))
+
+# %% [markdown]
 # ## Which differences exceed the seed spread
 #
 # Each group's mean against the paper's schedule (`paper`), on the benchmark (L2P, foot skate)
@@ -200,3 +227,21 @@ text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
     text.append(f"\n**{section}**\n\n" + sweep_results.describe_comparison(part.drop(columns="section")))
 display(Markdown("\n".join(text)))
+
+# %% [markdown]
+# ## Does the paper-size sampler agree?
+#
+# The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128, `z_dt` of 128 dims): the
+# paper-size sampler was still improving after 2,659 iterations (112 min on 2 cores), which ~25
+# trainings cannot afford. It also runs the paper's setting and `none` at the paper's size
+# (`paper@1024-s0`, `none@1024-s0`). Below, each effect against `paper` at the sweep's scale
+# (with its seed spread) beside the same effect at the paper's size, from one seed there: its
+# direction, not its size, is the check.
+
+# %%
+SCALE_CHECKS = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["last_frame_to_target_cm"]))
+check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", metrics).assign(section=section)
+                   for section, metrics in SCALE_CHECKS], ignore_index=True)
+check.to_csv(out / "scale_check.csv", index=False)
+display(Markdown(sweep_results.describe_scale_check(check)))
+check.round(4)

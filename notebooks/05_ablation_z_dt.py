@@ -12,9 +12,16 @@
 # |---|---|
 # | `paper-s0`, `paper-s1`, `paper-s2` | the paper's sinusoid (`d = 256`) with `dt` clamped at 30 frames (our **[open]** choice), three seeds: the **seed spread** |
 # | `none-s0`, `none-s1`, `none-s2` | no embedding: can the LSTM count the frames left on its own, and does it then arrive on time? (three seeds) |
-# | `d=64`, `d=128` | a smaller sinusoid (only the first `d` of the 256 encoding dims receive it): does the size matter? |
+# | `d=64`, `d=128` | a smaller sinusoid (only the first quarter or half of the encoding dims receive it): does the size matter? |
 # | `clamp=0` | no clamp: durations beyond the training range (45, 60, 90 frames) get embeddings never seen in training |
+# | `clamp=15` | a clamp inside the trained range: the embedding stops counting 15 frames out, so the offset alone must tell 20 from 30 |
 # | `clamp=45` | a clamp beyond the trained 30 frames |
+# | `paper@1024-s0`, `none@1024-s0` | the paper's size (`full` budget only): the check of a sweep run smaller |
+#
+# **Scale.** The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128, so the
+# paper's `d = 256` of 256 dims becomes 128 of 128, and the variants keep their fraction:
+# `d=64` and `d=128` run as `d=32` and `d=64`, and are named so); the table below gives the
+# sizes that run. Why, and the check at the paper's size: the last section.
 #
 # The embedding is what lets the user ask for a duration; so the key check is the **arrival
 # error against the requested duration**, inside the training range (5-30 frames) and
@@ -24,6 +31,8 @@
 dataset = "synthetic"
 data_path = "build/synthetic"
 output_dir = "reports/synthetic/05_ablation_z_dt_data"
+# Set by the runner: the reports folder of this run, where the variants publish.
+reports_dir = "reports"
 profile = "tiny"
 seed = 0
 # The sweep budget (motion_transition.study.sweeps.SWEEP_PROFILES): "tiny" or "full".
@@ -52,7 +61,7 @@ from motion_transition.models.model import SamplerConfig
 
 SWEEP = "z_dt"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
-                                     iterations, batch_size, manifold_checkpoint)
+                                     iterations, batch_size, manifold_checkpoint, reports_dir)
 out = setup.out
 setup.variants_table()
 
@@ -182,3 +191,21 @@ text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
     text.append(f"\n**{section}**\n\n" + sweep_results.describe_comparison(part.drop(columns="section")))
 display(Markdown("\n".join(text)))
+
+# %% [markdown]
+# ## Does the paper-size sampler agree?
+#
+# The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128, `z_dt` of 128 dims): the
+# paper-size sampler was still improving after 2,659 iterations (112 min on 2 cores), which ~25
+# trainings cannot afford. It also runs the paper's setting and `none` at the paper's size
+# (`paper@1024-s0`, `none@1024-s0`). Below, each effect against `paper` at the sweep's scale
+# (with its seed spread) beside the same effect at the paper's size, from one seed there: its
+# direction, not its size, is the check.
+
+# %%
+SCALE_CHECKS = (("benchmark", ["L2P", "foot_skate"]), ("changed_duration", ["last_frame_to_target_cm", "frames_late"]))
+check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", metrics).assign(section=section)
+                   for section, metrics in SCALE_CHECKS], ignore_index=True)
+check.to_csv(out / "scale_check.csv", index=False)
+display(Markdown(sweep_results.describe_scale_check(check)))
+check.round(4)

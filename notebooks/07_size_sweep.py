@@ -11,8 +11,8 @@
 #
 # | variant | what it tests |
 # |---|---|
-# | `paper-s0`, `paper-s1` | the paper's sampler, two seeds: the **seed spread** (the same runs as in notebooks 04 and 05, copied, not retrained) |
-# | `lstm=512` | LSTM 512 with the encoders and the encoding (and so `z_dt`) halved |
+# | `paper-s0`, `paper-s1` | the paper's sampler, two seeds: the **seed spread** (`paper-s0` is the paper-size check of notebooks 04 and 05, `paper@1024-s0`, copied, not retrained) |
+# | `lstm=512` | LSTM 512 with the encoders and the encoding (and so `z_dt`) halved: the scale the `full` budget runs notebooks 04 and 05 at, so their `paper-s0` is copied here |
 # | `lstm=256` | LSTM 256, encoders and encoding a quarter of the paper's |
 #
 # The decoder keeps the paper's widths (512, 256) in every variant, so the sweep isolates the
@@ -22,6 +22,8 @@
 dataset = "synthetic"
 data_path = "build/synthetic"
 output_dir = "reports/synthetic/07_size_sweep_data"
+# Set by the runner: the reports folder of this run, where the variants publish.
+reports_dir = "reports"
 profile = "tiny"
 seed = 0
 # The sweep's budget ("tiny" or "full"), variant names ([] = the budget's list), overrides
@@ -49,11 +51,29 @@ from motion_transition.study import sweep_results
 # own report (the full notebook 02) in reports/<dataset>/ablations/lstm_size/; a finished one is
 # reused, and the paper's setting is copied from the other sweeps when they ran it alike.
 sweep = sweep_results.sweep_notebook("lstm_size", variants, profile_budget, dataset, data_path, output_dir, seed,
-                                     iterations, batch_size, manifold_checkpoint)
+                                     iterations, batch_size, manifold_checkpoint, reports_dir)
 display(sweep.variants_table())
 records, table, configs = sweep.run(run_sweeps)
 display(Markdown(sweep.describe(table)))
 out = sweep.out
+
+# %% [markdown]
+# ## Latency, timed here
+#
+# The variants train two at a time, so the latency each report measured may have shared the
+# cores with another run. Each variant's real-time path is timed again here, one after another,
+# with its own trained weights (from its run folder; a variant whose run folder is gone keeps
+# its report's figure, and the table says so).
+
+# %%
+from motion_transition.data.datasets import load_motion_data
+from motion_transition.evaluation.benchmark import load_benchmark
+
+bench = load_benchmark(load_motion_data(dataset, data_path, cache_dir=sweep.base.get("cache_dir") or "build/cache"))
+table = sweep.retime(table, bench)
+table.to_csv(out / f"{sweep.sweep}_table.csv", index=False)
+timed = table[table["section"] == "realtime"]
+timed[timed["metric"].isin(["ms_per_frame_median", "ms_per_frame_p90"])][["variant", "metric", "value", "timed"]].round(4)
 
 # %% [markdown]
 # ## The frontier

@@ -60,6 +60,8 @@ def test_parameters_are_injected_in_the_repo_root_and_the_venv_kernel(cli_run):
     assert facts["profile"] == "tiny"
     assert Path(facts["cwd"]) == study.REPO_ROOT
     assert facts["prefix"] == sys.prefix  # the kernel runs in this interpreter's environment
+    # A notebook that declares reports_dir gets the run's reports folder (not its staged data's).
+    assert Path(facts["reports_dir"]) == reports.parent
 
 
 def test_undeclared_parameters_are_ignored_with_a_warning(cli_run):
@@ -245,7 +247,7 @@ def test_select_notebooks_by_stem_or_number_in_name_order():
 def test_declared_parameters_come_from_the_tagged_cell(tmp_path):
     converted = study_notebooks.convert_notebook(FIXTURES / "00_hello.py", tmp_path)
     declared = study_notebooks.declared_parameters(converted)
-    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail", "wait_for"}
+    assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail", "wait_for", "reports_dir"}
 
 
 def test_a_failure_keeps_the_last_good_report_link():
@@ -345,3 +347,20 @@ def test_the_readme_form_of_a_json_parameter_through_make_keeps_its_quotes():
     words = shlex.split(command)
     value = words[words.index("-p") + 1]
     assert study.parse_override(value) == ("variants", ["paper-s0", "t_zero=10"])
+
+
+def test_a_sweep_variant_runs_in_a_spawned_process_and_reports_back(tmp_path):
+    # Sweeps train two variants at once, each notebook in a process of its own (papermill
+    # changes the working directory of its whole process while it runs).
+    from motion_transition.study import sweeps
+
+    paths = study.StudyPaths.default(notebooks_dir=FIXTURES, reports_dir=tmp_path / "reports",
+                                     build_dir=tmp_path / "build")
+    data_dir = tmp_path / "reports" / "synthetic" / "00_hello_data"
+    parameters = {"dataset": "synthetic", "data_path": "", "greeting": "from a child",
+                  "output_dir": paths.for_notebook(data_dir)}
+    result = sweeps.run_in_a_process(FIXTURES / "00_hello.py", parameters, paths, "tiny", None)
+    assert result.ok and result.html == tmp_path / "reports" / "synthetic" / "00_hello.html"
+    assert json.loads((data_dir / "hello.json").read_text())["greeting"] == "from a child"
+    failed = sweeps.run_in_a_process(FIXTURES / "00_hello.py", {**parameters, "fail": True}, paths, "tiny", None)
+    assert not failed.ok and "asked to fail" in failed.message()

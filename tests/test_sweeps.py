@@ -49,7 +49,7 @@ def test_variant_lists_are_well_formed(name):
         assert set(variant.parameters) <= SAMPLER_PARAMETERS, variant.name
         assert not {"run_dir", "output_dir", "dataset"} & set(variant.parameters)  # the sweep sets those
         json.dumps(variant.parameters)  # papermill must be able to inject them
-        seed = sweeps._SEED_SUFFIX.search(variant.name)
+        seed = sweeps.SEED_SUFFIX.search(variant.name)
         if seed:
             assert variant.parameters.get("seed") == int(seed.group(1)), variant.name
     # The paper's configuration with two seeds at least, as the seed-spread reference; three in
@@ -79,7 +79,34 @@ def test_z_dt_variants_cover_the_brief():
     assert by["paper-s1"] == {**by["paper-s0"], "seed": 1}
     assert by["paper-s0"]["time_embedding_size"] == 256 and by["paper-s0"]["time_embedding_clamp"] == 30
     assert {by["d=64"]["time_embedding_size"], by["d=128"]["time_embedding_size"]} == {64, 128}
-    assert {by["clamp=0"]["time_embedding_clamp"], by["clamp=45"]["time_embedding_clamp"]} == {0, 45}
+    assert {by[f"clamp={c}"]["time_embedding_clamp"] for c in (0, 15, 45)} == {0, 15, 45}
+    assert len({v.group for v in sweeps.Z_DT_VARIANTS}) == 7  # the paper, none, two sizes, three clamps
+
+
+def test_a_scaled_sweep_keeps_each_variants_question():
+    at_512 = {v.name: v for v in sweeps.profile_variants("z_dt", "full")}
+    paper = at_512["paper-s0"].parameters
+    assert (paper["lstm_size"], paper["encoder_hidden"], paper["encoding_size"]) == (512, 256, 128)
+    assert paper["time_embedding_size"] == 128  # the whole encoding, as the paper's 256 of 256
+    # d=64 of the paper's 256 dims is a quarter: 32 of 128, and so named; d=128 (a half) is d=64.
+    assert "d=128" not in at_512 and at_512["d=32"].parameters["time_embedding_size"] == 32
+    assert at_512["d=64"].parameters["time_embedding_size"] == 64 and "half" in at_512["d=64"].description
+    assert at_512["clamp=15"].parameters["time_embedding_clamp"] == 15 and at_512["clamp=15"].parameters["lstm_size"] == 512
+    # The paper-size checks: unscaled, seeded, named by the size.
+    check = at_512["none@1024-s0"]
+    assert check.group == "none@1024" and check.parameters == {**dict(sweeps.Z_DT_VARIANTS[3].parameters)}
+    assert "lstm_size" not in check.parameters and check.parameters["seed"] == 0
+    z_target = {v.name: v for v in sweeps.profile_variants("z_target", "full")}
+    assert z_target["paper-s1"].parameters["encoding_size"] == 128 and "paper@1024-s0" in z_target
+    # The size sweep is not scaled, and its LSTM 512 is the scaled sweeps' paper-s0 (so it is copied, not retrained).
+    sizes = {v.name: v for v in sweeps.profile_variants("lstm_size", "full")}
+    assert sizes["paper-s0"].parameters.get("lstm_size", 1024) == 1024
+    defaults = sweeps.sampler_defaults(SAMPLER_PY.parent)
+    assert (sweeps._effective(sizes["lstm=512"].parameters, defaults)
+            == sweeps._effective(z_target["paper-s0"].parameters, defaults)
+            == sweeps._effective(at_512["paper-s0"].parameters, defaults))
+    assert sweeps._effective(z_target["paper@1024-s0"].parameters, defaults) == sweeps._effective(sizes["paper-s0"].parameters, defaults)
+    assert sweeps.at_scale(sweeps.Z_DT_VARIANTS[0], 1024) is sweeps.Z_DT_VARIANTS[0]
 
 
 def test_profiles_and_selection():
@@ -90,7 +117,11 @@ def test_profiles_and_selection():
         for name in sweeps.SWEEPS:
             sweeps.select_variants(name, profile=profile)  # the default lists name real variants
     assert len(sweeps.select_variants("z_target", profile="tiny")) == 2
-    assert len(sweeps.select_variants("z_dt", profile="full")) == len(sweeps.Z_DT_VARIANTS)
+    checks = len(sweeps.SWEEP_PROFILES["full"]["paper_size_checks"]["z_dt"])
+    assert len(sweeps.select_variants("z_dt", profile="full")) == len(sweeps.Z_DT_VARIANTS) + checks
+    assert [v.name for v in sweeps.select_variants("z_dt", ["d=32", "none@1024-s0"], "full")] == ["d=32", "none@1024-s0"]
+    with pytest.raises(ValueError, match="under profile full"):
+        sweeps.select_variants("z_dt", ["d=64x"], "full")
     assert sweeps.base_parameters("tiny", overrides={"iterations": None, "batch_size": 4})["iterations"] == sweeps.SWEEP_PROFILES["tiny"]["parameters"]["iterations"]
     assert sweeps.base_parameters("tiny", overrides={"batch_size": 4})["batch_size"] == 4
     full = sweeps.base_parameters("full")
@@ -273,6 +304,45 @@ def test_the_same_configuration_in_another_sweep_is_copied_not_retrained(sandbox
     assert records[0]["status"] == "ok" and len(runner.calls) == 4
 
 
+def test_two_variants_train_at_once_and_keep_the_sweeps_order(sandbox):
+    import threading
+    import time
+
+    class SlowRunner(FakeRunner):
+        """Each call waits until a second one is in flight (or a timeout): proof they overlap."""
+
+        def __init__(self):
+            super().__init__()
+            self.in_flight, self.most, self.lock = 0, 0, threading.Lock()
+
+        def __call__(self, *args, **kwargs):
+            with self.lock:
+                self.in_flight += 1
+                self.most = max(self.most, self.in_flight)
+            deadline = time.monotonic() + 5
+            while self.most < 2 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            try:
+                return super().__call__(*args, **kwargs)
+            finally:
+                with self.lock:
+                    self.in_flight -= 1
+
+    runner = SlowRunner()
+    base = sweeps.base_parameters("tiny")
+    records = _run(runner, variants=("paper-s0", "none-s0", "constant"), base=base, jobs=2)
+    assert runner.most == 2
+    assert [r["variant"] for r in records] == ["paper-s0", "none-s0", "constant"]
+    assert [r["status"] for r in records] == ["ok", "ok", "ok"]
+    index = json.loads((sandbox / "reports/synthetic/ablations/z_target/index.json").read_text())
+    assert set(index["notebooks"]) == {"paper-s0", "none-s0", "constant"}  # no update lost
+    # Runs at once with the default thread count (every core each) are refused.
+    with pytest.raises(ValueError, match="threads"):
+        _run(FakeRunner(), base={**base, "threads": 0}, jobs=2)
+    with pytest.raises(ValueError, match="at least 1"):
+        _run(FakeRunner(), base=base, jobs=0)
+
+
 def test_unknown_parameters_and_variants_are_refused(sandbox):
     with pytest.raises(ValueError, match="declares no parameter"):
         _run(FakeRunner(), base={**sweeps.base_parameters("tiny"), "not_a_knob": 1})
@@ -388,3 +458,49 @@ def test_the_size_sweep_scales_the_encoders_with_the_lstm():
     # the paper's setting here is the same run as in the other sweeps (so it is trained once)
     z_target = {v.name: v.parameters for v in sweeps.Z_TARGET_VARIANTS}
     assert {k: v for k, v in by["paper-s0"].items() if k in z_target["paper-s0"]} == z_target["paper-s0"]
+
+
+def test_a_variants_weights_are_found_through_the_twin_it_was_copied_from(sandbox):
+    runner = FakeRunner()
+    base = sweeps.base_parameters("tiny")
+    _run(runner, variants=["paper-s0"], base=base)
+    sweeps.run_sweep("z_dt", ["paper-s0"], base, "synthetic", runner=runner)  # copied from z_target's
+    setup = sweep_results.SweepNotebook("z_dt", "synthetic", "tiny", [sweeps.Z_DT_VARIANTS[0]], base,
+                                        sandbox / "out", sandbox / "reports")
+    assert setup.checkpoint_of("paper-s0") is None  # the fake runner exports no inference weights
+    weights = sandbox / "build/runs/synthetic/ablations/z_target/paper-s0/inference.pt"
+    weights.write_text("weights")
+    assert setup.checkpoint_of("paper-s0") == weights  # z_dt's copy leads to z_target's run folder
+    assert setup.checkpoint_of("never-run") is None
+
+
+def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size():
+    rows = [("paper-s0", "paper", 0, 1.0), ("paper-s1", "paper", 1, 1.1), ("none-s0", "none", 0, 1.5),
+            ("none-s1", "none", 1, 1.6), ("paper@1024-s0", "paper@1024", 0, 0.9), ("none@1024-s0", "none@1024", 0, 0.8)]
+    table = pd.DataFrame([{"variant": v, "group": g, "seed": k, "section": "benchmark", "method": "model",
+                           "metric": "L2P", "length": 30, "condition": None, "value": x} for v, g, k, x in rows])
+    comparison = sweep_results.compare_to_reference(table, "paper", metrics=["L2P"])
+    assert list(comparison["group"]) == ["none"]  # the checks are not compared with the LSTM-512 paper
+    assert comparison["difference"].iloc[0] == pytest.approx(0.5) and comparison["exceeds"].iloc[0]
+    check = sweep_results.scale_check(table, "paper", metrics=["L2P"])
+    assert len(check) == 1
+    row = check.iloc[0]
+    assert row["group"] == "none" and row["effect_scaled"] == pytest.approx(0.5)
+    assert row["seed_spread_scaled"] == pytest.approx(0.1) and row["effect_at_1024"] == pytest.approx(-0.1)
+    assert not row["same_direction"]  # here the paper-size run disagrees, and the table says so
+    assert sweep_results.scale_check(table[~table["group"].str.contains("@")]).empty
+
+
+def test_loss_flattening_measures_the_last_stretch_of_wall_clock():
+    seconds = np.arange(0, 3601, 60.0)  # an hour, one logged point a minute, one length bin
+    log = pd.DataFrame({"variant": "paper-s0", "group": "paper", "seed": 0, "seconds": seconds,
+                        "step": np.arange(len(seconds)), "transition": 25,
+                        "loss": 1.0 + np.exp(-seconds / 600.0)})
+    rows = sweep_results.loss_flattening(log, last=0.25, window=1)
+    assert list(rows["bin"]) == ["22-30 frames"] and rows["minutes"].iloc[0] == pytest.approx(60.0)
+    before, end = 1.0 + np.exp(-2700 / 600.0), 1.0 + np.exp(-6.0)
+    assert rows["loss_before"].iloc[0] == pytest.approx(before) and rows["loss_end"].iloc[0] == pytest.approx(end)
+    assert rows["relative_drop"].iloc[0] == pytest.approx((before - end) / before)
+    assert rows["drop_per_10_min"].iloc[0] == pytest.approx((before - end) / before * 10 / 15)
+    flat = log.assign(loss=2.0)
+    assert sweep_results.loss_flattening(flat, window=1)["drop_per_10_min"].iloc[0] == 0

@@ -11,9 +11,10 @@ receives a parameter only if its ``parameters`` cell declares it (the runner,
 :mod:`motion_transition.study`, drops and reports the others), so a key that only some
 notebooks understand may live in ``common``.
 
-Two parameters are not stored here because the runner owns them: ``profile`` (the profile's
-name, set by :func:`notebook_parameters`) and ``output_dir`` (the notebook's data folder in
-the reports, set by the runner).
+Three parameters are not stored here because the runner owns them: ``profile`` (the profile's
+name, set by :func:`notebook_parameters`), ``output_dir`` (the notebook's data folder in
+the reports, set by the runner) and ``reports_dir`` (the run's reports folder, given by the
+runner to the notebooks that declare it: the sweeps publish their variants under it).
 
 Paths are relative to the repository root, which is the working directory of every notebook.
 """
@@ -179,7 +180,7 @@ PROFILES["heldout"]["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_
 DEFAULT_PROFILE = "tiny"
 
 # Set by the runner or by notebook_parameters, never taken from a profile.
-RESERVED = ("profile", "output_dir")
+RESERVED = ("profile", "output_dir", "reports_dir")
 
 
 def profile_names():

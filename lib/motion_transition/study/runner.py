@@ -287,7 +287,10 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     published = None
     try:
         source = convert_notebook(py_path, paths.build_dir)
-        result.parameters, result.ignored = split_parameters(parameters, declared_parameters(source))
+        declared = declared_parameters(source)
+        if "reports_dir" in declared:  # the sweeps publish their variants beside this run's reports
+            parameters = {**parameters, "reports_dir": paths.for_notebook(paths.reports_dir)}
+        result.parameters, result.ignored = split_parameters(parameters, declared)
         if result.ignored:
             _warn(f"{name} does not declare, and so ignores: {', '.join(result.ignored)}")
         # The notebook writes its data into a staging folder, swapped in only if it succeeds: a

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from motion_transition.study import runner as study
 from motion_transition.study.sweep_results import collect_sweep
-from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, get_sweep, run_sweep,
-                                            select_variants, sweep_dir)
+from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, profile_jobs,
+                                            profile_variants, run_sweep, select_variants, sweep_dir)
 from motion_transition.util import repository
 
 # --------------------------------------------------------------------------- command line
@@ -28,7 +28,8 @@ def build_parser():
     add("--dataset", help="data set, overriding the profile's")
     add("--data", metavar="PATH", help="data set location (data_path)")
     add("--only", metavar="NAMES", help="comma-separated variants to run (default: the profile's list)")
-    add("--all", action="store_true", help="run every variant of the sweep")
+    add("--all", action="store_true", help="run every variant of the sweep (under the profile's scale and checks)")
+    add("--jobs", type=int, default=None, help="variants trained at once (default: the profile's)")
     add("-p", "--parameter", action="append", default=[], metavar="KEY=VALUE",
         help="02_sampler parameter for every variant; VALUE is JSON if it parses (repeatable)")
     add("--reports-dir", default="reports")
@@ -43,8 +44,9 @@ def main(argv=None):
     if args.build_dir is not None:
         os.environ[repository.BUILD_DIR_ENV] = str(Path(args.build_dir).resolve())
     if args.list:
-        default = set(SWEEP_PROFILES[args.profile]["variants"].get(args.sweep) or [v.name for v in get_sweep(args.sweep)])
-        for variant in get_sweep(args.sweep):
+        everything = profile_variants(args.sweep, args.profile)
+        default = set(SWEEP_PROFILES[args.profile]["variants"].get(args.sweep) or [v.name for v in everything])
+        for variant in everything:
             mark = "*" if variant.name in default else " "
             print(f"{mark} {variant.name:12s} {json.dumps(variant.parameters)}  {variant.description}")
         print(f"(* = run by default under --profile {args.profile})")
@@ -56,9 +58,11 @@ def main(argv=None):
                 raise ValueError(f"parameter {key!r} is set by the sweep; use --dataset for the data set")
         base = base_parameters(args.profile, args.dataset, args.data, overrides)
         names = [n.strip() for n in (args.only or "").split(",") if n.strip()]
-        variants = get_sweep(args.sweep) if args.all else select_variants(args.sweep, names, args.profile)
+        variants = (profile_variants(args.sweep, args.profile) if args.all
+                    else select_variants(args.sweep, names, args.profile))
+        jobs = args.jobs if args.jobs is not None else profile_jobs(args.profile)
         records = run_sweep(args.sweep, variants, base, base["dataset"], args.reports_dir, args.build_dir,
-                            force=args.force)
+                            force=args.force, jobs=jobs)
     except (KeyError, ValueError, RuntimeError) as error:
         print(f"sweeps: {error.args[0] if error.args else error}", file=sys.stderr)
         return 2

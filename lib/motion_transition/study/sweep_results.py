@@ -11,9 +11,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from motion_transition.evaluation.experiments import realtime_latency
 from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
-from motion_transition.study.sweeps import (SWEEPS, Variant, base_parameters, failures, group_of, read_json, run_sweep,
-                                            sampler_defaults, select_variants, sweep_dir)
+from motion_transition.study import runner as study
+from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
+from motion_transition.study.sweeps import (DONE_MARKER, SWEEP_PROFILES, SWEEPS, Variant, base_parameters, failures, group_of,
+                                            profile_jobs, read_json, run_sweep, sampler_defaults, select_variants,
+                                            sweep_dir)
 
 # --------------------------------------------------------------------------- collecting
 
@@ -23,7 +27,7 @@ TABLE_COLUMNS = ["variant", "group", "seed", "section", "method", "metric", "len
 def _summaries(sweep_name, dataset, reports_dir, variants):
     directory = sweep_dir(sweep_name, dataset, reports_dir)
     names = None if variants is None else [v.name if isinstance(v, Variant) else v for v in variants]
-    order = {variant.name: i for i, variant in enumerate(SWEEPS.get(sweep_name, ()))}
+    order = {name: i for i, name in enumerate(names or [variant.name for variant in SWEEPS.get(sweep_name, ())])}
     found = sorted(directory.glob("*_data/summary.json"),
                    key=lambda p: (order.get(p.parent.name[: -len("_data")], len(order)), p.parent.name))
     for path in found:
@@ -151,7 +155,10 @@ def compare_to_reference(table, reference="paper", section="benchmark", method="
     keys = ["section", "method", "metric", "length", "condition"]
     ref = spread[spread["group"] == reference].set_index(keys)
     rows = []
-    for _, row in spread[spread["group"] != reference].iterrows():
+    # The paper-size checks ("none@1024") are compared with the paper's setting at their own
+    # size, by scale_check, not with a reference of another size.
+    others = spread[(spread["group"] != reference) & ~spread["group"].str.contains("@", regex=False)]
+    for _, row in others.iterrows():
         key = tuple(row[k] for k in keys)
         if key not in ref.index:
             continue
@@ -165,6 +172,47 @@ def compare_to_reference(table, reference="paper", section="benchmark", method="
                      "seed_spread": noise, "reference_seeds": int(r["n_seeds"]), "n_seeds": int(row["n_seeds"]),
                      "exceeds": (abs(difference) > noise) if judged else None})
     return pd.DataFrame(rows)
+
+
+def scale_check(table, reference="paper", section="benchmark", method="model", metrics=None):
+    """Whether the paper-size checks agree with the scaled sweep: for each group ``g`` run at both
+    sizes (``g`` and ``g@1024``), its effect against ``reference`` at the sweep's scale (mean over
+    seeds, with the seed spread) beside the same effect at the paper's size, and whether the two
+    point the same way. Empty when the sweep has no checks."""
+    comparison = compare_to_reference(table, reference, section, method, metrics)
+    checks = sorted({g for g in table["group"].unique() if "@" in g and not g.startswith(f"{reference}@")})
+    rows = []
+    for check in checks:
+        group, size = check.split("@", 1)
+        at_paper_size = compare_to_reference(table[table["group"].isin([check, f"{reference}@{size}"])]
+                                             .replace({"group": {check: group, f"{reference}@{size}": reference}}),
+                                             reference, section, method, metrics)
+        scaled = comparison[comparison["group"] == group]
+        for _, big in at_paper_size.iterrows():
+            match = scaled[(scaled["metric"] == big["metric"]) & (scaled["length"] == big["length"])
+                           & (scaled["condition"] == big["condition"])]
+            if match.empty:
+                continue
+            small = match.iloc[0]
+            rows.append({"group": group, "metric": big["metric"], "length": big["length"], "condition": big["condition"],
+                         "effect_scaled": small["difference"], "seed_spread_scaled": small["seed_spread"],
+                         "exceeds_scaled": small["exceeds"], f"effect_at_{size}": big["difference"],
+                         "same_direction": bool(np.sign(small["difference"]) == np.sign(big["difference"]))})
+    return pd.DataFrame(rows)
+
+
+def describe_scale_check(check) -> str:
+    """Markdown: per checked group, how many of its effects point the same way at both sizes,
+    counting apart those that exceed the seed spread at the sweep's scale."""
+    if check.empty:
+        return "No paper-size checks under this budget (the `full` budget runs them): nothing to compare."
+    lines = []
+    for group, rows in check.groupby("group", sort=False):
+        clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
+        lines.append(f"- **{group}**: {int(rows['same_direction'].sum())} of {len(rows)} effects point the same way "
+                     f"at the paper's size; of the {len(clear)} beyond the seed spread at the sweep's scale, "
+                     f"{int(clear['same_direction'].sum())} agree.")
+    return "\n".join(lines)
 
 
 def describe_comparison(comparison, reference="paper"):
@@ -308,6 +356,31 @@ def loss_curves(losses: pd.DataFrame, column: str = "loss", x: str = "step", win
     return pd.concat(out, ignore_index=True) if out else pd.DataFrame(columns=["variant", "group", "seed", "bin", x, "value"])
 
 
+def loss_flattening(losses: pd.DataFrame, column: str = "loss", last: float = 0.25, window: int = 9) -> pd.DataFrame:
+    """How much each variant's loss still fell in the last ``last`` fraction of its training
+    wall clock, per transition-length bin (curves of :func:`loss_curves` against seconds):
+    the smoothed loss where that stretch starts and at the end, the relative drop over it and
+    that drop per 10 minutes. A plateau is a drop per 10 minutes near zero. Columns: variant,
+    group, bin, minutes, loss_before, loss_end, relative_drop, drop_per_10_min."""
+    curves = loss_curves(losses, column, "seconds", window)
+    rows = []
+    for (variant, label), curve in curves.groupby(["variant", "bin"], sort=False):
+        curve = curve.sort_values("seconds")
+        end = float(curve["seconds"].iloc[-1])
+        start = end * (1.0 - last)
+        before = curve[curve["seconds"] <= start]
+        if before.empty or end <= 0:
+            continue
+        loss_before, loss_end = float(before["value"].iloc[-1]), float(curve["value"].iloc[-1])
+        drop = (loss_before - loss_end) / loss_before if loss_before else np.nan
+        stretch_minutes = (end - float(before["seconds"].iloc[-1])) / 60.0
+        rows.append({"variant": variant, "group": curve["group"].iloc[0], "bin": label, "minutes": end / 60.0,
+                     "loss_before": loss_before, "loss_end": loss_end, "relative_drop": drop,
+                     "drop_per_10_min": drop * 10.0 / stretch_minutes if stretch_minutes > 0 else np.nan})
+    return pd.DataFrame(rows, columns=["variant", "group", "bin", "minutes", "loss_before", "loss_end",
+                                       "relative_drop", "drop_per_10_min"])
+
+
 def plot_loss_curves(axes, losses: pd.DataFrame, column: str = "loss", x: str = "step", window: int = 9):
     """One panel per length bin (``axes``: at least as many as bins), every variant overlaid:
     one colour per group, one line style per seed; markers where a variant has few points, so
@@ -421,7 +494,8 @@ class SweepNotebook:
         written to ``<out>/<sweep>_table.csv``."""
         records = None
         if run_sweeps:
-            records = run_sweep(self.sweep, self.chosen, self.base, self.dataset, reports_dir=self.reports_dir)
+            records = run_sweep(self.sweep, self.chosen, self.base, self.dataset, reports_dir=self.reports_dir,
+                                jobs=profile_jobs(self.profile_budget))
             failed = failures(records)
             if failed:
                 raise RuntimeError("variants failed:\n" + "\n".join(failed))
@@ -439,19 +513,66 @@ class SweepNotebook:
     def losses(self) -> pd.DataFrame:
         return collect_losses(self.sweep, self.dataset, self.reports_dir, self.names)
 
+    def checkpoint_of(self, name: str) -> Path | None:
+        """The inference weights a finished variant was evaluated with (``run_dir/inference.pt``,
+        through the twin it was copied from), or None when that run folder is gone."""
+        def under_root(path):
+            return Path(path) if Path(path).is_absolute() else study.REPO_ROOT / path
+
+        marker = read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER)
+        for _ in range(4):  # a copy of a copy at most, in practice
+            if marker is None:
+                return None
+            if "copied_from" not in marker:
+                run_dir = marker.get("parameters", {}).get("run_dir")
+                path = under_root(run_dir) / "inference.pt" if run_dir else None
+                return path if path is not None and path.is_file() else None
+            marker = read_json(under_root(marker["copied_from"]) / DONE_MARKER)
+        return None
+
+    def retime(self, table: pd.DataFrame, bench, repeats: int = 20) -> pd.DataFrame:
+        """``table`` with each variant's real-time latency measured again here, one variant after
+        another on a quiet machine: the variants train two at a time, so the figure a report
+        measured may have shared the cores with another run. A variant whose run folder is
+        gone keeps its report's figure; column ``timed`` says which is which."""
+        table = table.copy()
+        table["timed"] = np.where(table["section"] == "realtime", "in its report", "")
+        for name in self.names:
+            checkpoint = self.checkpoint_of(name)
+            if checkpoint is None:
+                continue
+            figures = realtime_latency(checkpoint, bench, repeats=repeats)
+            for metric in ("ms_per_frame_median", "ms_per_frame_p90"):
+                rows = (table["variant"] == name) & (table["section"] == "realtime") & (table["metric"] == metric)
+                table.loc[rows, ["value", "timed"]] = [figures[metric], "here, alone"]
+        return table
+
     def budget_line(self) -> str:
-        return (f"Trained with `{self.profile_budget}` budgets: {int(self.base['iterations'])} iterations of batch "
-                f"{int(self.base['batch_size'])} per variant on `{self.dataset}`.")
+        iterations, batch = int(self.base["iterations"]), int(self.base["batch_size"])
+        spec = SWEEP_PROFILES[self.profile_budget]
+        scale = spec.get("scale", {}).get(self.sweep)
+        checks = spec.get("paper_size_checks", {}).get(self.sweep)
+        size = f"at LSTM {scale}" if scale else "at the paper's size"
+        if scale and checks:
+            size += f" (paper-size checks at {SamplerConfig.lstm_size})"
+        fraction = iterations / PAPER_SAMPLER_ITERATIONS
+        samples = iterations * batch / (PAPER_SAMPLER_ITERATIONS * 32)
+        return (f"Trained with `{self.profile_budget}` budgets: {iterations:,} iterations of batch {batch} per variant "
+                f"on `{self.dataset}`, {size}: {100 * fraction:.2g} % of the paper's {PAPER_SAMPLER_ITERATIONS:,} "
+                f"iterations ({100 * samples:.2g} % of its samples at batch 32).")
 
 
 def sweep_notebook(sweep: str, variants, profile_budget: str, dataset: str, data_path: str, output_dir: str,
-                   seed: int = 0, iterations=None, batch_size=None, manifold_checkpoint=None) -> SweepNotebook:
-    """The set-up of notebooks 04 and 05 from their parameters (``None``: the budget's value)."""
+                   seed: int = 0, iterations=None, batch_size=None, manifold_checkpoint=None,
+                   reports_dir="reports") -> SweepNotebook:
+    """The set-up of notebooks 04, 05 and 07 from their parameters (``None``: the budget's value).
+    ``reports_dir``: the reports folder the variants publish in (``<reports_dir>/<dataset>/ablations/``),
+    which the study runner gives the notebook; ``output_dir`` is only the notebook's own data
+    folder, staged elsewhere while the notebook runs."""
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     chosen = select_variants(sweep, variants, profile_budget)
     base = base_parameters(profile_budget, dataset, data_path,
                            {"seed": seed, "iterations": iterations, "batch_size": batch_size,
                             "manifold_checkpoint": manifold_checkpoint})
-    # The sweep's reports sit beside the notebook's own: reports/<dataset>/ablations/<sweep>/.
-    return SweepNotebook(sweep, dataset, profile_budget, chosen, base, out, out.parents[1])
+    return SweepNotebook(sweep, dataset, profile_budget, chosen, base, out, Path(reports_dir))

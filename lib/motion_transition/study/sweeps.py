@@ -26,39 +26,48 @@ same training parameters (an interrupted sweep, a run stopped by ``max_minutes``
 checkpoint of another configuration must not be resumed). ``sweep_run.json`` in the run
 folder records what the checkpoint was trained with.
 
+Scale. A profile may run a sweep at a smaller LSTM (:func:`at_scale`: the ``full`` profile runs
+``z_target`` and ``z_dt`` at LSTM 512, encoders 256 -> 128) and add paper-size runs of its key
+variants, named ``<group>@1024-s<k>`` (:func:`paper_size_check`), to check that the scaled
+sweep's conclusions hold at the paper's size. Variants that set the ``z_dt`` size keep their
+fraction of the encoding and are named by the size that runs (``d=64`` is ``d=32`` at 512).
+
 Cost of one variant (see :data:`SWEEP_PROFILES`):
 
 * ``tiny`` (synthetic data, 10 iterations of batch 4, benchmark and robustness checks on the
   small synthetic test split): about 40-60 s of wall time on one CPU core, most of it kernel
   start-up, evaluation and the HTML export (measured: see the sweep's ``index.html``);
-* ``full`` (Bandai-Namco-2, 500 iterations of batch 32 capped at 30 minutes): about 25-30
-  minutes of training on 2 CPU cores (the sampler profile of notebook 02 budgets 1,500 such
-  iterations in 75 minutes) plus a few minutes of evaluation, so about 5-6 h for the 11
-  ``z_target`` variants and 3-4 h for the 7 ``z_dt`` variants. A variant stopped by the
-  30-minute cap is resumed by the next call of the sweep.
+* ``full`` (Bandai-Namco-2, the full sampler recipe at batch 128, two variants at a time on one
+  thread each): see the profile's comment for its budget and the README for what it cost.
+  A variant interrupted (a session ends) resumes from its run folder's checkpoint.
 
 Command line::
 
     python -m motion_transition.sweeps --sweep z_target|z_dt --profile tiny|full
         [--dataset NAME] [--data PATH] [--only v1,v2 | --all] [-p key=value ...]
-        [--reports-dir reports] [--build-dir build] [--force] [--list]
+        [--jobs N] [--reports-dir reports] [--build-dir build] [--force] [--list]
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import copy
 import hashlib
 import json
-import re
+import multiprocessing
 import shutil
-from dataclasses import dataclass, field
+import threading
+from dataclasses import dataclass
 from pathlib import Path
 
-from motion_transition.models.model import SamplerConfig
 from motion_transition.study import runner as study
 from motion_transition.study.notebooks import parameter_defaults
 from motion_transition.study.profiles import DATA_PATHS, expand_paths
 from motion_transition.util import atomic, repository
+from motion_transition.study.sweep_variants import (LSTM_SIZE_VARIANTS, SEED_SUFFIX, SWEEP_PROFILES, SWEEPS,
+                                                    Z_DT_VARIANTS, Z_TARGET_VARIANTS, Variant, at_scale, get_sweep,
+                                                    group_of, paper_size_check, profile_jobs, profile_variants,
+                                                    select_variants, sweep_profile)
 
 SAMPLER_NOTEBOOK = "02_sampler"
 DONE_MARKER = "sweep_done.json"
@@ -70,150 +79,6 @@ NON_TRAINING = frozenset({"output_dir", "profile", "cache_dir", "evaluate", "rob
                           "n_examples", "n_samples", "max_minutes", "checkpoint_every", "iterations",
                           "evaluation_threads", "realtime_latency"})
 
-_SEED_SUFFIX = re.compile(r"-s(\d+)$")
-
-
-# --------------------------------------------------------------------------- variants
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One configuration of a sweep: a name and parameters for ``02_sampler``.
-
-    A name ending in ``-s<k>`` is seed ``k`` of the group named by the rest (``paper-s1`` is
-    seed 1 of ``paper``); its parameters then set ``seed`` to ``k``.
-    """
-
-    name: str
-    parameters: dict = field(default_factory=dict)
-    description: str = ""
-
-    @property
-    def group(self):
-        return group_of(self.name)
-
-
-def group_of(name):
-    """The variant's name without its ``-s<k>`` seed suffix."""
-    return _SEED_SUFFIX.sub("", name)
-
-
-def _noise(target_noise=SamplerConfig.target_noise, std=SamplerConfig.target_noise_std, t_zero=SamplerConfig.t_zero,
-           t_period=SamplerConfig.t_period, decay=SamplerConfig.noise_decay):
-    """Every z_target knob, so that a variant does not depend on the base parameters."""
-    return {"target_noise": target_noise, "target_noise_std": std, "t_zero": t_zero, "t_period": t_period,
-            "noise_decay": decay}
-
-
-def _embedding(on=SamplerConfig.time_embedding, size=SamplerConfig.time_embedding_size, clamp=SamplerConfig.time_embedding_clamp):
-    """Every z_dt knob."""
-    return {"time_embedding": on, "time_embedding_size": size, "time_embedding_clamp": clamp}
-
-
-def _seeded(group: str, parameters: dict, description: str, seeds=(0, 1, 2)) -> tuple:
-    """The variants ``<group>-s<k>``: one configuration under each seed."""
-    return tuple(Variant(f"{group}-s{k}", {**parameters, "seed": k}, f"{description} (seed {k})") for k in seeds)
-
-
-PAPER_NOISE = "the paper's schedule: std 0.5, no noise within 5 frames of the target, full noise from 30"
-PAPER_EMBEDDING = "the paper's sinusoid, d = 256, with dt clamped at 30 frames (the longest trained transition)"
-
-Z_TARGET_VARIANTS = (
-    *_seeded("paper", _noise(), PAPER_NOISE),
-    *_seeded("none", _noise(target_noise=False), "no target noise at all"),
-    Variant("constant", _noise(decay=False), "noise of std 0.5 at every dt, even at the target (λ = 1)"),
-    Variant("t_zero=0", _noise(t_zero=0.0), "noise fades to zero only at the target itself"),
-    Variant("t_zero=10", _noise(t_zero=10.0), "the last 10 frames are noise-free"),
-    Variant("t_period=15", _noise(t_period=15.0), "full noise only from 15 frames away (a shorter ramp)"),
-    Variant("t_period=60", _noise(t_period=60.0), "a longer ramp: never full noise inside the 5-30 training range"),
-    Variant("std=0.25", _noise(std=0.25), "half the paper's noise"),
-    Variant("std=1.0", _noise(std=1.0), "twice the paper's noise (std 1, which is also 'variance 1')"),
-)
-
-Z_DT_VARIANTS = (
-    *_seeded("paper", _embedding(), PAPER_EMBEDDING),
-    *_seeded("none", _embedding(on=False), "no time-to-arrival embedding: the sampler must infer dt itself"),
-    Variant("d=64", _embedding(size=64), "d = 64: only the first 64 of the 256 encoding dims get the sinusoid"),
-    Variant("d=128", _embedding(size=128), "d = 128"),
-    Variant("clamp=0", _embedding(clamp=0.0), "no clamp: long transitions get embeddings never seen in training"),
-    Variant("clamp=45", _embedding(clamp=45.0), "dt clamped at 45 frames, beyond the trained 30"),
-)
-
-
-
-def _size(lstm_size: int):
-    """The sampler at another LSTM width with its encoders (and the encoding that ``z_dt`` and
-    ``z_target`` are added to) scaled alike; the decoder keeps the paper's widths."""
-    scale = lstm_size / SamplerConfig.lstm_size
-    return {"lstm_size": lstm_size, "encoder_hidden": int(SamplerConfig.encoder_hidden * scale),
-            "encoding_size": int(SamplerConfig.encoding_size * scale),
-            "time_embedding_size": int(SamplerConfig.time_embedding_size * scale)}
-
-
-PAPER_SIZE = "the paper's sampler: LSTM 1024, encoders 512 -> 256"
-
-LSTM_SIZE_VARIANTS = (
-    *_seeded("paper", {**_noise(), **_embedding()}, PAPER_SIZE, seeds=(0, 1)),
-    Variant("lstm=512", _size(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
-    Variant("lstm=256", _size(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
-)
-
-SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS}
-
-# The budgets of a sweep: parameters of 02_sampler common to all variants ("{dataset}" is
-# replaced by the data set), and the variants run by default (None: all of them).
-SWEEP_PROFILES = {
-    "tiny": {
-        "description": "synthetic data, 10 iterations of batch 4 per variant: checks that a sweep runs (~1 min a variant)",
-        "dataset": "synthetic",
-        "parameters": {"manifold_checkpoint": "{build}/runs/{dataset}/manifold/checkpoint.pt", "cache_dir": "{build}/cache",
-                       "iterations": 10,
-                       "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
-                       "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 2, "seed": 0},
-        "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"],
-                     "lstm_size": ["paper-s0", "lstm=256"]},
-    },
-    "full": {
-        "description": "Bandai-Namco-2, 500 iterations of batch 32 per variant, at most 30 min each (~30 min a variant)",
-        "dataset": "bandai-namco-2",
-        "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
-                       "iterations": 500,
-                       "batch_size": 32, "max_minutes": 30.0, "checkpoint_every": 50, "evaluate": True,
-                       "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 3, "seed": 0},
-        "variants": {"z_target": None, "z_dt": None, "lstm_size": None},
-    },
-}
-
-
-def get_sweep(sweep_name):
-    """The variants of ``sweep_name``; a ``KeyError`` naming the known sweeps otherwise."""
-    try:
-        return SWEEPS[sweep_name]
-    except KeyError:
-        raise KeyError(f"unknown sweep {sweep_name!r}; known sweeps: {', '.join(sorted(SWEEPS))}") from None
-
-
-def _sweep_profile(profile):
-    try:
-        return SWEEP_PROFILES[profile]
-    except KeyError:
-        raise KeyError(f"unknown sweep profile {profile!r}; known: {', '.join(sorted(SWEEP_PROFILES))}") from None
-
-
-def select_variants(sweep_name, names=None, profile=None):
-    """The variants of a sweep named in ``names`` (in the sweep's order), or by default the
-    profile's default list (all variants without a profile, or for a profile listing None)."""
-    variants = get_sweep(sweep_name)
-    if not names and profile is not None:
-        names = _sweep_profile(profile)["variants"].get(sweep_name)
-    if not names:
-        return list(variants)
-    known = {variant.name for variant in variants}
-    unknown = [name for name in names if name not in known]
-    if unknown:
-        raise ValueError(f"sweep {sweep_name} has no variant {', '.join(map(repr, unknown))}; "
-                         f"known: {', '.join(v.name for v in variants)}")
-    return [variant for variant in variants if variant.name in set(names)]
 
 
 def base_parameters(profile, dataset=None, data_path=None, overrides=None):
@@ -223,7 +88,7 @@ def base_parameters(profile, dataset=None, data_path=None, overrides=None):
     :data:`motion_transition.study.profiles.DATA_PATHS` unless ``data_path`` is given); values of
     ``overrides`` that are None are ignored, so that a notebook may pass its unset knobs.
     """
-    spec = _sweep_profile(profile)
+    spec = sweep_profile(profile)
     dataset = dataset or spec["dataset"]
     if data_path is None:
         if dataset not in DATA_PATHS:
@@ -397,8 +262,29 @@ def _variant_source(sampler_py, target):
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def run_in_a_process(py_path, parameters, paths, profile, label):
+    """:func:`motion_transition.study.runner.run_notebook` in a process of its own (spawned, so it
+    starts clean): papermill changes the working directory of the whole process while it
+    runs, which two threads of one process must not do at once."""
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+        return pool.submit(study.run_notebook, py_path, parameters, paths, profile, label).result()
+
+
+def check_jobs(jobs, parameters):
+    """Refuse ``jobs`` > 1 unless each run's torch threads are fixed: a run left at the default
+    (``threads = 0``: every core) beside another would make both crawl."""
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, not {jobs}")
+    if jobs > 1:
+        for key in ("threads", "evaluation_threads"):
+            if int(parameters.get(key, 0) or 0) < 1:
+                raise ValueError(f"{jobs} variants at once need {key} set (threads x jobs <= cores), "
+                                 f"not {parameters.get(key, 0)!r}")
+
+
 def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="reports", build_dir=None, only=None,
-              force=False, notebooks_dir=None, runner=None, share=True):
+              force=False, notebooks_dir=None, runner=None, share=True, jobs=1):
     """Run (or reuse, or resume) every variant of a sweep; return one record per variant.
 
     ``variants``: :class:`Variant` objects (or their names in the sweep). Each gets
@@ -408,12 +294,15 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
     (tests pass a fake one with its signature). ``share``: a variant not done here whose exact
     configuration another sweep of the data set has finished (the paper's ``paper-s0`` is in
     both sweeps) is copied from it instead of trained again; its marker says ``copied_from``.
+    ``jobs``: how many variants train at once (each in a process of its own with the real
+    runner; in threads with a fake one); their records keep the sweep's order.
 
     Each record: ``variant``, ``group``, ``status`` ("reused", "copied", "ok" or "failed"), ``wall_s``,
     ``parameters``, ``data_dir``, ``html``, ``summary`` (paths as the notebooks see them, or None)
     and ``error`` (the runner's message for a failure). A failing variant does not stop the
     others; the executed notebook is kept in ``build/ablations/<dataset>/<sweep>/failed/``.
     """
+    check_jobs(jobs, base_parameters)
     runner = runner or study.run_notebook
     known = {variant.name: variant for variant in get_sweep(sweep_name)}
     chosen = [known[v] if isinstance(v, str) and v in known else v for v in variants]
@@ -435,10 +324,14 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
                        reports_dir=target_dir.parents[2], build_dir=scratch, sweep_dir=target_dir)
     sampler_py = paths.notebooks_dir / f"{SAMPLER_NOTEBOOK}.py"
     declared = parameter_defaults(sampler_py)
-    if runner is study.run_notebook:
+    real_runner = runner is study.run_notebook
+    if real_runner:
         study.check_kernel()
+    if jobs > 1 and real_runner:
+        runner = run_in_a_process
+    title = f"{dataset} / ablations / {sweep_name}"
 
-    records = []
+    records, to_train = [], []
     for number, variant in enumerate(chosen, start=1):
         data_dir = target_dir / f"{variant.name}_data"
         run_dir = build / "runs" / dataset / "ablations" / sweep_name / variant.name
@@ -449,6 +342,7 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         record = {"variant": variant.name, "group": variant.group, "status": None, "wall_s": 0.0,
                   "parameters": parameters, "data_dir": paths.for_notebook(data_dir), "html": None,
                   "summary": None, "error": None}
+        records.append(record)
         label = f"[{number}/{len(chosen)}] {sweep_name}/{variant.name}"
         html_path = target_dir / f"{variant.name}.html"
         inputs = input_fingerprint(parameters, root)
@@ -458,7 +352,6 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
                           summary=paths.for_notebook(data_dir / "summary.json"),
                           html=paths.for_notebook(html_path) if html_path.exists() else None)
             print(f"{label} ... reused ({marker.get('date', '?')})", flush=True)
-            records.append(record)
             continue
         twin = None if force or not share else find_twin(sweep_name, parameters, inputs, dataset, reports_dir, declared)
         if twin is not None:
@@ -474,18 +367,26 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
                                           parameters.get("profile", "sweep"), parameters, html=html, ipynb=ipynb,
                                           data_dir=data_dir)
             if html is not None:
-                study.update_index(target_dir, f"{dataset} / ablations / {sweep_name}", result)
+                study.update_index(target_dir, title, result)
             print(f"{label} ... copied from {paths.for_notebook(twin)} (the same configuration)", flush=True)
-            records.append(record)
             continue
         if force and run_dir.exists():
             shutil.rmtree(run_dir)
-        resumed = prepare_run_dir(run_dir, parameters, inputs)
-        if resumed:
+        if prepare_run_dir(run_dir, parameters, inputs):
             label += " (resuming its checkpoint)"
+        to_train.append((record, variant, data_dir, parameters, inputs, label))
+
+    index_lock = threading.Lock()
+
+    def train(job):
+        record, variant, data_dir, parameters, inputs, label = job
         source_sha = _variant_source(sampler_py, scratch / "source" / f"{variant.name}.py")
+        if jobs > 1:  # one progress line each, not one shared line that the others would split
+            print(f"{label} ... started", flush=True)
         result = runner(scratch / "source" / f"{variant.name}.py", parameters, paths,
-                        profile=parameters.get("profile", "sweep"), label=label)
+                        profile=parameters.get("profile", "sweep"), label=None if jobs > 1 else label)
+        if jobs > 1:
+            print(f"{label} ... {result.status} in {result.wall_s:.1f} s", flush=True)
         record["wall_s"] = round(result.wall_s, 1)
         if result.ok and (data_dir / "summary.json").is_file():
             marker = {"sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
@@ -497,8 +398,15 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         else:
             record["status"] = "failed"
             record["error"] = result.message() if not result.ok else f"{variant.name}: no summary.json written"
-        study.update_index(target_dir, f"{dataset} / ablations / {sweep_name}", result)
-        records.append(record)
+        with index_lock:
+            study.update_index(target_dir, title, result)
+
+    if jobs > 1 and len(to_train) > 1:
+        with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+            list(pool.map(train, to_train))
+    else:
+        for job in to_train:
+            train(job)
     return records
 
 

@@ -1,0 +1,223 @@
+"""What a sweep is: its variants (each a set of parameters for ``notebooks/02_sampler.py``), the
+sizes a profile runs them at, and the budgets (:data:`SWEEP_PROFILES`). Running them is
+:mod:`motion_transition.study.sweeps`; what they say, :mod:`motion_transition.study.sweep_results`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from motion_transition.models.model import SamplerConfig
+
+SEED_SUFFIX = re.compile(r"-s(\d+)$")
+
+
+# --------------------------------------------------------------------------- variants
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One configuration of a sweep: a name and parameters for ``02_sampler``.
+
+    A name ending in ``-s<k>`` is seed ``k`` of the group named by the rest (``paper-s1`` is
+    seed 1 of ``paper``); its parameters then set ``seed`` to ``k``.
+    """
+
+    name: str
+    parameters: dict = field(default_factory=dict)
+    description: str = ""
+
+    @property
+    def group(self):
+        return group_of(self.name)
+
+
+def group_of(name):
+    """The variant's name without its ``-s<k>`` seed suffix."""
+    return SEED_SUFFIX.sub("", name)
+
+
+def _noise(target_noise=SamplerConfig.target_noise, std=SamplerConfig.target_noise_std, t_zero=SamplerConfig.t_zero,
+           t_period=SamplerConfig.t_period, decay=SamplerConfig.noise_decay):
+    """Every z_target knob, so that a variant does not depend on the base parameters."""
+    return {"target_noise": target_noise, "target_noise_std": std, "t_zero": t_zero, "t_period": t_period,
+            "noise_decay": decay}
+
+
+def _embedding(on=SamplerConfig.time_embedding, size=SamplerConfig.time_embedding_size, clamp=SamplerConfig.time_embedding_clamp):
+    """Every z_dt knob."""
+    return {"time_embedding": on, "time_embedding_size": size, "time_embedding_clamp": clamp}
+
+
+def _seeded(group: str, parameters: dict, description: str, seeds=(0, 1, 2)) -> tuple:
+    """The variants ``<group>-s<k>``: one configuration under each seed."""
+    return tuple(Variant(f"{group}-s{k}", {**parameters, "seed": k}, f"{description} (seed {k})") for k in seeds)
+
+
+PAPER_NOISE = "the paper's schedule: std 0.5, no noise within 5 frames of the target, full noise from 30"
+PAPER_EMBEDDING = "the paper's sinusoid, d = 256, with dt clamped at 30 frames (the longest trained transition)"
+
+Z_TARGET_VARIANTS = (
+    *_seeded("paper", _noise(), PAPER_NOISE),
+    *_seeded("none", _noise(target_noise=False), "no target noise at all"),
+    Variant("constant", _noise(decay=False), "noise of std 0.5 at every dt, even at the target (λ = 1)"),
+    Variant("t_zero=0", _noise(t_zero=0.0), "noise fades to zero only at the target itself"),
+    Variant("t_zero=10", _noise(t_zero=10.0), "the last 10 frames are noise-free"),
+    Variant("t_period=15", _noise(t_period=15.0), "full noise only from 15 frames away (a shorter ramp)"),
+    Variant("t_period=60", _noise(t_period=60.0), "a longer ramp: never full noise inside the 5-30 training range"),
+    Variant("std=0.25", _noise(std=0.25), "half the paper's noise"),
+    Variant("std=1.0", _noise(std=1.0), "twice the paper's noise (std 1, which is also 'variance 1')"),
+)
+
+Z_DT_VARIANTS = (
+    *_seeded("paper", _embedding(), PAPER_EMBEDDING),
+    *_seeded("none", _embedding(on=False), "no time-to-arrival embedding: the sampler must infer dt itself"),
+    Variant("d=64", _embedding(size=64), "a quarter of the sinusoid: only the first quarter of the encoding dims get it"),
+    Variant("d=128", _embedding(size=128), "half of the sinusoid: only the first half of the encoding dims get it"),
+    Variant("clamp=0", _embedding(clamp=0.0), "no clamp: long transitions get embeddings never seen in training"),
+    Variant("clamp=15", _embedding(clamp=15.0), "dt clamped at 15 frames: the embedding stops counting halfway "
+            "through the trained 5-30 range"),
+    Variant("clamp=45", _embedding(clamp=45.0), "dt clamped at 45 frames, beyond the trained 30"),
+)
+
+
+
+def _size(lstm_size: int):
+    """The sampler at another LSTM width with its encoders (and the encoding that ``z_dt`` and
+    ``z_target`` are added to) scaled alike; the decoder keeps the paper's widths."""
+    scale = lstm_size / SamplerConfig.lstm_size
+    return {"lstm_size": lstm_size, "encoder_hidden": int(SamplerConfig.encoder_hidden * scale),
+            "encoding_size": int(SamplerConfig.encoding_size * scale),
+            "time_embedding_size": int(SamplerConfig.time_embedding_size * scale)}
+
+
+PAPER_SIZE = "the paper's sampler: LSTM 1024, encoders 512 -> 256"
+
+LSTM_SIZE_VARIANTS = (
+    *_seeded("paper", {**_noise(), **_embedding()}, PAPER_SIZE, seeds=(0, 1)),
+    Variant("lstm=512", _size(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
+    Variant("lstm=256", _size(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
+)
+
+SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS}
+
+
+def at_scale(variant: Variant, lstm_size: int) -> Variant:
+    """``variant`` on a sampler of LSTM width ``lstm_size``, encoders and encoding scaled alike
+    (:func:`_size`). A variant that sets the ``z_dt`` size keeps its fraction of the encoding,
+    and its name says the size that runs: ``d=64`` of the paper's 256 dims is ``d=32`` of 128."""
+    if lstm_size == SamplerConfig.lstm_size:
+        return variant
+    sizes = _size(lstm_size)
+    parameters = {**sizes, **variant.parameters}
+    name = variant.name
+    if "time_embedding_size" in variant.parameters:
+        size = int(variant.parameters["time_embedding_size"] * lstm_size / SamplerConfig.lstm_size)
+        parameters["time_embedding_size"] = size
+        name = re.sub(r"^d=\d+", f"d={size}", name)
+    description = (f"{variant.description} [LSTM {lstm_size}, encoders {sizes['encoder_hidden']} -> "
+                   f"{sizes['encoding_size']}]")
+    return Variant(name, parameters, description)
+
+
+def paper_size_check(variant: Variant) -> Variant:
+    """``variant`` at the paper's size, named ``<group>@1024-s<k>``: the check that a sweep run at
+    a smaller scale draws the conclusions the paper-size sampler would."""
+    seed = SEED_SUFFIX.search(variant.name)
+    suffix = f"-s{seed.group(1)}" if seed else ""
+    return Variant(f"{variant.group}@{SamplerConfig.lstm_size}{suffix}", dict(variant.parameters),
+                   f"{variant.description} [the paper's size, LSTM {SamplerConfig.lstm_size}: the scale check]")
+
+# The budgets of a sweep: parameters of 02_sampler common to all variants ("{dataset}" is
+# replaced by the data set), the variants run by default (None: all of them), the LSTM width
+# each sweep runs at ("scale"; absent: the paper's), the variants also run at the paper's size
+# as the check of a scaled sweep ("paper_size_checks") and how many variants train at once
+# ("jobs", each with ``threads`` torch threads: two one-thread runs side by side gave 1.34x the
+# samples per second of one two-thread run, benchmarks/bench_train.py).
+_SWEEP_RECIPE = {"lr_batch_rule": "sqrt", "lr_reference_batch": 32, "fused_step": True, "precision": "auto",
+                 "device": "cpu", "compile_step": False}
+SWEEP_PROFILES = {
+    "tiny": {
+        "description": "synthetic data, 10 iterations of batch 4 per variant: checks that a sweep runs (~1 min a variant)",
+        "dataset": "synthetic",
+        "scale": {"z_target": 512, "z_dt": 512},
+        "jobs": 2,
+        "parameters": {"manifold_checkpoint": "{build}/runs/{dataset}/manifold/checkpoint.pt", "cache_dir": "{build}/cache",
+                       "iterations": 10, "threads": 1, "evaluation_threads": 1,
+                       "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
+                       "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 2, "seed": 0},
+        "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"],
+                     "lstm_size": ["paper-s0", "lstm=256"]},
+    },
+    # The recipe of the full profile's sampler (batch 128, the square-root learning-rate rule,
+    # the fused step; not compiled: its gain was not measurable in the released run, and each
+    # variant would pay 1.5 min of compilation), two variants at a time on one thread each. The
+    # z_target and z_dt sweeps run at LSTM 512: the paper-size sampler was still improving after
+    # 2,659 iterations (112 min), which a sweep of ~25 trainings cannot afford; the paper's and
+    # the no-noise / no-embedding settings also run at the paper's size, as the check.
+    "full": {
+        "description": ("Bandai-Namco-2, the full sampler recipe at LSTM 512 (paper-size checks of the key variants), "
+                        "two variants at a time"),
+        "dataset": "bandai-namco-2",
+        "scale": {"z_target": 512, "z_dt": 512},
+        "paper_size_checks": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"]},
+        "jobs": 2,
+        "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
+                       "iterations": 2000, "batch_size": 128, "threads": 1, "evaluation_threads": 1, **_SWEEP_RECIPE,
+                       "max_minutes": 0.0, "checkpoint_every": 25, "evaluate": True,
+                       "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 3, "seed": 0},
+        "variants": {"z_target": None, "z_dt": None, "lstm_size": None},
+    },
+}
+
+
+def get_sweep(sweep_name):
+    """The variants of ``sweep_name``; a ``KeyError`` naming the known sweeps otherwise."""
+    try:
+        return SWEEPS[sweep_name]
+    except KeyError:
+        raise KeyError(f"unknown sweep {sweep_name!r}; known sweeps: {', '.join(sorted(SWEEPS))}") from None
+
+
+def sweep_profile(profile):
+    try:
+        return SWEEP_PROFILES[profile]
+    except KeyError:
+        raise KeyError(f"unknown sweep profile {profile!r}; known: {', '.join(sorted(SWEEP_PROFILES))}") from None
+
+
+def profile_variants(sweep_name, profile=None):
+    """Every variant of a sweep under ``profile``: at the profile's scale for the sweep
+    (:func:`at_scale`), followed by its paper-size checks (:func:`paper_size_check`). Without a
+    profile, the sweep's variants as defined (at the paper's size)."""
+    variants = list(get_sweep(sweep_name))
+    if profile is None:
+        return variants
+    spec = sweep_profile(profile)
+    scale = spec.get("scale", {}).get(sweep_name)
+    by_name = {variant.name: variant for variant in variants}
+    checks = [paper_size_check(by_name[name]) for name in spec.get("paper_size_checks", {}).get(sweep_name, [])]
+    return [at_scale(variant, scale) if scale else variant for variant in variants] + checks
+
+
+def select_variants(sweep_name, names=None, profile=None):
+    """The variants of a sweep named in ``names`` (in the sweep's order), or by default the
+    profile's default list (all of :func:`profile_variants` for a profile listing None).
+    Names are those under the profile: ``d=32`` at LSTM 512, ``paper@1024-s0`` for a check."""
+    variants = profile_variants(sweep_name, profile)
+    if not names and profile is not None:
+        names = sweep_profile(profile)["variants"].get(sweep_name)
+    if not names:
+        return variants
+    known = {variant.name for variant in variants}
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise ValueError(f"sweep {sweep_name} has no variant {', '.join(map(repr, unknown))}"
+                         + (f" under profile {profile}" if profile else "") + f"; known: {', '.join(sorted(known))}")
+    return [variant for variant in variants if variant.name in set(names)]
+
+
+def profile_jobs(profile) -> int:
+    """How many variants the sweep profile trains at once."""
+    return int(sweep_profile(profile).get("jobs", 1))
