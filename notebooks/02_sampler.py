@@ -44,7 +44,8 @@ lr_batch_rule = "none"
 lr_reference_batch = 32
 fused_step = True
 compile_step = False
-# The recipe: loss terms in SI units under the paper's weights ("untrained": each term divided
+# The recipe: loss terms in SI units under the paper's weights ("cm": positions in the data's
+# centimetres, so the position and foot terms weigh 100x more; "untrained": each term divided
 # by its untrained value, the first recipe), and mirrored training windows.
 loss_units = "si"
 mirror = True
@@ -68,7 +69,7 @@ max_transition = 30
 evaluate = True
 robustness = True
 release_checkpoint = ""
-n_examples = 2
+n_examples = 2  # animated transitions (0: none: the sweeps' variant reports stay light)
 n_samples = 4
 # Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
 # (another count may split the products differently, and a long rollout grows the difference).
@@ -122,7 +123,9 @@ print(data.summary())
 # * the loss terms are in SI units — positions in metres, 6-D rotation differences as they
 #   are — under the paper's weights, so `0.5 L_pos,rot` weighs half of `L_rot` as the paper
 #   writes (`loss_units="si"`). The first recipe divided each term by its untrained value,
-#   which made the rotation term weigh ~190× the FK position term (`loss_units="untrained"`).
+#   which made the rotation term weigh ~190× the FK position term (`loss_units="untrained"`);
+#   `loss_units="cm"` keeps positions in the data's centimetres (the paper does not say which
+#   unit its weights assume), where the position and foot terms outweigh the rotation term.
 #   The effective weight of each raw term is printed below;
 # * the training windows are joined by their left-right mirror images (`mirror=True`);
 # * a batch larger than the paper's 32 scales the learning rate by `lr_batch_rule`
@@ -216,7 +219,9 @@ bench = benchmark.load_benchmark(data)
 C = bench.context
 n_show = 30
 rng = np.random.default_rng(seed)
-examples = rng.choice(bench.num_windows, size=min(n_examples, bench.num_windows), replace=False)
+# At least one window is drawn: the samples below use the first, even with no animation.
+drawn = rng.choice(bench.num_windows, size=min(max(n_examples, 1), bench.num_windows), replace=False)
+examples = drawn[:n_examples]
 skel = bench.skeleton
 
 
@@ -243,7 +248,7 @@ for w in examples:
 # transitions to the same target: the spread shows what the noise lets vary.
 
 # %%
-w = int(examples[0])
+w = int(drawn[0])
 q, p = bench.local_quats[w:w + 1], bench.root_positions[w:w + 1]
 samples = {}
 for s in range(n_samples):

@@ -98,6 +98,11 @@ def test_sampler_weights_in_si_units_are_the_papers_over_centimetres_per_metre(d
              "bone": torch.tensor(2.0), "foot": torch.tensor(4.0)}
     # 0.2 + 0.1 m + 0.5 (0.2 + 0.02 + 0.04) m
     assert float(trainer.total_loss(terms)) == pytest.approx(0.2 + 0.1 + 0.5 * 0.26)
+    centimetres = sampler_trainer(data, tmp_path, manifold_file, loss_units="cm")
+    centimetres.loss_scales = dict(trainer.loss_scales)
+    assert centimetres.effective_weights() == {"rot": 1.0, "leg": 1.0, "pos": 0.5, "bone": 0.5, "foot": 0.5}
+    # 0.2 + 10 cm + 0.5 (20 + 2 + 4) cm
+    assert float(centimetres.total_loss(terms)) == pytest.approx(0.2 + 10.0 + 0.5 * 26.0)
     untrained = sampler_trainer(data, tmp_path, manifold_file, loss_units="untrained")
     untrained.loss_scales = {"rot": 0.5, "leg": 2.0, "pos": 4.0, "bone": 1.0, "foot": 8.0}
     assert untrained.effective_weights() == {"rot": 2.0, "leg": 0.5, "pos": 0.125, "bone": 0.5, "foot": 0.0625}

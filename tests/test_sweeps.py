@@ -112,6 +112,7 @@ def test_a_scaled_sweep_keeps_each_variants_question():
 def test_profiles_and_selection():
     for profile, spec in sweeps.SWEEP_PROFILES.items():
         assert set(spec["parameters"]) <= SAMPLER_PARAMETERS, profile
+        assert spec["parameters"]["n_examples"] == 0, "a variant's report carries no animation (~1.6 MB each)"
         base = sweeps.base_parameters(profile)
         assert "{dataset}" not in json.dumps(base)
         for name in sweeps.SWEEPS:

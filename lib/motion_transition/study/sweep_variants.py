@@ -134,7 +134,8 @@ def paper_size_check(variant: Variant) -> Variant:
 # each sweep runs at ("scale"; absent: the paper's), the variants also run at the paper's size
 # as the check of a scaled sweep ("paper_size_checks") and how many variants train at once
 # ("jobs", each with ``threads`` torch threads: two one-thread runs side by side gave 1.34x the
-# samples per second of one two-thread run, benchmarks/bench_train.py).
+# samples per second of one two-thread run, benchmarks/bench_train.py). A variant's report shows
+# no animation (``n_examples`` 0: one is ~1.6 MB of HTML), so a sweep of ~25 stays near 15 MB.
 _SWEEP_RECIPE = {"lr_batch_rule": "sqrt", "lr_reference_batch": 32, "fused_step": True, "precision": "auto",
                  "device": "cpu", "compile_step": False}
 SWEEP_PROFILES = {
@@ -146,7 +147,7 @@ SWEEP_PROFILES = {
         "parameters": {"manifold_checkpoint": "{build}/runs/{dataset}/manifold/checkpoint.pt", "cache_dir": "{build}/cache",
                        "iterations": 10, "threads": 1, "evaluation_threads": 1,
                        "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
-                       "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 2, "seed": 0},
+                       "robustness": True, "release_checkpoint": "", "n_examples": 0, "n_samples": 2, "seed": 0},
         "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"],
                      "lstm_size": ["paper-s0", "lstm=256"]},
     },
@@ -155,7 +156,9 @@ SWEEP_PROFILES = {
     # variant would pay 1.5 min of compilation), two variants at a time on one thread each. The
     # z_target and z_dt sweeps run at LSTM 512: the paper-size sampler was still improving after
     # 2,659 iterations (112 min), which a sweep of ~25 trainings cannot afford; the paper's and
-    # the no-noise / no-embedding settings also run at the paper's size, as the check.
+    # the no-noise / no-embedding settings also run at the paper's size, as the check. The
+    # 2,000 iterations are provisional: the budget becomes where the LSTM-512 paper setting's
+    # loss flattens (notebook 04, "Is the budget enough?"), once that run is measured.
     "full": {
         "description": ("Bandai-Namco-2, the full sampler recipe at LSTM 512 (paper-size checks of the key variants), "
                         "two variants at a time"),
@@ -166,7 +169,7 @@ SWEEP_PROFILES = {
         "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
                        "iterations": 2000, "batch_size": 128, "threads": 1, "evaluation_threads": 1, **_SWEEP_RECIPE,
                        "max_minutes": 0.0, "checkpoint_every": 25, "evaluate": True,
-                       "robustness": True, "release_checkpoint": "", "n_examples": 1, "n_samples": 3, "seed": 0},
+                       "robustness": True, "release_checkpoint": "", "n_examples": 0, "n_samples": 3, "seed": 0},
         "variants": {"z_target": None, "z_dt": None, "lstm_size": None},
     },
 }

@@ -82,9 +82,12 @@ class TrainConfig:
     max_transition: int = 30          # [paper]
     # The sampler's terms in SI units (positions in metres, 6-D rotation differences as they
     # are) under the paper's weights, so that "0.5 L_pos,rot" means half of the rotation term's
-    # weight. "untrained" divides each term by its untrained value instead (the first recipe:
-    # there the rotation term effectively weighed ~190x the FK position term).
-    loss_units: str = "si"            # "si" | "untrained"
+    # weight. "cm" keeps positions in centimetres, the unit of Bandai-Namco-2 and LaFAN1 (the
+    # paper does not say which it used): each position term then weighs 100x what it does in SI
+    # units, so the foot and FK terms outweigh the rotation term. "untrained" divides each term
+    # by its untrained value instead (the first recipe: there the rotation term effectively
+    # weighed ~190x the FK position term).
+    loss_units: str = "si"            # "si" | "cm" | "untrained"
     # optimiser
     lr: float = 1e-4                  # [paper] 1e-4 for the manifold, 1e-3 for the sampler
     lr_final: float = 1e-5            # [paper] manifold; the sampler keeps lr constant when equal

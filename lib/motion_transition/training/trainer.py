@@ -343,8 +343,10 @@ class Trainer:
                 scales["kl"] = 1.0  # nats per dimension: not divided by its near-zero untrained value
         elif self.config.loss_units == "si":
             scales = {k: (1.0 if k == "rot" else CENTIMETRES_PER_METRE) for k in weights}
+        elif self.config.loss_units == "cm":
+            scales = {k: 1.0 for k in weights}  # the data's own unit: the terms are computed in cm
         elif self.config.loss_units != "untrained":
-            raise TrainingError(f"loss_units must be 'si' or 'untrained', not {self.config.loss_units!r}")
+            raise TrainingError(f"loss_units must be 'si', 'cm' or 'untrained', not {self.config.loss_units!r}")
         return {k: weights[k] / scales[k] for k in weights if k in scales}
 
     def kl_ramp(self, step: int) -> float:
