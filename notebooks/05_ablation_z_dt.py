@@ -196,8 +196,8 @@ display(Markdown("\n".join(text)))
 # ## Does the paper-size sampler agree?
 #
 # The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128, `z_dt` of 128 dims): the
-# paper-size sampler was still improving after 2,659 iterations (112 min on 2 cores), which ~25
-# trainings cannot afford. It also runs the paper's setting and `none` at the paper's size
+# paper-size sampler was still improving after 2,659 iterations (112 min on 2 cores), which the 26
+# trainings of the three sweeps cannot afford. It also runs the paper's setting and `none` at the paper's size
 # (`paper@1024-s0`, `none@1024-s0`). Below, each effect against `paper` at the sweep's scale
 # (with its seed spread) beside the same effect at the paper's size, from one seed there: its
 # direction, not its size, is the check.

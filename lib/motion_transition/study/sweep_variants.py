@@ -155,7 +155,7 @@ SWEEP_PROFILES = {
     # the fused step; not compiled: its gain was not measurable in the released run, and each
     # variant would pay 1.5 min of compilation), two variants at a time on one thread each. The
     # z_target and z_dt sweeps run at LSTM 512: the paper-size sampler was still improving after
-    # 2,659 iterations (112 min), which a sweep of ~25 trainings cannot afford; the paper's and
+    # 2,659 iterations (112 min), which the sweeps' 26 trainings cannot afford; the paper's and
     # the no-noise / no-embedding settings also run at the paper's size, as the check. The
     # 2,000 iterations are provisional: the budget becomes where the LSTM-512 paper setting's
     # loss flattens (notebook 04, "Is the budget enough?"), once that run is measured.
