@@ -364,3 +364,19 @@ def test_a_sweep_variant_runs_in_a_spawned_process_and_reports_back(tmp_path):
     assert json.loads((data_dir / "hello.json").read_text())["greeting"] == "from a child"
     failed = sweeps.run_in_a_process(FIXTURES / "00_hello.py", {**parameters, "fail": True}, paths, "tiny", None)
     assert not failed.ok and "asked to fail" in failed.message()
+
+
+def test_the_index_links_the_sweeps_and_experiments_below_it(tmp_path):
+    dataset_dir = tmp_path / "bandai-namco-2"
+    for page in ("ablations/z_target/index.html", "ablations/z_dt/index.html", "ablations/z_dt/paper-s0.html",
+                 "experiments/stage2-lr-low/01_manifold.html"):
+        (dataset_dir / page).parent.mkdir(parents=True, exist_ok=True)
+        (dataset_dir / page).write_text("<html></html>")
+    result = study.NotebookResult("02_sampler", "ok", 1.0, "2026-12-18T00:00:00+00:00", "full", {},
+                                  html=dataset_dir / "02_sampler.html", data_dir=dataset_dir / "02_sampler_data")
+    study_reports.update_index(dataset_dir, "bandai-namco-2", result)
+    page = (dataset_dir / "index.html").read_text()
+    links = ["ablations/z_dt/index.html", "ablations/z_target/index.html", "experiments/stage2-lr-low/01_manifold.html"]
+    assert all(f'href="{link}"' in page for link in links)
+    assert "paper-s0.html" not in page  # a variant is reached through its sweep's index
+    assert study_reports.further_reports(dataset_dir) == links

@@ -120,8 +120,17 @@ def update_index(dataset_dir, dataset, result):
     index["notebooks"] = dict(sorted(rows.items()))
     index["updated"] = now_utc()
     atomic.write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
-    atomic.write_text(Path(dataset_dir) / "index.html", render_index(index))
+    atomic.write_text(Path(dataset_dir) / "index.html", render_index(index, further_reports(dataset_dir)))
     return index
+
+
+def further_reports(dataset_dir):
+    """The reports below a data set's own notebooks, relative to ``dataset_dir``: each ablation
+    sweep's index (``ablations/<sweep>/index.html``) and each experiment's pages
+    (``experiments/<name>/<notebook>.html``), sorted."""
+    root = Path(dataset_dir)
+    pages = [*root.glob("ablations/*/index.html"), *root.glob("experiments/*/*.html")]
+    return sorted(page.relative_to(root).as_posix() for page in pages)
 
 
 _INDEX_STYLE = """
@@ -155,8 +164,9 @@ def _index_cells(name, row):
     ]
 
 
-def render_index(index):
-    """The HTML page of an index."""
+def render_index(index, further=()):
+    """The HTML page of an index; ``further``: links (relative paths) to the sweeps' and
+    experiments' reports below it."""
     title = f"Study reports: {html.escape(index.get('dataset', ''))}"
     columns = ("Notebook", "Status", "Wall time", "Date", "Profile", "Parameters", "Data")
     header = "".join(f"<th>{column}</th>" for column in columns)
@@ -164,11 +174,15 @@ def render_index(index):
         "<tr>" + "".join(f"<td>{cell}</td>" for cell in _index_cells(name, row)) + "</tr>"
         for name, row in index.get("notebooks", {}).items()
     )
+    more = ""
+    if further:
+        items = "\n".join(f'<li><a href="{html.escape(link)}">{html.escape(link)}</a></li>' for link in further)
+        more = f"<h2>Ablation sweeps and experiments</h2>\n<ul>\n{items}\n</ul>\n"
     return (
         f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{title}</title>"
         f"<style>{_INDEX_STYLE}</style></head>\n<body><h1>{title}</h1>\n"
         f"<p>Updated {html.escape(index.get('updated', ''))}.</p>\n"
-        f"<table><tr>{header}</tr>\n{rows}\n</table></body></html>\n"
+        f"<table><tr>{header}</tr>\n{rows}\n</table>\n{more}</body></html>\n"
     )
 
 
