@@ -83,8 +83,9 @@ else:
 # ## Loss per minute
 
 # %%
+# Every iteration logged: a token run (the tiny profile's 3 s) on a busy machine may do only one.
 base = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, seed=seed, manifold_checkpoint=manifold_checkpoint,
-                   iterations=10**7, lr=1e-3, lr_final=1e-3, betas=(0.9, 0.999), log_every=2, device="cpu")
+                   iterations=10**7, lr=1e-3, lr_final=1e-3, betas=(0.9, 0.999), log_every=1, device="cpu")
 runs = {"reference": reference}
 for batch in batch_sizes:
     for rule in learning_rate_rules:
