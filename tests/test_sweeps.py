@@ -296,6 +296,7 @@ def test_the_same_configuration_in_another_sweep_is_copied_not_retrained(sandbox
     z_dt = sandbox / "reports/synthetic/ablations/z_dt"
     marker = json.loads((z_dt / "paper-s0_data" / sweeps.DONE_MARKER).read_text())
     assert marker["copied_from"] == "reports/synthetic/ablations/z_target/paper-s0_data"
+    assert marker["trained_in"] == "build/runs/synthetic/ablations/z_target/paper-s0"  # not z_dt's, never trained
     assert marker["parameters"]["output_dir"] == "reports/synthetic/ablations/z_dt/paper-s0_data"
     assert (z_dt / "paper-s0.html").is_file() and "paper-s0" in json.loads((z_dt / "index.json").read_text())["notebooks"]
     # Next time it is simply reused; another seed is not a twin; --force retrains.

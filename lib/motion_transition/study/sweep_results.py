@@ -13,11 +13,10 @@ import pandas as pd
 
 from motion_transition.evaluation.experiments import realtime_latency
 from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
-from motion_transition.study import runner as study
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
 from motion_transition.study.sweeps import (DONE_MARKER, SWEEP_PROFILES, SWEEPS, Variant, base_parameters, failures, group_of,
                                             profile_jobs, read_json, run_sweep, sampler_defaults, select_variants,
-                                            sweep_dir)
+                                            sweep_dir, under_root)
 
 # --------------------------------------------------------------------------- collecting
 
@@ -514,21 +513,13 @@ class SweepNotebook:
         return collect_losses(self.sweep, self.dataset, self.reports_dir, self.names)
 
     def checkpoint_of(self, name: str) -> Path | None:
-        """The inference weights a finished variant was evaluated with (``run_dir/inference.pt``,
-        through the twin it was copied from), or None when that run folder is gone."""
-        def under_root(path):
-            return Path(path) if Path(path).is_absolute() else study.REPO_ROOT / path
-
+        """The inference weights a finished variant was evaluated with (``inference.pt`` of the
+        run folder that trained it, its marker's ``trained_in``), or None when that is gone."""
         marker = read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER)
-        for _ in range(4):  # a copy of a copy at most, in practice
-            if marker is None:
-                return None
-            if "copied_from" not in marker:
-                run_dir = marker.get("parameters", {}).get("run_dir")
-                path = under_root(run_dir) / "inference.pt" if run_dir else None
-                return path if path is not None and path.is_file() else None
-            marker = read_json(under_root(marker["copied_from"]) / DONE_MARKER)
-        return None
+        if not marker or not marker.get("trained_in"):
+            return None
+        path = under_root(marker["trained_in"]) / "inference.pt"
+        return path if path.is_file() else None
 
     def retime(self, table: pd.DataFrame, bench, repeats: int = 20) -> pd.DataFrame:
         """``table`` with each variant's real-time latency measured again here, one variant after

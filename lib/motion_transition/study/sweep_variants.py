@@ -83,13 +83,14 @@ Z_DT_VARIANTS = (
 
 
 
-def _size(lstm_size: int):
+def _size(lstm_size: int, time_embedding_size: int = SamplerConfig.time_embedding_size):
     """The sampler at another LSTM width with its encoders (and the encoding that ``z_dt`` and
-    ``z_target`` are added to) scaled alike; the decoder keeps the paper's widths."""
+    ``z_target`` are added to) scaled alike; the decoder keeps the paper's widths.
+    ``time_embedding_size``: the ``z_dt`` size at the paper's width, scaled alike."""
     scale = lstm_size / SamplerConfig.lstm_size
     return {"lstm_size": lstm_size, "encoder_hidden": int(SamplerConfig.encoder_hidden * scale),
             "encoding_size": int(SamplerConfig.encoding_size * scale),
-            "time_embedding_size": int(SamplerConfig.time_embedding_size * scale)}
+            "time_embedding_size": int(time_embedding_size * scale)}
 
 
 PAPER_SIZE = "the paper's sampler: LSTM 1024, encoders 512 -> 256"
@@ -109,13 +110,11 @@ def at_scale(variant: Variant, lstm_size: int) -> Variant:
     and its name says the size that runs: ``d=64`` of the paper's 256 dims is ``d=32`` of 128."""
     if lstm_size == SamplerConfig.lstm_size:
         return variant
-    sizes = _size(lstm_size)
-    parameters = {**sizes, **variant.parameters}
+    sizes = _size(lstm_size, variant.parameters.get("time_embedding_size", SamplerConfig.time_embedding_size))
+    parameters = {**variant.parameters, **sizes}
     name = variant.name
     if "time_embedding_size" in variant.parameters:
-        size = int(variant.parameters["time_embedding_size"] * lstm_size / SamplerConfig.lstm_size)
-        parameters["time_embedding_size"] = size
-        name = re.sub(r"^d=\d+", f"d={size}", name)
+        name = re.sub(r"^d=\d+", f"d={sizes['time_embedding_size']}", name)
     description = (f"{variant.description} [LSTM {lstm_size}, encoders {sizes['encoder_hidden']} -> "
                    f"{sizes['encoding_size']}]")
     return Variant(name, parameters, description)

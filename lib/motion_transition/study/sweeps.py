@@ -127,15 +127,20 @@ def read_json(path):
         return None
 
 
+def under_root(path, root=None):
+    """``path`` itself when absolute, else under ``root`` (the repository's by default): the
+    paths in parameters and markers are written as the notebooks see them."""
+    return Path(path) if Path(path).is_absolute() else Path(root or study.REPO_ROOT) / path
+
+
 def input_fingerprint(parameters, root=None):
     """What a run reads besides its parameters: the SHA-256 of the manifold checkpoint (None
     if absent), so that a retrained manifold at the same path invalidates the variants."""
     path = parameters.get("manifold_checkpoint")
     if not path:
         return {"manifold_sha256": None}
-    path = Path(path) if Path(path).is_absolute() else Path(root or study.REPO_ROOT) / path
     try:
-        return {"manifold_sha256": atomic.file_sha256(path)}
+        return {"manifold_sha256": atomic.file_sha256(under_root(path, root))}
     except OSError:
         return {"manifold_sha256": None}
 
@@ -294,6 +299,7 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
     (tests pass a fake one with its signature). ``share``: a variant not done here whose exact
     configuration another sweep of the data set has finished (the paper's ``paper-s0`` is in
     both sweeps) is copied from it instead of trained again; its marker says ``copied_from``.
+    Every done-marker names the run folder that trained the variant (``trained_in``).
     ``jobs``: how many variants train at once (each in a process of its own with the real
     runner; in threads with a fake one); their records keep the sweep's order.
 
@@ -357,8 +363,8 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         if twin is not None:
             html, ipynb = _copy_twin(twin, data_dir, variant.name)
             twin_marker = read_json(twin / DONE_MARKER)
-            marker = {**twin_marker, "sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
-                      "copied_from": paths.for_notebook(twin)}
+            marker = {"trained_in": twin_marker["parameters"].get("run_dir"), **twin_marker, "sweep": sweep_name,
+                      "variant": variant.name, "parameters": _canonical(parameters), "copied_from": paths.for_notebook(twin)}
             atomic.write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
             record.update(status="copied", wall_s=marker.get("wall_s", 0.0),
                           summary=paths.for_notebook(data_dir / "summary.json"),
@@ -390,7 +396,7 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         record["wall_s"] = round(result.wall_s, 1)
         if result.ok and (data_dir / "summary.json").is_file():
             marker = {"sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
-                      "inputs": _canonical(inputs),
+                      "inputs": _canonical(inputs), "trained_in": parameters["run_dir"],
                       "date": result.date, "wall_s": round(result.wall_s, 1), "notebook_sha256": source_sha}
             atomic.write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
             record.update(status="ok", summary=paths.for_notebook(data_dir / "summary.json"),
