@@ -120,7 +120,12 @@ print(f"dataset {dataset} from {data_path}; run folder {run_dir}; figure data in
 #   dimension** (`kl_normalisation="per_dimension"`), times `kl_weight`, and each dimension's
 #   batch-mean KL below `kl_free_bits` nats costs nothing (free bits, Kingma et al. 2016), so no
 #   dimension is pushed to zero. `kl_normalisation="untrained"` is the paper's rule. Free bits
-#   rather than a KL warm-up: a warm-up only delays the pressure that collapsed the first run,
+#   rather than a KL warm-up, by measurement on Bandai-Namco-2 (README, "KL: free bits against
+#   a warm-up"): with no free bits and the KL weight ramped from 0 to 1 over the 5
+#   teacher-forcing epochs (`kl_free_bits=0`, `kl_warmup_epochs=5`) the full-profile manifold
+#   kept 0 of 32 dimensions active after stage 1 and 14 after stage 2 (KL 3.0 nats against 9.8),
+#   and its prior decoded almost as well as its posterior (2.27 against 2.04 cm): a latent the
+#   sampler could barely steer. A warm-up delays the pressure that collapsed the first run;
 #   free bits remove it below a floor.
 # * **The encoder's `c^i`** — under scheduled sampling the decoder is given the fed-back frame;
 #   the encoder `q(z | c^i, c^{i+1})` is given the same one, so `z` encodes the step from the

@@ -126,7 +126,9 @@ print(data.summary())
 #   which made the rotation term weigh ~190× the FK position term (`loss_units="untrained"`);
 #   `loss_units="cm"` keeps positions in the data's centimetres (the paper does not say which
 #   unit its weights assume), where the position and foot terms outweigh the rotation term.
-#   The effective weight of each raw term is printed below;
+#   SI by measurement: 1,000 iterations of each on one manifold, SI scored best of the three
+#   on L2P, foot skate and arrival at 5, 15, 30 and 45 frames, and `cm` did not lower the foot
+#   skate (README, "loss units"). The effective weight of each raw term is printed below;
 # * the training windows are joined by their left-right mirror images (`mirror=True`);
 # * a batch larger than the paper's 32 scales the learning rate by `lr_batch_rule`
 #   (`sqrt`: × √(batch / 32), the square-root rule for Adam; notebook 06 measures it);
