@@ -387,12 +387,12 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
     def train(job):
         record, variant, data_dir, parameters, inputs, label = job
         source_sha = _variant_source(sampler_py, scratch / "source" / f"{variant.name}.py")
-        if jobs > 1:  # one progress line each, not one shared line that the others would split
-            print(f"{label} ... started", flush=True)
+        if jobs > 1:  # one progress line each, written whole: print's newline is a write of its own
+            print(f"{label} ... started\n", end="", flush=True)
         result = runner(scratch / "source" / f"{variant.name}.py", parameters, paths,
                         profile=parameters.get("profile", "sweep"), label=None if jobs > 1 else label)
         if jobs > 1:
-            print(f"{label} ... {result.status} in {result.wall_s:.1f} s", flush=True)
+            print(f"{label} ... {result.status} in {result.wall_s:.1f} s\n", end="", flush=True)
         record["wall_s"] = round(result.wall_s, 1)
         if result.ok and (data_dir / "summary.json").is_file():
             marker = {"sweep": sweep_name, "variant": variant.name, "parameters": _canonical(parameters),
