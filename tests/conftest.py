@@ -1,5 +1,8 @@
 """Fixtures shared by the tests that train toy networks."""
 
+import subprocess
+import sys
+
 import pytest
 import torch
 
@@ -22,3 +25,32 @@ def data(tmp_path_factory):
     base = tmp_path_factory.mktemp("synthetic")
     generate_synthetic(base / "set", clips_per_subject=1, frames_per_clip=200)
     return load_motion_data("synthetic", base / "set", cache_dir=base / "cache")
+
+
+_HOLD_LOCK = """
+import fcntl, sys, time
+handle = open(sys.argv[1], "a")
+fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+print("held", flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.fixture
+def hold_lock():
+    """``hold_lock(path)``: another process takes an exclusive ``flock`` on ``path`` and keeps it
+    until the test ends (POSIX only)."""
+    if sys.platform == "win32":
+        pytest.skip("flock is POSIX")
+    holders = []
+
+    def hold(path):
+        holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(path)], stdout=subprocess.PIPE, text=True)
+        holders.append(holder)
+        assert holder.stdout.readline().strip() == "held"
+        return holder
+
+    yield hold
+    for holder in holders:
+        holder.kill()
+        holder.wait()

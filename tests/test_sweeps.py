@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from motion_transition.study import reports, runner as study, sweep_results, sweeps
+from motion_transition.util import atomic
 
 SAMPLER_PY = study.REPO_ROOT / "notebooks" / "02_sampler.py"
 
@@ -506,3 +507,21 @@ def test_loss_flattening_measures_the_last_stretch_of_wall_clock():
     assert rows["drop_per_10_min"].iloc[0] == pytest.approx((before - end) / before * 10 / 15)
     flat = log.assign(loss=2.0)
     assert sweep_results.loss_flattening(flat, window=1)["drop_per_10_min"].iloc[0] == 0
+
+
+def test_a_run_folder_that_a_process_still_trains_is_not_deleted(tmp_path, hold_lock):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "checkpoint.pt").write_text("weights")
+    hold_lock(run_dir / ".lock")
+    with pytest.raises(atomic.LockHeld, match="held by another process"):
+        sweeps.prepare_run_dir(run_dir, {"iterations": 10})  # no marker: it would be emptied
+    assert (run_dir / "checkpoint.pt").is_file()
+
+
+def test_a_run_folder_nobody_trains_is_emptied_for_a_new_configuration(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "checkpoint.pt").write_text("weights")
+    assert sweeps.prepare_run_dir(run_dir, {"iterations": 10}) is False
+    assert sorted(path.name for path in run_dir.iterdir()) == [sweeps.RUN_MARKER]

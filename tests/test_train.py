@@ -109,6 +109,20 @@ def test_finished_run_returns_at_once(data, tmp_path):
     assert_same_parameters(trainer, again)
 
 
+def test_a_run_folder_another_process_trains_is_refused_and_left_alone(data, tmp_path, hold_lock):
+    # Two trainers on one folder would interleave their checkpoints and logs (a sweep stopped
+    # by killing its parent leaves its spawned variant processes training on).
+    run_dir = tmp_path / "busy"
+    run_dir.mkdir()
+    holder = hold_lock(run_dir / ".lock")
+    with pytest.raises(TrainingError, match="being trained by another process"):
+        Trainer(manifold_config(run_dir), data).run()
+    assert sorted(path.name for path in run_dir.iterdir()) == [".lock"]
+    holder.kill()
+    holder.wait()
+    assert Trainer(manifold_config(run_dir), data).run()["finished"]  # the holder is gone: it trains
+
+
 # --- a non-finite loss -----------------------------------------------------------------------
 
 

@@ -163,6 +163,15 @@ def _training_identity(parameters, inputs=None):
     return _canonical({**identity, "_inputs": inputs or {}})
 
 
+def clear_run_dir(run_dir):
+    """Delete ``run_dir``, unless a process still trains in it (its ``.lock`` is held: then
+    :class:`motion_transition.util.atomic.LockHeld`), which would go on writing a deleted folder."""
+    run_dir = Path(run_dir)
+    if run_dir.exists():
+        with atomic.exclusive(run_dir / ".lock", wait=False):
+            shutil.rmtree(run_dir)
+
+
 def prepare_run_dir(run_dir, parameters, inputs=None):
     """Keep ``run_dir`` for resuming if its checkpoint was trained with these training
     parameters and inputs (and no more iterations than asked); empty it otherwise.
@@ -175,8 +184,8 @@ def prepare_run_dir(run_dir, parameters, inputs=None):
         and marker.get("identity") == identity
         and int(parameters.get("iterations", 0)) >= int(marker.get("iterations", 0))
     )
-    if run_dir.exists() and not keep:
-        shutil.rmtree(run_dir)
+    if not keep:
+        clear_run_dir(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {"identity": identity, "iterations": int(parameters.get("iterations", 0))}
     atomic.write_text(run_dir / RUN_MARKER, json.dumps(record, indent=1, sort_keys=True) + "\n")
@@ -376,8 +385,8 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
                 study.update_index(target_dir, title, result)
             print(f"{label} ... copied from {paths.for_notebook(twin)} (the same configuration)", flush=True)
             continue
-        if force and run_dir.exists():
-            shutil.rmtree(run_dir)
+        if force:
+            clear_run_dir(run_dir)
         if prepare_run_dir(run_dir, parameters, inputs):
             label += " (resuming its checkpoint)"
         to_train.append((record, variant, data_dir, parameters, inputs, label))

@@ -17,9 +17,8 @@ Schedules (spec sections 2 and 3), with the paper's values as defaults where it 
 * sampler: ``L_rot + L_leg + 0.5 L_pos,rot + 0.5 L_bone + 0.5 L_foot``; AMSGrad, ``lr`` 1e-3;
   a transition length drawn from ``[min_transition, max_transition]`` every step.
 
-Each loss term is divided by its value for the untrained network on a fixed batch (the paper's
-normalisation for the manifold, used here for the sampler too: an **[open]** choice that keeps
-centimetres and 6-D differences on one scale).
+The manifold's terms are divided by their values for the untrained network (the paper's rule;
+the KL per latent dimension, ``kl_normalisation``); the sampler's are in ``loss_units`` (SI).
 
 The configuration and its speed settings: :mod:`motion_transition.training.config`; the
 loss terms: :mod:`motion_transition.training.losses`.
@@ -27,6 +26,7 @@ loss terms: :mod:`motion_transition.training.losses`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -51,8 +51,6 @@ from motion_transition.training.log import append_log, log_fields, truncate_log
 from motion_transition.training.losses import bone_loss, foot_ground_speed, foot_loss, kl_loss, stack_states
 from motion_transition.training.windows import manifold_statistics, sampler_statistics, states_at, training_frames
 from motion_transition.util import atomic, hardware
-
-# --- the trainer -----------------------------------------------------------------------------
 
 
 class _Objective(torch.nn.Module):
@@ -517,9 +515,15 @@ class Trainer:
                             f"The last good checkpoint is {self.checkpoint_path}{last}")
 
     def run(self) -> dict:
+        """Trains to the budget, resuming ``run_dir``; refuses a run folder another process trains."""
+        try:
+            with atomic.exclusive(self.run_dir / ".lock", wait=False) if self.is_main else contextlib.nullcontext():
+                return self._run()
+        except atomic.LockHeld:
+            raise TrainingError(f"{self.run_dir} is being trained by another process (its .lock is held)") from None
+
+    def _run(self) -> dict:
         cfg = self.config
-        if self.is_main:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
         self._barrier()
         if self.checkpoint_path.exists():
             self.load_checkpoint()
@@ -580,9 +584,6 @@ class Trainer:
     def _barrier(self):
         if self.world > 1:
             dist.barrier()
-
-
-# --- loading trained models ------------------------------------------------------------------
 
 
 def _to_cpu(obj):

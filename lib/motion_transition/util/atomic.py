@@ -65,10 +65,15 @@ def file_sha256(path) -> str:
     return digest.hexdigest()
 
 
+class LockHeld(RuntimeError):
+    """:func:`exclusive` with ``wait=False`` found the lock held by another process."""
+
+
 @contextlib.contextmanager
-def exclusive(lock_path):
+def exclusive(lock_path, wait: bool = True):
     """Hold an exclusive lock on ``lock_path`` (created when missing) for the ``with`` block, so
     that processes building the same file take turns: the second finds the first's result.
+    With ``wait=False`` a lock another process holds raises :class:`LockHeld` at once.
 
     An advisory ``flock``: it is released when the holder exits or is killed. Where the
     platform has no ``fcntl`` (Windows) the block runs unlocked.
@@ -81,7 +86,10 @@ def exclusive(lock_path):
         fcntl = None
     with open(lock_path, "a") as handle:
         if fcntl is not None:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+            try:
+                fcntl.flock(handle.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+            except BlockingIOError:
+                raise LockHeld(f"{lock_path} is held by another process") from None
         try:
             yield
         finally:
