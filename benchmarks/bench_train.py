@@ -1,7 +1,7 @@
 """Training throughput of the manifold and the sampler, in sample-frames per second.
 
 Usage: python benchmarks/bench_train.py [--quick] [--json OUT] [--dataset NAME --data PATH]
-                                        [--kinds manifold,sampler] [--iterations N]
+                                        [--kinds manifold,sampler] [--iterations N] [--sweep NAME]
 
 A batch of B windows of T frames is B*T sample-frames: the manifold's windows are its 25-frame
 rollouts; the sampler's are its 10 context frames, a transition of ``--transition`` frames
@@ -17,6 +17,12 @@ per-frame sampler loss. ``fast`` is what the ``full`` profile uses now (read fro
 batch by 8, times one iteration and does not compile (``compile_step``): it checks that the
 script runs, its figures mean little. A compiled configuration pays its compilation in the
 warm-up iterations (``warmup_seconds``), outside the timed ones.
+
+``--sweep z_target`` answers the sweeps' question instead: at the sampler size and training
+settings of that sweep's ``full`` profile (read from
+:mod:`motion_transition.study.sweep_variants`), is one run on two threads or two one-thread runs
+side by side the faster way through a sweep? (``sweep_side_by_side_gain``: the pair's summed
+throughput over the one run's.)
 
 The JSON: ``{"manifold"|"sampler": {"reference": sps, "fast": sps, "speedup": x,
 "configs": {name: {... "sample_frames_per_second": sps}}}, "cpu": ..., "bf16_native": bool}``.
@@ -74,9 +80,22 @@ def configurations(kind: str) -> dict[str, dict]:
     return configs
 
 
+def sweep_settings(sweep: str) -> dict:
+    """The training settings of ``sweep``'s ``full`` profile, with its sampler size."""
+    from motion_transition.study.sweep_variants import SWEEP_PROFILES, scaled_sizes
+
+    profile = SWEEP_PROFILES["full"]
+    settings = {k: profile["parameters"][k] for k in SPEED_FIELDS if k in profile["parameters"]}
+    scale = profile.get("scale", {}).get(sweep)
+    if scale:
+        settings["model"] = scaled_sizes(scale)
+    return settings
+
+
 def make_trainer(kind: str, settings: dict, data, manifold_path: str, transition: int, run_dir: str, quick: bool):
     batch = max(2, settings["batch_size"] // 8) if quick else settings["batch_size"]
     base = dict(kind=kind, dataset=data.name, run_dir=run_dir, seed=0, batch_size=batch, threads=settings["threads"],
+                model=settings.get("model", {}),
                 precision=settings["precision"], fused_step=settings.get("fused_step", True),
                 # --quick (CI) skips the minute of compilation; tests/test_recipe.py checks the compiled step
                 compile_step=settings.get("compile_step", False) and not quick, progress=False,
@@ -187,6 +206,29 @@ def side_by_side(args, kind: str, settings: dict, manifold_path: str) -> dict:
             "sample_frames_per_second": round(total, 1)}
 
 
+def sweep_benchmark(args, report, data, manifold_path) -> int:
+    """One two-thread run of the sweep's settings, then two one-thread runs side by side."""
+    settings = sweep_settings(args.sweep)
+    one_run = measure("sampler", {**settings, "threads": 2}, data, manifold_path, args.transition,
+                      args.iterations, args.warmup, args.quick)
+    pair = side_by_side(args, "sampler", settings, manifold_path)
+    gain = pair["sample_frames_per_second"] / one_run["sample_frames_per_second"]
+    report["sweep"] = {"name": args.sweep, "settings": settings, "one run, two threads": one_run,
+                       "two runs side by side": pair, "sweep_side_by_side_gain": round(gain, 3)}
+    size = settings.get("model", {}).get("lstm_size", "the paper's")
+    print(f"sweep {args.sweep} (LSTM {size}, batch {one_run['batch_size']}, {args.iterations} timed iterations):")
+    print(f"  one run, two threads        {one_run['sample_frames_per_second']:10.0f} sample-frames/s "
+          f"({one_run['seconds'] / args.iterations:.2f} s an iteration)")
+    print(f"  two runs side by side       {pair['sample_frames_per_second']:10.0f} sample-frames/s "
+          f"({', '.join(f'{x:.0f}' for x in pair['per_process'])} each)")
+    print(f"  side by side / one run      {gain:10.2f}x")
+    print(f"cpu: {report['cpu']} ({report['cpu_count']} cores), bf16 native: {report['bf16_native']}")
+    if args.json:
+        atomic.write_text(args.json, json.dumps(report, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="batches / 8, one timed iteration (CI)")
@@ -199,6 +241,7 @@ def parse_args(argv=None):
     parser.add_argument("--warmup", type=int, default=None, help="untimed iterations first")
     parser.add_argument("--transition", type=int, default=17, help="sampler transition length (frames)")
     parser.add_argument("--no-side-by-side", action="store_true")
+    parser.add_argument("--sweep", help="only time a sweep's settings: one two-thread run against two one-thread runs")
     parser.add_argument("--profile", action="store_true",
                         help="also profile the fast sampler configuration by labelled scope (under the profiler)")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
@@ -230,6 +273,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as scratch:
         manifold_path = str(Path(scratch) / "manifold.pt")
         manifold_checkpoint(data, Path(manifold_path))
+        if args.sweep:
+            return sweep_benchmark(args, report, data, manifold_path)
         for kind in args.kinds.split(","):
             results = {}
             for name, settings in configurations(kind).items():

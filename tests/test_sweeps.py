@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion_transition.study import reports, runner as study, sweep_results, sweeps
+from motion_transition.study import reports, runner as study, sweep_cli, sweep_results, sweeps
 from motion_transition.util import atomic
 
 SAMPLER_PY = study.REPO_ROOT / "notebooks" / "02_sampler.py"
@@ -305,6 +305,26 @@ def test_the_same_configuration_in_another_sweep_is_copied_not_retrained(sandbox
     assert [r["status"] for r in records] == ["reused", "ok"]
     records = sweeps.run_sweep("z_dt", ["paper-s0"], base, "synthetic", runner=runner, force=True)
     assert records[0]["status"] == "ok" and len(runner.calls) == 4
+
+
+def test_superseded_reports_are_retired_and_their_run_folders_kept(sandbox):
+    runner = FakeRunner()
+    _run(runner)
+    sweep = sandbox / "reports/synthetic/ablations/z_target"
+    run_dir = sandbox / "build/runs/synthetic/ablations/z_target/none-s0"
+    assert sweeps.retire_variants("z_target", ["none-s0", "t_zero=10"], "synthetic") == ["none-s0"]
+    assert not (sweep / "none-s0.html").exists() and not (sweep / "none-s0_data").exists()
+    assert (sweep / "paper-s0.html").is_file() and (run_dir / "checkpoint.pt").is_file()
+    assert set(json.loads((sweep / "index.json").read_text())["notebooks"]) == {"paper-s0"}
+    assert "none-s0" not in (sweep / "index.html").read_text()
+    assert sweep_results.collect_sweep("z_target", "synthetic", "reports")["variant"].unique().tolist() == ["paper-s0"]
+    # Retired, it is trained again (resuming its run folder) the next time the sweep runs it.
+    records = _run(runner)
+    assert [r["status"] for r in records] == ["reused", "ok"] and len(runner.calls) == 3
+    # The command line does the same, and trains nothing.
+    assert sweep_cli.main(["--sweep", "z_target", "--dataset", "synthetic", "--retire", "paper-s0,none-s0"]) == 0
+    assert [page.name for page in sweep.glob("*.html")] == ["index.html"] and len(runner.calls) == 3
+    assert json.loads((sweep / "index.json").read_text())["notebooks"] == {}
 
 
 def test_two_variants_train_at_once_and_keep_the_sweeps_order(sandbox):

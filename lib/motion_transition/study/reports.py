@@ -118,10 +118,25 @@ def update_index(dataset_dir, dataset, result):
     rows = index.setdefault("notebooks", {})
     rows[result.name] = index_row(result, rows.get(result.name))
     index["notebooks"] = dict(sorted(rows.items()))
+    _write_index(dataset_dir, index)
+    return index
+
+
+def _write_index(dataset_dir, index):
     index["updated"] = now_utc()
     atomic.write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
     atomic.write_text(Path(dataset_dir) / "index.html", render_index(index, further_reports(dataset_dir)))
-    return index
+
+
+def drop_from_index(dataset_dir, names):
+    """Remove the rows of ``names`` from ``dataset_dir/index.json`` and rewrite ``index.html``
+    (the reports themselves are the caller's to delete). Returns the names that had a row."""
+    index = load_index(dataset_dir)
+    rows = index.get("notebooks", {})
+    dropped = [name for name in names if rows.pop(name, None) is not None]
+    if dropped:
+        _write_index(dataset_dir, index)
+    return dropped
 
 
 def further_reports(dataset_dir):

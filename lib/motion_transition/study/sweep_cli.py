@@ -13,7 +13,8 @@ from pathlib import Path
 from motion_transition.study import runner as study
 from motion_transition.study.sweep_results import collect_sweep
 from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, profile_jobs,
-                                            profile_variants, run_sweep, select_variants, sweep_dir)
+                                            profile_variants, retire_variants, run_sweep, select_variants,
+                                            sweep_dir)
 from motion_transition.util import repository
 
 # --------------------------------------------------------------------------- command line
@@ -36,6 +37,8 @@ def build_parser():
     add("--build-dir", default=None, help=f"default: ${repository.BUILD_DIR_ENV} or build/")
     add("--force", action="store_true", help="rerun variants from scratch even when done")
     add("--list", action="store_true", help="only list the sweep's variants")
+    add("--retire", metavar="NAMES", help="comma-separated variants whose rendered reports a changed recipe "
+        "superseded: delete them and their index rows (their run folders stay), then stop")
     return parser
 
 
@@ -50,6 +53,14 @@ def main(argv=None):
             mark = "*" if variant.name in default else " "
             print(f"{mark} {variant.name:12s} {json.dumps(variant.parameters)}  {variant.description}")
         print(f"(* = run by default under --profile {args.profile})")
+        return 0
+    if args.retire:
+        dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
+        names = [n.strip() for n in args.retire.split(",") if n.strip()]
+        retired = retire_variants(args.sweep, names, dataset, args.reports_dir)
+        missing = [name for name in names if name not in retired]
+        print(f"retired {len(retired)} report(s) of {args.sweep} on {dataset}: {', '.join(retired) or 'none'}"
+              + (f"; no report of {', '.join(missing)}" if missing else ""))
         return 0
     try:
         overrides = dict(study.parse_override(text) for text in args.parameter)

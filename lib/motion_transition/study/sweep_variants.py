@@ -83,7 +83,7 @@ Z_DT_VARIANTS = (
 
 
 
-def _size(lstm_size: int, time_embedding_size: int = SamplerConfig.time_embedding_size):
+def scaled_sizes(lstm_size: int, time_embedding_size: int = SamplerConfig.time_embedding_size):
     """The sampler at another LSTM width with its encoders (and the encoding that ``z_dt`` and
     ``z_target`` are added to) scaled alike; the decoder keeps the paper's widths.
     ``time_embedding_size``: the ``z_dt`` size at the paper's width, scaled alike."""
@@ -97,8 +97,8 @@ PAPER_SIZE = "the paper's sampler: LSTM 1024, encoders 512 -> 256"
 
 LSTM_SIZE_VARIANTS = (
     *_seeded("paper", {**_noise(), **_embedding()}, PAPER_SIZE, seeds=(0, 1)),
-    Variant("lstm=512", _size(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
-    Variant("lstm=256", _size(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
+    Variant("lstm=512", scaled_sizes(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
+    Variant("lstm=256", scaled_sizes(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
 )
 
 SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS}
@@ -106,11 +106,11 @@ SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LST
 
 def at_scale(variant: Variant, lstm_size: int) -> Variant:
     """``variant`` on a sampler of LSTM width ``lstm_size``, encoders and encoding scaled alike
-    (:func:`_size`). A variant that sets the ``z_dt`` size keeps its fraction of the encoding,
+    (:func:`scaled_sizes`). A variant that sets the ``z_dt`` size keeps its fraction of the encoding,
     and its name says the size that runs: ``d=64`` of the paper's 256 dims is ``d=32`` of 128."""
     if lstm_size == SamplerConfig.lstm_size:
         return variant
-    sizes = _size(lstm_size, variant.parameters.get("time_embedding_size", SamplerConfig.time_embedding_size))
+    sizes = scaled_sizes(lstm_size, variant.parameters.get("time_embedding_size", SamplerConfig.time_embedding_size))
     parameters = {**variant.parameters, **sizes}
     name = variant.name
     if "time_embedding_size" in variant.parameters:
@@ -156,8 +156,13 @@ SWEEP_PROFILES = {
     # z_target and z_dt sweeps run at LSTM 512: the paper-size sampler was still improving after
     # 2,659 iterations (112 min), which the sweeps' 26 trainings cannot afford; the paper's and
     # the no-noise / no-embedding settings also run at the paper's size, as the check. The
-    # 2,000 iterations are provisional: the budget becomes where the LSTM-512 paper setting's
-    # loss flattens (notebook 04, "Is the budget enough?"), once that run is measured.
+    # budget, 2,000 iterations (0.67 % of the paper's 300,000; 52 min a variant, two at a time),
+    # is where the LSTM-512 paper setting (z_target/paper-s0) beats Interpolation on L2P at 5,
+    # 15, 30 and 45 frames (0.56 / 0.91 / 1.24 / 2.02 against 1.01 / 2.43 / 3.13 / 3.56; at 30
+    # frames 0.395 of it, as low as the released paper-size sampler's 0.397 after 2,659
+    # iterations). Its loss is near a plateau, not at one: over the last quarter of its wall
+    # clock the smoothed loss of 5-12-frame transitions did not fall, that of 13-30 frames fell
+    # 9-11 % (notebook 04, "Is the budget enough?").
     "full": {
         "description": ("Bandai-Namco-2, the full sampler recipe at LSTM 512 (paper-size checks of the key variants), "
                         "two variants at a time"),

@@ -60,6 +60,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+from motion_transition.study import reports as study_reports
 from motion_transition.study import runner as study
 from motion_transition.study.notebooks import parameter_defaults
 from motion_transition.study.profiles import DATA_PATHS, expand_paths
@@ -265,6 +266,24 @@ def sweep_dir(sweep_name, dataset, reports_dir="reports"):
     if not reports.is_absolute():
         reports = study.REPO_ROOT / reports
     return study.StudyPaths.default(reports_dir=reports).dataset_dir(dataset) / "ablations" / sweep_name
+
+
+def retire_variants(sweep_name, names, dataset, reports_dir="reports"):
+    """Delete the rendered reports of the variants ``names`` (``<name>.html``, ``<name>_data/``)
+    and their rows in the sweep's index: for reports a changed recipe has superseded, which
+    the sweep's notebooks would otherwise gather with the new ones. Run folders under
+    ``build/`` are left alone. Returns the names that had a report or a row."""
+    target_dir = sweep_dir(sweep_name, dataset, reports_dir)
+    retired = set(study_reports.drop_from_index(target_dir, names)) if target_dir.is_dir() else set()
+    for name in names:
+        page, data_dir = target_dir / f"{name}.html", target_dir / f"{name}_data"
+        if page.is_file():
+            page.unlink()
+            retired.add(name)
+        if data_dir.is_dir():
+            shutil.rmtree(data_dir)
+            retired.add(name)
+    return [name for name in names if name in retired]
 
 
 def _variant_source(sampler_py, target):
