@@ -115,8 +115,11 @@ plt.show()
 # The 30-frame transition of each test window asked for in other numbers of frames (notebook
 # 02's changed-duration check: 8, 15 inside the training range, 45, 60, 90 outside it). Left:
 # the horizontal distance of the last generated hip to the target hip; right: how many frames
-# early (< 0) or late (> 0) the hip first comes within 10 cm of the target (median over
-# windows). The grey band is the training range 5-30. Error bars: the range over seeds.
+# early (< 0) or late (> 0) the hip first comes within 10 cm of the target, the median over
+# the windows whose hip has to travel: its target lies more than 30 cm (three times that
+# radius) away horizontally at the start, so that arriving early or late can be seen
+# (`evaluation.experiments.travelling`; how many windows qualify is each report's
+# `travel_windows`). The grey band is the training range 5-30. Error bars: the range over seeds.
 
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(13, 4))
