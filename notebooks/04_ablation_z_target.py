@@ -18,6 +18,7 @@
 # | `t_period=15`, `t_period=60` | a shorter or longer ramp: how far away the target may be ignored |
 # | `std=0.25`, `std=1.0` | the noise level (the paper's "variance 0.5" is ambiguous; 0.5 is used as a std) |
 # | `paper@1024-s0`, `none@1024-s0` | the paper's size (`full` budget only): the check of a sweep run smaller |
+# | `paper@heldout-s0`, `none@heldout-s0` | trained without three content classes and scored on them (`full` budget only): does the noise help on motion unlike the training clips? |
 #
 # **Scale.** The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128); the table
 # below gives the sizes that run. Why, and the check at the paper's size: the last section.
@@ -56,6 +57,7 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_results
+from motion_transition.study.sweep_variants import HELDOUT_TAG
 
 SWEEP = "z_target"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
@@ -72,7 +74,10 @@ setup.variants_table()
 # whose exact configuration the other sweep (notebook 05) has finished is copied from it.
 
 # %%
-records, table, configs = setup.run(run_sweeps)
+records, everything, configs = setup.run(run_sweeps)
+# The held-out-content checks are scored on other test windows: only their own section (the
+# last) compares them, with the paper's setting under the same split.
+table = everything[~everything["group"].str.endswith(f"@{HELDOUT_TAG}")]
 groups = list(dict.fromkeys(table["group"]))
 print(setup.describe(table))
 records
@@ -245,3 +250,26 @@ check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", m
 check.to_csv(out / "scale_check.csv", index=False)
 display(Markdown(sweep_results.describe_scale_check(check)))
 check.round(4)
+
+# %% [markdown]
+# ## Does it hold on content it never saw?
+#
+# The paper's case for `z_target` is robustness, and the hardest test of it is motion unlike
+# the training clips. `paper@heldout-s0` and `none@heldout-s0` train (on the manifold released
+# for that split) without three whole content classes (`datasets.HELDOUT_CONTENT`: run,
+# walk-turn-left, wave-both-hands on Bandai-Namco-2) and are scored on windows of those classes
+# alone. Below, the effect of no noise against the paper's schedule in the sweep (standard
+# split, with its seed spread) beside the same effect on the held-out content, from one seed
+# there: its direction, not its size, is the check. Last, the held-out runs' own figures.
+
+# %%
+HELDOUT_CHECKS = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["last_frame_to_target_cm"]),
+                  ("changed_duration", ["last_frame_to_target_cm"]))
+heldout_check = pd.concat([sweep_results.scale_check(everything, "paper", section, "model", metrics, tag=HELDOUT_TAG)
+                           .assign(section=section) for section, metrics in HELDOUT_CHECKS], ignore_index=True)
+heldout_check.to_csv(out / "heldout_check.csv", index=False)
+display(Markdown(sweep_results.describe_scale_check(heldout_check, "on the held-out content", "held-out-content checks")))
+heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (everything["section"] == "benchmark")
+                     & everything["metric"].isin(["L2P", "foot_skate"])]
+(heldout.pivot_table(index=["group", "method"], columns=["metric", "length"], values="value", aggfunc="mean").round(4)
+ if len(heldout) else heldout_check.round(4))

@@ -108,6 +108,13 @@ def test_a_scaled_sweep_keeps_each_variants_question():
             == sweeps._effective(at_512["paper-s0"].parameters, defaults))
     assert sweeps._effective(z_target["paper@1024-s0"].parameters, defaults) == sweeps._effective(sizes["paper-s0"].parameters, defaults)
     assert sweeps.at_scale(sweeps.Z_DT_VARIANTS[0], 1024) is sweeps.Z_DT_VARIANTS[0]
+    # The held-out-content checks: at the sweep's scale, on that split and its own manifold.
+    heldout = z_target["none@heldout-s0"]
+    assert heldout.group == "none@heldout" and heldout.parameters["target_noise"] is False
+    assert heldout.parameters["split"] == "heldout-content" and heldout.parameters["lstm_size"] == 512
+    assert heldout.parameters["manifold_checkpoint"] == "checkpoints/{dataset}/heldout-content/manifold.pt"
+    assert {k: v for k, v in heldout.parameters.items() if k not in ("split", "manifold_checkpoint")} \
+        == z_target["none-s0"].parameters
 
 
 def test_profiles_and_selection():
@@ -305,6 +312,16 @@ def test_the_same_configuration_in_another_sweep_is_copied_not_retrained(sandbox
     assert [r["status"] for r in records] == ["reused", "ok"]
     records = sweeps.run_sweep("z_dt", ["paper-s0"], base, "synthetic", runner=runner, force=True)
     assert records[0]["status"] == "ok" and len(runner.calls) == 4
+
+
+def test_a_variants_own_paths_name_the_data_set_too(sandbox):
+    runner = FakeRunner()
+    check = {v.name: v for v in sweeps.profile_variants("z_target", "full")}["paper@heldout-s0"]
+    records = _run(runner, variants=[check])
+    assert records[0]["status"] == "ok"
+    name, parameters = runner.calls[0]
+    assert name == "paper@heldout-s0" and parameters["split"] == "heldout-content"
+    assert parameters["manifold_checkpoint"] == "checkpoints/synthetic/heldout-content/manifold.pt"
 
 
 def test_superseded_reports_are_retired_and_their_run_folders_kept(sandbox):
@@ -512,6 +529,16 @@ def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size(
     assert row["seed_spread_scaled"] == pytest.approx(0.1) and row["effect_at_1024"] == pytest.approx(-0.1)
     assert not row["same_direction"]  # here the paper-size run disagrees, and the table says so
     assert sweep_results.scale_check(table[~table["group"].str.contains("@")]).empty
+    # The held-out-content check is read the same way, against the paper's setting on its split.
+    heldout = pd.DataFrame([{**table.iloc[0].to_dict(), "variant": f"{g}@heldout-s0", "group": f"{g}@heldout", "value": x}
+                            for g, x in (("paper", 2.0), ("none", 2.3))])
+    both = pd.concat([table, heldout], ignore_index=True)
+    by_tag = {tag: sweep_results.scale_check(both, "paper", metrics=["L2P"], tag=tag) for tag in ("1024", "heldout")}
+    assert by_tag["1024"]["effect_at_1024"].iloc[0] == pytest.approx(-0.1) and "effect_at_heldout" not in by_tag["1024"]
+    row = by_tag["heldout"].iloc[0]
+    assert len(by_tag["heldout"]) == 1 and row["effect_at_heldout"] == pytest.approx(0.3) and row["same_direction"]
+    assert "1 of 1 effects point the same way on the held-out content" in sweep_results.describe_scale_check(
+        by_tag["heldout"], "on the held-out content")
 
 
 def test_loss_flattening_measures_the_last_stretch_of_wall_clock():

@@ -173,13 +173,15 @@ def compare_to_reference(table, reference="paper", section="benchmark", method="
     return pd.DataFrame(rows)
 
 
-def scale_check(table, reference="paper", section="benchmark", method="model", metrics=None):
-    """Whether the paper-size checks agree with the scaled sweep: for each group ``g`` run at both
-    sizes (``g`` and ``g@1024``), its effect against ``reference`` at the sweep's scale (mean over
-    seeds, with the seed spread) beside the same effect at the paper's size, and whether the two
-    point the same way. Empty when the sweep has no checks."""
+def scale_check(table, reference="paper", section="benchmark", method="model", metrics=None, tag=None):
+    """Whether a sweep's checks agree with it: for each group ``g`` also run as ``g@<tag>`` (the
+    paper's size, ``@1024``; the held-out-content split, ``@heldout``), its effect against
+    ``reference`` in the sweep (mean over seeds, with the seed spread) beside the same effect
+    under the check (``g@<tag>`` against ``reference@<tag>``), and whether the two point the
+    same way. ``tag``: only the checks of that tag (None: all). Empty when there are none."""
     comparison = compare_to_reference(table, reference, section, method, metrics)
-    checks = sorted({g for g in table["group"].unique() if "@" in g and not g.startswith(f"{reference}@")})
+    checks = sorted({g for g in table["group"].unique() if "@" in g and not g.startswith(f"{reference}@")
+                     and (tag is None or g.endswith(f"@{tag}"))})
     rows = []
     for check in checks:
         group, size = check.split("@", 1)
@@ -200,16 +202,16 @@ def scale_check(table, reference="paper", section="benchmark", method="model", m
     return pd.DataFrame(rows)
 
 
-def describe_scale_check(check) -> str:
-    """Markdown: per checked group, how many of its effects point the same way at both sizes,
-    counting apart those that exceed the seed spread at the sweep's scale."""
+def describe_scale_check(check, under="at the paper's size", checks="paper-size checks") -> str:
+    """Markdown: per checked group, how many of its effects point the same way in the sweep and
+    ``under`` the check, counting apart those that exceed the seed spread in the sweep."""
     if check.empty:
-        return "No paper-size checks under this budget (the `full` budget runs them): nothing to compare."
+        return f"No {checks} under this budget (the `full` budget runs them): nothing to compare."
     lines = []
     for group, rows in check.groupby("group", sort=False):
         clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
         lines.append(f"- **{group}**: {int(rows['same_direction'].sum())} of {len(rows)} effects point the same way "
-                     f"at the paper's size; of the {len(clear)} beyond the seed spread at the sweep's scale, "
+                     f"{under}; of the {len(clear)} beyond the seed spread in the sweep, "
                      f"{int(clear['same_direction'].sum())} agree.")
     return "\n".join(lines)
 

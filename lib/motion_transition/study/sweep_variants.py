@@ -120,20 +120,44 @@ def at_scale(variant: Variant, lstm_size: int) -> Variant:
     return Variant(name, parameters, description)
 
 
+def _check(variant: Variant, tag: str, parameters: dict, what: str) -> Variant:
+    """``variant`` with ``parameters`` changed, named ``<group>@<tag>-s<k>``."""
+    seed = SEED_SUFFIX.search(variant.name)
+    suffix = f"-s{seed.group(1)}" if seed else ""
+    return Variant(f"{variant.group}@{tag}{suffix}", {**variant.parameters, **parameters},
+                   f"{variant.description} [{what}]")
+
+
 def paper_size_check(variant: Variant) -> Variant:
     """``variant`` at the paper's size, named ``<group>@1024-s<k>``: the check that a sweep run at
     a smaller scale draws the conclusions the paper-size sampler would."""
-    seed = SEED_SUFFIX.search(variant.name)
-    suffix = f"-s{seed.group(1)}" if seed else ""
-    return Variant(f"{variant.group}@{SamplerConfig.lstm_size}{suffix}", dict(variant.parameters),
-                   f"{variant.description} [the paper's size, LSTM {SamplerConfig.lstm_size}: the scale check]")
+    return _check(variant, str(SamplerConfig.lstm_size), {},
+                  f"the paper's size, LSTM {SamplerConfig.lstm_size}: the scale check")
+
+
+HELDOUT_TAG = "heldout"
+HELDOUT_SPLIT = "heldout-content"
+
+
+def heldout_check(variant: Variant) -> Variant:
+    """``variant`` trained without the held-out content classes and scored on them
+    (``datasets.HELDOUT_CONTENT``; the manifold is the one released for that split, which never
+    saw them either), named ``<group>@heldout-s<k>``: whether an effect holds on motion unlike
+    the training clips. Its test windows are other windows than the sweep's, so it is compared
+    only with the paper's setting under the same split."""
+    return _check(variant, HELDOUT_TAG,
+                  {"split": HELDOUT_SPLIT, "manifold_checkpoint": f"checkpoints/{{dataset}}/{HELDOUT_SPLIT}/manifold.pt"},
+                  "trained without three content classes and scored on them: the held-out-content check")
+
 
 # The budgets of a sweep: parameters of 02_sampler common to all variants ("{dataset}" is
 # replaced by the data set), the variants run by default (None: all of them), the LSTM width
 # each sweep runs at ("scale"; absent: the paper's), the variants also run at the paper's size
-# as the check of a scaled sweep ("paper_size_checks") and how many variants train at once
-# ("jobs", each with ``threads`` torch threads: two one-thread runs side by side gave 1.34x the
-# samples per second of one two-thread run, benchmarks/bench_train.py). A variant's report shows
+# as the check of a scaled sweep ("paper_size_checks"), those also trained and scored on the
+# held-out-content split ("heldout_checks") and how many variants train at once ("jobs", each
+# with ``threads`` torch threads: at the sweeps' LSTM 512 and batch 128, two one-thread runs
+# side by side train 1.54x the sample-frames per second of one two-thread run,
+# ``benchmarks/bench_train.py --sweep z_target`` on the 2-core VM). A variant's report shows
 # no animation (``n_examples`` 0: one is ~1.6 MB of HTML), so a sweep of ~25 stays near 15 MB.
 _SWEEP_RECIPE = {"lr_batch_rule": "sqrt", "lr_reference_batch": 32, "fused_step": True, "precision": "auto",
                  "device": "cpu", "compile_step": False}
@@ -169,6 +193,7 @@ SWEEP_PROFILES = {
         "dataset": "bandai-namco-2",
         "scale": {"z_target": 512, "z_dt": 512},
         "paper_size_checks": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"]},
+        "heldout_checks": {"z_target": ["paper-s0", "none-s0"]},
         "jobs": 2,
         "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
                        "iterations": 2000, "batch_size": 128, "threads": 1, "evaluation_threads": 1, **_SWEEP_RECIPE,
@@ -205,7 +230,8 @@ def profile_variants(sweep_name, profile=None):
     scale = spec.get("scale", {}).get(sweep_name)
     by_name = {variant.name: variant for variant in variants}
     checks = [paper_size_check(by_name[name]) for name in spec.get("paper_size_checks", {}).get(sweep_name, [])]
-    return [at_scale(variant, scale) if scale else variant for variant in variants] + checks
+    heldout = [heldout_check(by_name[name]) for name in spec.get("heldout_checks", {}).get(sweep_name, [])]
+    return [at_scale(variant, scale) if scale else variant for variant in variants + heldout] + checks
 
 
 def select_variants(sweep_name, names=None, profile=None):

@@ -369,7 +369,8 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
     for number, variant in enumerate(chosen, start=1):
         data_dir = target_dir / f"{variant.name}_data"
         run_dir = build / "runs" / dataset / "ablations" / sweep_name / variant.name
-        parameters = {**copy.deepcopy(dict(base_parameters)), **copy.deepcopy(variant.parameters)}
+        parameters = expand_paths({**copy.deepcopy(dict(base_parameters)), **copy.deepcopy(variant.parameters)},
+                                  dataset)  # a variant's own paths may name "{dataset}" too
         parameters.update(dataset=dataset, run_dir=paths.for_notebook(run_dir),
                           output_dir=paths.for_notebook(data_dir))
         check_parameters(parameters, declared)
