@@ -206,7 +206,7 @@ def describe_scale_check(check, under="at the paper's size", checks="paper-size 
     """Markdown: per checked group, how many of its effects point the same way in the sweep and
     ``under`` the check, counting apart those that exceed the seed spread in the sweep."""
     if check.empty:
-        return f"No {checks} under this budget (the `full` budget runs them): nothing to compare."
+        return f"No {checks} among the results yet (only the `full` budget runs them): nothing to compare."
     lines = []
     for group, rows in check.groupby("group", sort=False):
         clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
