@@ -380,3 +380,15 @@ def test_the_index_links_the_sweeps_and_experiments_below_it(tmp_path):
     assert all(f'href="{link}"' in page for link in links)
     assert "paper-s0.html" not in page  # a variant is reached through its sweep's index
     assert study_reports.further_reports(dataset_dir) == links
+
+
+def test_a_build_folder_linked_from_elsewhere_keeps_its_path_under_the_root(tmp_path):
+    root, elsewhere = tmp_path / "repo", tmp_path / "big-disk" / "build"
+    elsewhere.mkdir(parents=True)
+    root.mkdir()
+    (root / "build").symlink_to(elsewhere, target_is_directory=True)
+    paths = study.StudyPaths.default(root=root)
+    assert paths.for_notebook(root / "build" / "runs" / "x") == "build/runs/x"
+    assert paths.for_notebook(root / "reports" / ".." / "build" / "y") == "build/y"
+    assert paths.for_notebook(elsewhere / "z") == (elsewhere / "z").resolve().as_posix()  # outside: absolute
+    assert paths.for_notebook(paths.build_dir / "staging") == "build/staging"

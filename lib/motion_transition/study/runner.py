@@ -76,7 +76,8 @@ class StudyPaths:
             root=root,
             notebooks_dir=Path(notebooks_dir or root / "notebooks").resolve(),
             reports_dir=Path(reports_dir or root / "reports").resolve(),
-            build_dir=Path(build_dir or root / build_dir_setting()).resolve(),
+            # not resolved: a build folder linked from another disk stays under the root
+            build_dir=Path(os.path.normpath(Path(build_dir or root / build_dir_setting()).absolute())),
         )
 
     def dataset_dir(self, dataset):
@@ -88,13 +89,17 @@ class StudyPaths:
     def for_notebook(self, path):
         """``path`` as a notebook should see it: relative to the root when inside it.
 
-        Relative paths keep machine-specific prefixes out of the published reports.
+        Relative paths keep machine-specific prefixes out of the published reports. A folder
+        inside the root that is a symbolic link (a build folder on another disk) keeps its path
+        under the root: the path is tried as written before its links are resolved.
         """
-        path = Path(path).resolve()
-        try:
-            return path.relative_to(self.root).as_posix()
-        except ValueError:
-            return path.as_posix()
+        written = Path(os.path.normpath(Path(path).absolute()))
+        for candidate in (written, written.resolve()):
+            try:
+                return candidate.relative_to(self.root).as_posix()
+            except ValueError:
+                continue
+        return written.resolve().as_posix()
 
 
 @dataclass
