@@ -184,12 +184,12 @@ def scale_check(table, reference="paper", section="benchmark", method="model", m
                      and (tag is None or g.endswith(f"@{tag}"))})
     rows = []
     for check in checks:
-        group, size = check.split("@", 1)
-        at_paper_size = compare_to_reference(table[table["group"].isin([check, f"{reference}@{size}"])]
-                                             .replace({"group": {check: group, f"{reference}@{size}": reference}}),
-                                             reference, section, method, metrics)
+        group, check_tag = check.split("@", 1)
+        under_check = compare_to_reference(table[table["group"].isin([check, f"{reference}@{check_tag}"])]
+                                           .replace({"group": {check: group, f"{reference}@{check_tag}": reference}}),
+                                           reference, section, method, metrics)
         scaled = comparison[comparison["group"] == group]
-        for _, big in at_paper_size.iterrows():
+        for _, big in under_check.iterrows():
             match = scaled[(scaled["metric"] == big["metric"]) & (scaled["length"] == big["length"])
                            & (scaled["condition"] == big["condition"])]
             if match.empty:
@@ -197,7 +197,7 @@ def scale_check(table, reference="paper", section="benchmark", method="model", m
             small = match.iloc[0]
             rows.append({"group": group, "metric": big["metric"], "length": big["length"], "condition": big["condition"],
                          "effect_scaled": small["difference"], "seed_spread_scaled": small["seed_spread"],
-                         "exceeds_scaled": small["exceeds"], f"effect_at_{size}": big["difference"],
+                         "exceeds_scaled": small["exceeds"], f"effect_at_{check_tag}": big["difference"],
                          "same_direction": bool(np.sign(small["difference"]) == np.sign(big["difference"]))})
     return pd.DataFrame(rows)
 

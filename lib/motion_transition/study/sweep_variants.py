@@ -9,6 +9,7 @@ import re
 from dataclasses import dataclass, field
 
 from motion_transition.models.model import SamplerConfig
+from motion_transition.study.profiles import PROFILES
 
 SEED_SUFFIX = re.compile(r"-s(\d+)$")
 
@@ -136,17 +137,18 @@ def paper_size_check(variant: Variant) -> Variant:
 
 
 HELDOUT_TAG = "heldout"
-HELDOUT_SPLIT = "heldout-content"
 
 
 def heldout_check(variant: Variant) -> Variant:
     """``variant`` trained without the held-out content classes and scored on them
-    (``datasets.HELDOUT_CONTENT``; the manifold is the one released for that split, which never
-    saw them either), named ``<group>@heldout-s<k>``: whether an effect holds on motion unlike
-    the training clips. Its test windows are other windows than the sweep's, so it is compared
-    only with the paper's setting under the same split."""
+    (``datasets.HELDOUT_CONTENT``), on the split and released manifold of the ``heldout`` study
+    profile (a manifold that never saw them either), named ``<group>@heldout-s<k>``: whether an
+    effect holds on motion unlike the training clips. Its test windows are other windows than
+    the sweep's, so it is compared only with the paper's setting under the same split."""
+    heldout = PROFILES["heldout"]
     return _check(variant, HELDOUT_TAG,
-                  {"split": HELDOUT_SPLIT, "manifold_checkpoint": f"checkpoints/{{dataset}}/{HELDOUT_SPLIT}/manifold.pt"},
+                  {"split": heldout["common"]["split"],
+                   "manifold_checkpoint": heldout["notebooks"]["02_sampler"]["manifold_checkpoint"]},
                   "trained without three content classes and scored on them: the held-out-content check")
 
 
@@ -180,13 +182,10 @@ SWEEP_PROFILES = {
     # z_target and z_dt sweeps run at LSTM 512: the paper-size sampler was still improving after
     # 2,659 iterations (112 min), which the sweeps' 26 trainings cannot afford; the paper's and
     # the no-noise / no-embedding settings also run at the paper's size, as the check. The
-    # budget, 2,000 iterations (0.67 % of the paper's 300,000; 52 min a variant, two at a time),
-    # is where the LSTM-512 paper setting (z_target/paper-s0) beats Interpolation on L2P at 5,
-    # 15, 30 and 45 frames (0.56 / 0.91 / 1.24 / 2.02 against 1.01 / 2.43 / 3.13 / 3.56; at 30
-    # frames 0.395 of it, as low as the released paper-size sampler's 0.397 after 2,659
-    # iterations). Its loss is near a plateau, not at one: over the last quarter of its wall
-    # clock the smoothed loss of 5-12-frame transitions did not fall, that of 13-30 frames fell
-    # 9-11 % (notebook 04, "Is the budget enough?").
+    # budget, 2,000 iterations (0.67 % of the paper's 300,000; 45-52 min a variant, two at a
+    # time), is where the LSTM-512 paper setting beats Interpolation on L2P at 5, 15, 30 and 45
+    # frames over its three seeds, its loss near a plateau but not at one (the figures: notebook
+    # 04, "Is the budget enough?", and the README).
     "full": {
         "description": ("Bandai-Namco-2, the full sampler recipe at LSTM 512 (paper-size checks of the key variants), "
                         "two variants at a time"),
