@@ -572,3 +572,17 @@ def test_a_run_folder_nobody_trains_is_emptied_for_a_new_configuration(tmp_path)
     (run_dir / "checkpoint.pt").write_text("weights")
     assert sweeps.prepare_run_dir(run_dir, {"iterations": 10}) is False
     assert sorted(path.name for path in run_dir.iterdir()) == [sweeps.RUN_MARKER]
+
+
+def test_a_run_folder_is_resumed_however_its_path_was_spelled(tmp_path):
+    run_dir = tmp_path / "run"
+    parameters = {"iterations": 10, "seed": 0, "run_dir": "build/runs/x"}
+    assert sweeps.prepare_run_dir(run_dir, parameters) is False
+    (run_dir / "checkpoint.pt").write_text("weights")
+    assert sweeps.prepare_run_dir(run_dir, {**parameters, "run_dir": "/elsewhere/build/runs/x"}) is True
+    # A marker written before the folder's path left the identity still matches.
+    marker = json.loads((run_dir / sweeps.RUN_MARKER).read_text())
+    marker["identity"]["run_dir"] = "/work/main/build/runs/x"
+    (run_dir / sweeps.RUN_MARKER).write_text(json.dumps(marker))
+    assert sweeps.prepare_run_dir(run_dir, parameters) is True
+    assert sweeps.prepare_run_dir(run_dir, {**parameters, "seed": 1}) is False  # another configuration is not

@@ -78,7 +78,10 @@ RUN_MARKER = "sweep_run.json"
 # means that a checkpoint in the run folder belongs to another configuration.
 NON_TRAINING = frozenset({"output_dir", "profile", "cache_dir", "evaluate", "robustness", "release_checkpoint",
                           "n_examples", "n_samples", "max_minutes", "checkpoint_every", "iterations",
-                          "evaluation_threads", "realtime_latency"})
+                          "evaluation_threads", "realtime_latency",
+                          # the folder itself: the same run folder may be spelled another way (a
+                          # linked build folder, an absolute path)
+                          "run_dir"})
 
 
 
@@ -182,7 +185,8 @@ def prepare_run_dir(run_dir, parameters, inputs=None):
     marker = read_json(run_dir / RUN_MARKER)
     keep = (
         marker is not None
-        and marker.get("identity") == identity
+        # older markers recorded the folder's spelling too; it is not part of the identity
+        and {k: v for k, v in (marker.get("identity") or {}).items() if k not in NON_TRAINING} == identity
         and int(parameters.get("iterations", 0)) >= int(marker.get("iterations", 0))
     )
     if not keep:
