@@ -18,7 +18,7 @@
 # | `t_period=15`, `t_period=60` | a shorter or longer ramp: how far away the target may be ignored |
 # | `std=0.25`, `std=1.0` | the noise level (the paper's "variance 0.5" is ambiguous; 0.5 is used as a std) |
 # | `paper@1024-s0`, `none@1024-s0` | the paper's size (`full` budget only): the check of a sweep run smaller |
-# | `paper@heldout-s0`, `none@heldout-s0` | trained without three content classes and scored on them (`full` budget only): does the noise help on motion unlike the training clips? |
+# | `paper@heldout-s0..s2`, `none@heldout-s0..s2` | trained without three content classes and scored on them, three seeds each (`full` budget only): does the noise help on motion unlike the training clips? |
 #
 # **Scale.** The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128); the table
 # below gives the sizes that run. Why, and the check at the paper's size: the last section.
@@ -220,9 +220,11 @@ display(Markdown(setup.budget_line() + " L2P / Interpolation of the paper's sett
 # (the tiny budget's default) nothing can be judged, and the text says so.
 
 # %%
+# The figures every comparison below judges; the paper-size and held-out-content checks test the same ones.
+COMPARED = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["foot_skate", "last_frame_to_target_cm"]),
+            ("changed_duration", ["foot_skate", "last_frame_to_target_cm"]))
 comparisons = []
-for section in ("benchmark", "far_targets", "changed_duration"):
-    metrics = ["L2P", "foot_skate"] if section == "benchmark" else ["foot_skate", "last_frame_to_target_cm"]
+for section, metrics in COMPARED:
     comparison = sweep_results.compare_to_reference(table, "paper", section, "model", metrics)
     comparison.insert(0, "section", section)
     comparisons.append(comparison)
@@ -244,9 +246,8 @@ display(Markdown("\n".join(text)))
 # direction, not its size, is the check.
 
 # %%
-SCALE_CHECKS = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["last_frame_to_target_cm"]))
 check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", metrics).assign(section=section)
-                   for section, metrics in SCALE_CHECKS], ignore_index=True)
+                   for section, metrics in COMPARED], ignore_index=True)
 check.to_csv(out / "scale_check.csv", index=False)
 display(Markdown(sweep_results.describe_scale_check(check)))
 check.round(4)
@@ -255,21 +256,33 @@ check.round(4)
 # ## Does it hold on content it never saw?
 #
 # The paper's case for `z_target` is robustness, and the hardest test of it is motion unlike
-# the training clips. `paper@heldout-s0` and `none@heldout-s0` train (on the manifold released
-# for that split) without three whole content classes (`datasets.HELDOUT_CONTENT`: run,
-# walk-turn-left, wave-both-hands on Bandai-Namco-2) and are scored on windows of those classes
-# alone. Below, the effect of no noise against the paper's schedule in the sweep (standard
-# split, with its seed spread) beside the same effect on the held-out content, from one seed
-# there: its direction, not its size, is the check. Last, the held-out runs' own figures.
+# the training clips. `paper@heldout-s<k>` and `none@heldout-s<k>` train (on the manifold
+# released for that split) without three whole content classes (`datasets.HELDOUT_CONTENT`:
+# run, walk-turn-left, wave-both-hands on Bandai-Namco-2) and are scored on windows of those
+# classes alone, three seeds each. Below, the effect of no noise against the paper's schedule
+# in the sweep (standard split, with its seed spread) beside the same effect on the held-out
+# content. While one seed has run there, its direction is the check, and an effect beyond the
+# sweep's spread there only is a lead; with more seeds, the held-out effect is judged against
+# its own seed spread. Last, the held-out runs' own figures.
 
 # %%
-HELDOUT_CHECKS = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["last_frame_to_target_cm"]),
-                  ("changed_duration", ["last_frame_to_target_cm"]))
 heldout_check = pd.concat([sweep_results.scale_check(everything, "paper", section, "model", metrics, tag=HELDOUT_TAG)
-                           .assign(section=section) for section, metrics in HELDOUT_CHECKS], ignore_index=True)
+                           .assign(section=section) for section, metrics in COMPARED], ignore_index=True)
 heldout_check.to_csv(out / "heldout_check.csv", index=False)
 display(Markdown(sweep_results.describe_scale_check(heldout_check, "on the held-out content", "held-out-content checks")))
 heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (everything["section"] == "benchmark")
                      & everything["metric"].isin(["L2P", "foot_skate"])]
 (heldout.pivot_table(index=["group", "method"], columns=["metric", "length"], values="value", aggfunc="mean").round(4)
  if len(heldout) else heldout_check.round(4))
+
+# %% [markdown]
+# The held-out runs' robustness figures (means over their seeds), beside the sweep's `paper` and `none`.
+
+# %%
+robust_all = everything[everything["section"].isin(["far_targets", "changed_duration"]) & (everything["method"] == "model")
+                        & everything["metric"].isin(["foot_skate", "last_frame_to_target_cm"])
+                        & everything["group"].isin(["paper", "none", f"paper@{HELDOUT_TAG}", f"none@{HELDOUT_TAG}"])]
+robust_all = robust_all.sort_values(["section", "metric", "length", "condition"]).assign(
+    setting=lambda t: sweep_results.setting_label(t))
+robust_all.pivot_table(index="group", columns=["section", "metric", "setting"], values="value", aggfunc="mean",
+                       sort=False).round(3)

@@ -537,8 +537,27 @@ def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size(
     assert by_tag["1024"]["effect_at_1024"].iloc[0] == pytest.approx(-0.1) and "effect_at_heldout" not in by_tag["1024"]
     row = by_tag["heldout"].iloc[0]
     assert len(by_tag["heldout"]) == 1 and row["effect_at_heldout"] == pytest.approx(0.3) and row["same_direction"]
-    assert "1 of 1 effects point the same way on the held-out content" in sweep_results.describe_scale_check(
-        by_tag["heldout"], "on the held-out content")
+    text = sweep_results.describe_scale_check(by_tag["heldout"], "on the held-out content")
+    assert "1 of 1 effects point the same way on the held-out content" in text
+    assert "L2P@30 +0.5 (spread 0.1), +0.3 on the held-out content" in text  # the effect that counted, checked
+    # An effect within the sweep's spread (0.05 < 0.1) that is beyond it under the check (0.4) is named apart.
+    quiet = both.assign(value=np.where(both["group"] == "none", both["value"] - 0.45, both["value"]))
+    quiet.loc[quiet["group"] == "none@heldout", "value"] = 2.4
+    text = sweep_results.describe_scale_check(sweep_results.scale_check(quiet, "paper", metrics=["L2P"], tag="heldout"),
+                                              "on the held-out content")
+    assert "of the 0 beyond the seed spread in the sweep, 0 agree." in text
+    assert "only on the held-out content, from one seed: L2P@30 +0.05 (spread 0.1), +0.4 on the held-out content" in text
+    # With seeds of its own, the check is judged against its own spread (here 0.2 < 0.4).
+    seeded = pd.concat([quiet, quiet[quiet["group"].str.endswith("@heldout")].assign(
+        variant=lambda t: t["variant"].str.replace("-s0", "-s1"), seed=1, value=lambda t: t["value"] + 0.2)],
+        ignore_index=True)
+    row = sweep_results.scale_check(seeded, "paper", metrics=["L2P"], tag="heldout").iloc[0]
+    assert row["effect_at_heldout"] == pytest.approx(0.4) and row["seed_spread_at_heldout"] == pytest.approx(0.2)
+    assert row["exceeds_at_heldout"] and bool(by_tag["heldout"]["exceeds_at_heldout"].isna().all())
+    text = sweep_results.describe_scale_check(sweep_results.scale_check(seeded, "paper", metrics=["L2P"], tag="heldout"),
+                                              "on the held-out content")
+    assert "Beyond the seed spread on the held-out content (1): L2P@30 +0.05 (spread 0.1), +0.4 on the held-out " \
+           "content (spread 0.2)." in text
 
 
 def test_loss_flattening_measures_the_last_stretch_of_wall_clock():

@@ -178,7 +178,9 @@ def scale_check(table, reference="paper", section="benchmark", method="model", m
     paper's size, ``@1024``; the held-out-content split, ``@heldout``), its effect against
     ``reference`` in the sweep (mean over seeds, with the seed spread) beside the same effect
     under the check (``g@<tag>`` against ``reference@<tag>``), and whether the two point the
-    same way. ``tag``: only the checks of that tag (None: all). Empty when there are none."""
+    same way; with two or more seeds of the check, its own seed spread and whether its effect
+    exceeds it (``exceeds_at_<tag>``; None with one seed). ``tag``: only the checks of that tag
+    (None: all). Empty when there are none."""
     comparison = compare_to_reference(table, reference, section, method, metrics)
     checks = sorted({g for g in table["group"].unique() if "@" in g and not g.startswith(f"{reference}@")
                      and (tag is None or g.endswith(f"@{tag}"))})
@@ -198,21 +200,46 @@ def scale_check(table, reference="paper", section="benchmark", method="model", m
             rows.append({"group": group, "metric": big["metric"], "length": big["length"], "condition": big["condition"],
                          "effect_scaled": small["difference"], "seed_spread_scaled": small["seed_spread"],
                          "exceeds_scaled": small["exceeds"], f"effect_at_{check_tag}": big["difference"],
+                         f"seed_spread_at_{check_tag}": big["seed_spread"], f"exceeds_at_{check_tag}": big["exceeds"],
                          "same_direction": bool(np.sign(small["difference"]) == np.sign(big["difference"]))})
     return pd.DataFrame(rows)
 
 
 def describe_scale_check(check, under="at the paper's size", checks="paper-size checks") -> str:
     """Markdown: per checked group, how many of its effects point the same way in the sweep and
-    ``under`` the check, counting apart those that exceed the seed spread in the sweep."""
+    ``under`` the check; each effect beyond the seed spread in the sweep, with its value under the
+    check; and the effects that are beyond the sweep's spread only under the check (one seed
+    there, so a lead for more seeds, not a finding)."""
     if check.empty:
         return f"No {checks} among the results yet (only the `full` budget runs them): nothing to compare."
+    effect_at = next(c for c in check.columns if c.startswith("effect_at_"))
+
+    def label(r):
+        where = f"@{r['length']}" if r["length"] not in ("", None) and r["length"] == r["length"] else ""
+        condition = f" ({r['condition']})" if r["condition"] not in ("", None) and r["condition"] == r["condition"] else ""
+        return (f"{r['metric']}{where}{condition} {r['effect_scaled']:+.3g} (spread {r['seed_spread_scaled']:.3g}), "
+                f"{r[effect_at]:+.3g} {under}")
+
     lines = []
     for group, rows in check.groupby("group", sort=False):
         clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
-        lines.append(f"- **{group}**: {int(rows['same_direction'].sum())} of {len(rows)} effects point the same way "
-                     f"{under}; of the {len(clear)} beyond the seed spread in the sweep, "
-                     f"{int(clear['same_direction'].sum())} agree.")
+        line = (f"- **{group}**: {int(rows['same_direction'].sum())} of {len(rows)} effects point the same way "
+                f"{under}; of the {len(clear)} beyond the seed spread in the sweep, "
+                f"{int(clear['same_direction'].sum())} agree")
+        line += (": " + "; ".join(label(r) for _, r in clear.iterrows()) + "." if len(clear) else ".")
+        exceeds_at = rows[effect_at.replace("effect_at_", "exceeds_at_")]
+        if exceeds_at.notna().any():  # the check has seeds of its own: judged against its own spread
+            there = rows[exceeds_at == True]  # noqa: E712
+            spread_at = effect_at.replace("effect_at_", "seed_spread_at_")
+            line += (f" Beyond the seed spread {under} ({len(there)}): "
+                     + ("; ".join(f"{label(r)} (spread {r[spread_at]:.3g})" for _, r in there.iterrows()) or "none") + ".")
+        else:
+            judged = rows[rows["exceeds_scaled"].notna()]
+            only_there = judged[(judged[effect_at].abs() > judged["seed_spread_scaled"]) & (judged["exceeds_scaled"] == False)]  # noqa: E712
+            if len(only_there):
+                line += (f" Beyond the sweep's seed spread only {under}, from one seed: "
+                         + "; ".join(label(r) for _, r in only_there.iterrows()) + ".")
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -192,7 +192,9 @@ SWEEP_PROFILES = {
         "dataset": "bandai-namco-2",
         "scale": {"z_target": 512, "z_dt": 512},
         "paper_size_checks": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"]},
-        "heldout_checks": {"z_target": ["paper-s0", "none-s0"]},
+        # Three seeds: on one, no noise skated less on the held-out content, the opposite of the
+        # sweep's one effect beyond its spread, and only seeds can say whether that is noise.
+        "heldout_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1", "paper-s2", "none-s2"]},
         "jobs": 2,
         "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
                        "iterations": 2000, "batch_size": 128, "threads": 1, "evaluation_threads": 1, **_SWEEP_RECIPE,
