@@ -182,9 +182,11 @@ for x in ("step", "seconds"):   # against iterations, then against wall-clock ti
 # with a single seed of `paper` nothing is judged.
 
 # %%
+# The figures every comparison below judges; the paper-size check tests the same ones.
+COMPARED = (("benchmark", ["L2P", "foot_skate"]),
+            ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"]))
 comparisons = []
-for section, metrics in (("benchmark", ["L2P", "foot_skate"]),
-                         ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"])):
+for section, metrics in COMPARED:
     comparison = sweep_results.compare_to_reference(table, "paper", section, "model", metrics)
     comparison.insert(0, "section", section)
     comparisons.append(comparison)
@@ -206,9 +208,8 @@ display(Markdown("\n".join(text)))
 # direction, not its size, is the check.
 
 # %%
-SCALE_CHECKS = (("benchmark", ["L2P", "foot_skate"]), ("changed_duration", ["last_frame_to_target_cm", "frames_late"]))
 check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", metrics).assign(section=section)
-                   for section, metrics in SCALE_CHECKS], ignore_index=True)
+                   for section, metrics in COMPARED], ignore_index=True)
 check.to_csv(out / "scale_check.csv", index=False)
 display(Markdown(sweep_results.describe_scale_check(check)))
 check.round(4)
