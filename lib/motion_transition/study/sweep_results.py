@@ -205,6 +205,16 @@ def scale_check(table, reference="paper", section="benchmark", method="model", m
     return pd.DataFrame(rows)
 
 
+def _where(row) -> str:
+    """A figure's name in a sentence: ``L2P@30``, ``foot_skate (2x)``; a length says enough
+    without its condition (a changed duration's ``8`` is its ``3.75x``)."""
+    def given(value):
+        return value is not None and value == value and value != ""   # neither blank nor NaN
+    if given(row["length"]):
+        return f"{row['metric']}@{row['length']}"
+    return f"{row['metric']} ({row['condition']})" if given(row["condition"]) else str(row["metric"])
+
+
 def describe_scale_check(check, under="at the paper's size", checks="paper-size checks") -> str:
     """Markdown: per checked group, how many of its effects point the same way in the sweep and
     ``under`` the check; each effect beyond the seed spread in the sweep, with its value under the
@@ -213,13 +223,8 @@ def describe_scale_check(check, under="at the paper's size", checks="paper-size 
     if check.empty:
         return f"No {checks} among the results yet (only the `full` budget runs them): nothing to compare."
     effect_at = next(c for c in check.columns if c.startswith("effect_at_"))
-
-    def label(r):
-        where = f"@{r['length']}" if r["length"] not in ("", None) and r["length"] == r["length"] else ""
-        condition = f" ({r['condition']})" if r["condition"] not in ("", None) and r["condition"] == r["condition"] else ""
-        return (f"{r['metric']}{where}{condition} {r['effect_scaled']:+.3g} (spread {r['seed_spread_scaled']:.3g}), "
-                f"{r[effect_at]:+.3g} {under}")
-
+    label = lambda r: (f"{_where(r)} {r['effect_scaled']:+.3g} (spread {r['seed_spread_scaled']:.3g}), "  # noqa: E731
+                       f"{r[effect_at]:+.3g} {under}")
     lines = []
     for group, rows in check.groupby("group", sort=False):
         clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
@@ -250,11 +255,7 @@ def describe_comparison(comparison, reference="paper"):
     lines = []
     for group, rows in comparison.groupby("group", sort=False):
         def label(r):
-            if r["length"] != "":
-                where = f"{r['metric']}@{r['length']}"
-            else:
-                where = f"{r['metric']} ({r['condition']})" if r["condition"] != "" else str(r["metric"])
-            return f"{where} {r['difference']:+.3g}"
+            return f"{_where(r)} {r['difference']:+.3g}"
         judged = rows[rows["exceeds"].notna()]
         if judged.empty:
             lines.append(f"- **{group}** vs `{reference}`: not judged, the reference was run with "
