@@ -56,7 +56,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_results
+from motion_transition.study import sweep_effects, sweep_results
 from motion_transition.study.sweep_variants import HELDOUT_TAG
 
 SWEEP = "z_target"
@@ -225,14 +225,14 @@ COMPARED = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["foot_skate",
             ("changed_duration", ["foot_skate", "last_frame_to_target_cm"]))
 comparisons = []
 for section, metrics in COMPARED:
-    comparison = sweep_results.compare_to_reference(table, "paper", section, "model", metrics)
+    comparison = sweep_effects.compare_to_reference(table, "paper", section, "model", metrics)
     comparison.insert(0, "section", section)
     comparisons.append(comparison)
 comparison = pd.concat(comparisons, ignore_index=True)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
 text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
-    text.append(f"\n**{section}**\n\n" + sweep_results.describe_comparison(part.drop(columns="section")))
+    text.append(f"\n**{section}**\n\n" + sweep_effects.describe_comparison(part.drop(columns="section")))
 display(Markdown("\n".join(text)))
 
 # %% [markdown]
@@ -246,10 +246,10 @@ display(Markdown("\n".join(text)))
 # direction, not its size, is the check.
 
 # %%
-check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", metrics).assign(section=section)
+check = pd.concat([sweep_effects.scale_check(table, "paper", section, "model", metrics).assign(section=section)
                    for section, metrics in COMPARED], ignore_index=True)
 check.to_csv(out / "scale_check.csv", index=False)
-display(Markdown(sweep_results.describe_scale_check(check)))
+display(Markdown(sweep_effects.describe_scale_check(check)))
 check.round(4)
 
 # %% [markdown]
@@ -266,10 +266,10 @@ check.round(4)
 # its own seed spread. Last, the held-out runs' own figures.
 
 # %%
-heldout_check = pd.concat([sweep_results.scale_check(everything, "paper", section, "model", metrics, tag=HELDOUT_TAG)
+heldout_check = pd.concat([sweep_effects.scale_check(everything, "paper", section, "model", metrics, tag=HELDOUT_TAG)
                            .assign(section=section) for section, metrics in COMPARED], ignore_index=True)
 heldout_check.to_csv(out / "heldout_check.csv", index=False)
-display(Markdown(sweep_results.describe_scale_check(heldout_check, "on the held-out content", "held-out-content checks")))
+display(Markdown(sweep_effects.describe_scale_check(heldout_check, "on the held-out content", "held-out-content checks")))
 heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (everything["section"] == "benchmark")
                      & everything["metric"].isin(["L2P", "foot_skate"])]
 (heldout.pivot_table(index=["group", "method"], columns=["metric", "length"], values="value", aggfunc="mean").round(4)

@@ -56,7 +56,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_results
+from motion_transition.study import sweep_effects, sweep_results
 from motion_transition.models.model import SamplerConfig
 
 SWEEP = "z_dt"
@@ -187,14 +187,14 @@ COMPARED = (("benchmark", ["L2P", "foot_skate"]),
             ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"]))
 comparisons = []
 for section, metrics in COMPARED:
-    comparison = sweep_results.compare_to_reference(table, "paper", section, "model", metrics)
+    comparison = sweep_effects.compare_to_reference(table, "paper", section, "model", metrics)
     comparison.insert(0, "section", section)
     comparisons.append(comparison)
 comparison = pd.concat(comparisons, ignore_index=True)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
 text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
-    text.append(f"\n**{section}**\n\n" + sweep_results.describe_comparison(part.drop(columns="section")))
+    text.append(f"\n**{section}**\n\n" + sweep_effects.describe_comparison(part.drop(columns="section")))
 display(Markdown("\n".join(text)))
 
 # %% [markdown]
@@ -208,8 +208,8 @@ display(Markdown("\n".join(text)))
 # direction, not its size, is the check.
 
 # %%
-check = pd.concat([sweep_results.scale_check(table, "paper", section, "model", metrics).assign(section=section)
+check = pd.concat([sweep_effects.scale_check(table, "paper", section, "model", metrics).assign(section=section)
                    for section, metrics in COMPARED], ignore_index=True)
 check.to_csv(out / "scale_check.csv", index=False)
-display(Markdown(sweep_results.describe_scale_check(check)))
+display(Markdown(sweep_effects.describe_scale_check(check)))
 check.round(4)

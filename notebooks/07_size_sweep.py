@@ -45,7 +45,7 @@ enter_root()  # paths are relative to the repository root, wherever Jupyter star
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_results
+from motion_transition.study import sweep_effects, sweep_results
 
 # Each variant trains in build/runs/<dataset>/ablations/lstm_size/<variant>/ and publishes its
 # own report (the full notebook 02) in reports/<dataset>/ablations/lstm_size/; a finished one is
@@ -102,11 +102,11 @@ frontier.round(4)
 # the seed spread, and with a single seed of `paper` nothing is judged.
 
 # %%
-comparison = sweep_results.compare_to_reference(table, "paper", "benchmark", "model", ["L2P", "foot_skate", "arrival_cm"])
+comparison = sweep_effects.compare_to_reference(table, "paper", "benchmark", "model", ["L2P", "foot_skate", "arrival_cm"])
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
 fast_enough = frontier[frontier["ms_per_frame_median"] <= budget_ms]
 lines = [sweep.budget_line(), "",
-         sweep_results.describe_comparison(comparison),
+         sweep_effects.describe_comparison(comparison),
          "",
          f"Within {budget_ms:g} ms per frame here: "
          + (", ".join(f"LSTM {int(r['lstm_size'])} ({r['ms_per_frame_median']:.3f} ms)" for _, r in fast_enough.iterrows())

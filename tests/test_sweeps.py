@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion_transition.study import reports, runner as study, sweep_cli, sweep_results, sweeps
+from motion_transition.study import reports, runner as study, sweep_cli, sweep_effects, sweep_results, sweeps
 from motion_transition.util import atomic
 
 SAMPLER_PY = study.REPO_ROOT / "notebooks" / "02_sampler.py"
@@ -438,24 +438,24 @@ def test_collect_sweep_builds_the_long_table(sandbox):
 def test_seed_groups_and_the_comparison_with_the_reference(sandbox):
     _fabricate(sandbox, [("paper-s0", 0, 1.0), ("paper-s1", 1, 1.0), ("none-s0", 0, 2.0), ("constant", 0, 1.001)])
     table = sweep_results.collect_sweep("z_target", "synthetic")
-    spread = sweep_results.seed_spread(table[table["section"] == "benchmark"])
+    spread = sweep_effects.seed_spread(table[table["section"] == "benchmark"])
     paper = spread[(spread["group"] == "paper") & (spread["method"] == "model") & (spread["metric"] == "L2P")
                    & (spread["length"] == 30)].iloc[0]
     assert paper["n_seeds"] == 2 and paper["mean"] == pytest.approx(3.005) and paper["range"] == pytest.approx(0.01)
 
-    comparison = sweep_results.compare_to_reference(table, metrics=["L2P"])
+    comparison = sweep_effects.compare_to_reference(table, metrics=["L2P"])
     by = comparison.set_index(["group", "length"])
     assert bool(by.loc[("none", 30), "exceeds"]) is True      # 6.0 vs 3.005 ± 0.01
     assert bool(by.loc[("constant", 30), "exceeds"]) is False  # 3.003 vs 3.005 ± 0.01
-    text = sweep_results.describe_comparison(comparison)
+    text = sweep_effects.describe_comparison(comparison)
     assert "**none**" in text and "4 of 4 differences exceed" in text
     assert "**constant**" in text and "none of the 4 differences" in text
 
     # One seed of the reference: nothing is judged.
     single = table[table["variant"] != "paper-s1"]
-    comparison = sweep_results.compare_to_reference(single, metrics=["L2P"])
+    comparison = sweep_effects.compare_to_reference(single, metrics=["L2P"])
     assert comparison["exceeds"].isna().all()
-    assert "not judged" in sweep_results.describe_comparison(comparison)
+    assert "not judged" in sweep_effects.describe_comparison(comparison)
 
 
 def test_a_loss_curve_of_one_logged_point_is_still_drawn():
@@ -519,31 +519,31 @@ def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size(
             ("none-s1", "none", 1, 1.6), ("paper@1024-s0", "paper@1024", 0, 0.9), ("none@1024-s0", "none@1024", 0, 0.8)]
     table = pd.DataFrame([{"variant": v, "group": g, "seed": k, "section": "benchmark", "method": "model",
                            "metric": "L2P", "length": 30, "condition": None, "value": x} for v, g, k, x in rows])
-    comparison = sweep_results.compare_to_reference(table, "paper", metrics=["L2P"])
+    comparison = sweep_effects.compare_to_reference(table, "paper", metrics=["L2P"])
     assert list(comparison["group"]) == ["none"]  # the checks are not compared with the LSTM-512 paper
     assert comparison["difference"].iloc[0] == pytest.approx(0.5) and comparison["exceeds"].iloc[0]
-    check = sweep_results.scale_check(table, "paper", metrics=["L2P"])
+    check = sweep_effects.scale_check(table, "paper", metrics=["L2P"])
     assert len(check) == 1
     row = check.iloc[0]
     assert row["group"] == "none" and row["effect_scaled"] == pytest.approx(0.5)
     assert row["seed_spread_scaled"] == pytest.approx(0.1) and row["effect_at_1024"] == pytest.approx(-0.1)
     assert not row["same_direction"]  # here the paper-size run disagrees, and the table says so
-    assert sweep_results.scale_check(table[~table["group"].str.contains("@")]).empty
+    assert sweep_effects.scale_check(table[~table["group"].str.contains("@")]).empty
     # The held-out-content check is read the same way, against the paper's setting on its split.
     heldout = pd.DataFrame([{**table.iloc[0].to_dict(), "variant": f"{g}@heldout-s0", "group": f"{g}@heldout", "value": x}
                             for g, x in (("paper", 2.0), ("none", 2.3))])
     both = pd.concat([table, heldout], ignore_index=True)
-    by_tag = {tag: sweep_results.scale_check(both, "paper", metrics=["L2P"], tag=tag) for tag in ("1024", "heldout")}
+    by_tag = {tag: sweep_effects.scale_check(both, "paper", metrics=["L2P"], tag=tag) for tag in ("1024", "heldout")}
     assert by_tag["1024"]["effect_at_1024"].iloc[0] == pytest.approx(-0.1) and "effect_at_heldout" not in by_tag["1024"]
     row = by_tag["heldout"].iloc[0]
     assert len(by_tag["heldout"]) == 1 and row["effect_at_heldout"] == pytest.approx(0.3) and row["same_direction"]
-    text = sweep_results.describe_scale_check(by_tag["heldout"], "on the held-out content")
+    text = sweep_effects.describe_scale_check(by_tag["heldout"], "on the held-out content")
     assert "1 of 1 effects point the same way on the held-out content" in text
     assert "L2P@30 +0.5 (spread 0.1), +0.3 on the held-out content" in text  # the effect that counted, checked
     # An effect within the sweep's spread (0.05 < 0.1) that is beyond it under the check (0.4) is named apart.
     quiet = both.assign(value=np.where(both["group"] == "none", both["value"] - 0.45, both["value"]))
     quiet.loc[quiet["group"] == "none@heldout", "value"] = 2.4
-    text = sweep_results.describe_scale_check(sweep_results.scale_check(quiet, "paper", metrics=["L2P"], tag="heldout"),
+    text = sweep_effects.describe_scale_check(sweep_effects.scale_check(quiet, "paper", metrics=["L2P"], tag="heldout"),
                                               "on the held-out content")
     assert "of the 0 beyond the seed spread in the sweep, 0 agree." in text
     assert "only on the held-out content, from one seed: L2P@30 +0.05 (spread 0.1), +0.4 on the held-out content" in text
@@ -551,10 +551,10 @@ def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size(
     seeded = pd.concat([quiet, quiet[quiet["group"].str.endswith("@heldout")].assign(
         variant=lambda t: t["variant"].str.replace("-s0", "-s1"), seed=1, value=lambda t: t["value"] + 0.2)],
         ignore_index=True)
-    row = sweep_results.scale_check(seeded, "paper", metrics=["L2P"], tag="heldout").iloc[0]
+    row = sweep_effects.scale_check(seeded, "paper", metrics=["L2P"], tag="heldout").iloc[0]
     assert row["effect_at_heldout"] == pytest.approx(0.4) and row["seed_spread_at_heldout"] == pytest.approx(0.2)
     assert row["exceeds_at_heldout"] and bool(by_tag["heldout"]["exceeds_at_heldout"].isna().all())
-    text = sweep_results.describe_scale_check(sweep_results.scale_check(seeded, "paper", metrics=["L2P"], tag="heldout"),
+    text = sweep_effects.describe_scale_check(sweep_effects.scale_check(seeded, "paper", metrics=["L2P"], tag="heldout"),
                                               "on the held-out content")
     assert "Beyond the seed spread on the held-out content (1): L2P@30 +0.05 (spread 0.1), +0.4 on the held-out " \
            "content (spread 0.2)." in text
