@@ -57,7 +57,7 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_effects, sweep_results
-from motion_transition.study.sweep_variants import HELDOUT_TAG
+from motion_transition.study.sweep_variants import HELDOUT_TAG, group_of
 
 SWEEP = "z_target"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
@@ -83,23 +83,27 @@ print(setup.describe(table))
 records
 
 # %% [markdown]
-# ## The noise decay `λ(dt)` of every variant
+# ## The noise decay `λ(dt)` of every configuration
 #
 # Computed from the configuration each run recorded, with `model.target_noise_scale`
-# (constant noise: 1 everywhere; no noise: 0). The right panel multiplies by the standard
-# deviation: the actual size of the noise added to the encodings. The grey band is the
-# training range of transition lengths (5-30 frames).
+# (constant noise: 1 everywhere; no noise: 0), one curve per group: its seeds and its checks
+# share the schedule. The right panel multiplies by the standard deviation: the actual size of
+# the noise added to the encodings. The grey band is the training range of transition lengths
+# (5-30 frames).
 
 # %%
 dts = np.arange(0, 91)
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 curves = {}
 for name, config in configs.items():
+    group = group_of(name).split("@")[0]
+    if group in curves:
+        continue
     lam = sweep_results.noise_decay_curve(config, dts)
-    curves[name] = lam
+    curves[group] = lam
     std = sweep_results.variant_noise_std(config)
-    axes[0].plot(dts, lam, label=name)
-    axes[1].plot(dts, lam * std, label=name)
+    axes[0].plot(dts, lam, label=group)
+    axes[1].plot(dts, lam * std, label=group)
 for ax, label in zip(axes, ("λ(dt)", "λ(dt) · std")):
     ax.axvspan(5, 30, color="0.9", zorder=0)
     ax.set(xlabel="dt (frames to the target)", ylabel=label)

@@ -58,6 +58,7 @@ from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_effects, sweep_results
 from motion_transition.models.model import SamplerConfig
+from motion_transition.study.sweep_variants import group_of
 
 SWEEP = "z_dt"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
@@ -81,10 +82,12 @@ print(setup.describe(table))
 records
 
 # %% [markdown]
-# ## `z_dt` over `dt` = 0..90 for each variant
+# ## `z_dt` over `dt` = 0..90 for each configuration
 #
-# Rows: the 256 encoding dimensions; columns: `dt`. Computed with
-# `model.time_to_arrival_embedding` from each run's recorded configuration. Beyond the clamp
+# Rows: the encoding dimensions (256 at the paper's size, 128 at the sweep's LSTM 512);
+# columns: `dt`. Computed with `model.time_to_arrival_embedding` from each run's recorded
+# configuration, one panel per group (its seeds share it; the paper-size checks are the same
+# curves at twice the dimensions). Beyond the clamp
 # (dashed line) every column repeats the clamped one: the sampler cannot tell 45 frames from
 # 90. Without a clamp the low dimensions keep turning; the high ones barely move at any `dt`
 # (rows alternate sine and cosine, so there the sine rows sit near 0 and the cosine rows near 1:
@@ -94,12 +97,16 @@ records
 
 # %%
 dts = np.arange(0, 91)
-maps = {name: sweep_results.time_embedding_map(config, dts) for name, config in configs.items()}
+group_configs = {}
+for name, config in configs.items():
+    if "@" not in name:
+        group_configs.setdefault(group_of(name), config)
+maps = {group: sweep_results.time_embedding_map(config, dts) for group, config in group_configs.items()}
 fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6), squeeze=False)
 for ax, (name, z) in zip(axes[0], maps.items()):
     ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1, extent=(0, 90, 0, z.shape[1]))
-    clamp = configs[name].get("time_embedding_clamp", SamplerConfig.time_embedding_clamp)
-    if configs[name].get("time_embedding", SamplerConfig.time_embedding) and clamp:
+    clamp = group_configs[name].get("time_embedding_clamp", SamplerConfig.time_embedding_clamp)
+    if group_configs[name].get("time_embedding", SamplerConfig.time_embedding) and clamp:
         ax.axvline(clamp, color="k", ls="--")
     ax.set(title=name, xlabel="dt", ylabel="dimension")
 for name, z in maps.items():
