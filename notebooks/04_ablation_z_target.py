@@ -57,7 +57,7 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_effects, sweep_results
-from motion_transition.study.sweep_variants import HELDOUT_TAG, group_of
+from motion_transition.study.sweep_variants import HELDOUT_TAG
 
 SWEEP = "z_target"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
@@ -95,10 +95,7 @@ records
 dts = np.arange(0, 91)
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 curves = {}
-for name, config in configs.items():
-    group = group_of(name).split("@")[0]
-    if group in curves:
-        continue
+for group, config in sweep_results.config_per_group(configs).items():
     lam = sweep_results.noise_decay_curve(config, dts)
     curves[group] = lam
     std = sweep_results.variant_noise_std(config)
@@ -168,11 +165,7 @@ for ax, metric in zip(axes[1], ("foot_skate", "last_frame_to_target_cm")):
     sweep_results.spread_bars(ax, table, metric, "changed_duration", "model", hue="length", reference="interp")
 plt.tight_layout()
 plt.show()
-robust = table[table["section"].isin(["far_targets", "changed_duration"]) & (table["method"] == "model")
-               & table["metric"].isin(["foot_skate", "last_frame_to_target_cm"])]
-robust = robust.sort_values(["section", "metric", "length", "condition"]).assign(setting=lambda t: sweep_results.setting_label(t))
-robust_wide = robust.pivot_table(index="group", columns=["section", "metric", "setting"], values="value",
-                                 aggfunc="mean", sort=False).reindex(groups)
+robust_wide = sweep_results.robustness_wide(table, groups)
 robust_wide.to_csv(out / "robustness_by_group.csv")
 robust_wide.round(3)
 
@@ -283,10 +276,4 @@ heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (ever
 # The held-out runs' robustness figures (means over their seeds), beside the sweep's `paper` and `none`.
 
 # %%
-robust_all = everything[everything["section"].isin(["far_targets", "changed_duration"]) & (everything["method"] == "model")
-                        & everything["metric"].isin(["foot_skate", "last_frame_to_target_cm"])
-                        & everything["group"].isin(["paper", "none", f"paper@{HELDOUT_TAG}", f"none@{HELDOUT_TAG}"])]
-robust_all = robust_all.sort_values(["section", "metric", "length", "condition"]).assign(
-    setting=lambda t: sweep_results.setting_label(t))
-robust_all.pivot_table(index="group", columns=["section", "metric", "setting"], values="value", aggfunc="mean",
-                       sort=False).round(3)
+sweep_results.robustness_wide(everything, ["paper", "none", f"paper@{HELDOUT_TAG}", f"none@{HELDOUT_TAG}"]).round(3)

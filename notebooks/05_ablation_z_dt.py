@@ -58,7 +58,6 @@ from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_effects, sweep_results
 from motion_transition.models.model import SamplerConfig
-from motion_transition.study.sweep_variants import group_of
 
 SWEEP = "z_dt"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
@@ -97,10 +96,7 @@ records
 
 # %%
 dts = np.arange(0, 91)
-group_configs = {}
-for name, config in configs.items():
-    if "@" not in name:
-        group_configs.setdefault(group_of(name), config)
+group_configs = sweep_results.config_per_group(configs)
 maps = {group: sweep_results.time_embedding_map(config, dts) for group, config in group_configs.items()}
 fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6), squeeze=False)
 for ax, (name, z) in zip(axes[0], maps.items()):

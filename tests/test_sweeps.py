@@ -605,3 +605,20 @@ def test_a_run_folder_is_resumed_however_its_path_was_spelled(tmp_path):
     (run_dir / sweeps.RUN_MARKER).write_text(json.dumps(marker))
     assert sweeps.prepare_run_dir(run_dir, parameters) is True
     assert sweeps.prepare_run_dir(run_dir, {**parameters, "seed": 1}) is False  # another configuration is not
+
+
+def test_one_configuration_per_group_and_the_robustness_table_in_the_groups_order():
+    configs = {"paper-s0": {"seed": 0}, "paper-s1": {"seed": 1}, "none-s0": {"seed": 0, "target_noise": False},
+               "paper@heldout-s0": {"split": "heldout-content"}, "constant": {"noise_decay": False}}
+    assert sweep_results.config_per_group(configs) == {"paper": {"seed": 0}, "none": {"seed": 0, "target_noise": False},
+                                                      "constant": {"noise_decay": False}}
+    rows = [("paper", 0, "far_targets", "foot_skate", "", "2x", 0.4), ("paper", 1, "far_targets", "foot_skate", "", "2x", 0.6),
+            ("none", 0, "far_targets", "foot_skate", "", "2x", 0.9), ("none", 0, "changed_duration", "foot_skate", 8, "", 1.5),
+            ("none", 0, "benchmark", "L2P", 30, "", 9.0), ("constant", 0, "far_targets", "foot_skate", "", "2x", 7.0)]
+    table = pd.DataFrame([{"variant": f"{g}-s{k}", "group": g, "seed": k, "section": s, "method": "model", "metric": m,
+                           "length": n, "condition": c, "value": v} for g, k, s, m, n, c, v in rows])
+    wide = sweep_results.robustness_wide(table, ["none", "paper"])
+    assert list(wide.index) == ["none", "paper"]  # the order asked for; constant left out; the benchmark too
+    assert wide.loc["paper", ("far_targets", "foot_skate", "target 2x")] == pytest.approx(0.5)  # the seeds' mean
+    assert wide.loc["none", ("changed_duration", "foot_skate", "8 frames")] == pytest.approx(1.5)
+    assert np.isnan(wide.loc["paper", ("changed_duration", "foot_skate", "8 frames")])

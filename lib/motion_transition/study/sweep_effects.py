@@ -103,7 +103,8 @@ def describe_scale_check(check, under="at the paper's size", checks="paper-size 
     there, so a lead for more seeds, not a finding)."""
     if check.empty:
         return f"No {checks} among the results yet (only the `full` budget runs them): nothing to compare."
-    effect_at = next(c for c in check.columns if c.startswith("effect_at_"))
+    tag = next(c for c in check.columns if c.startswith("effect_at_"))[len("effect_at_"):]
+    effect_at, spread_at, exceeds_at = f"effect_at_{tag}", f"seed_spread_at_{tag}", f"exceeds_at_{tag}"
     label = lambda r: (f"{_where(r)} {r['effect_scaled']:+.3g} (spread {r['seed_spread_scaled']:.3g}), "  # noqa: E731
                        f"{r[effect_at]:+.3g} {under}")
     lines = []
@@ -113,10 +114,8 @@ def describe_scale_check(check, under="at the paper's size", checks="paper-size 
                 f"{under}; of the {len(clear)} beyond the seed spread in the sweep, "
                 f"{int(clear['same_direction'].sum())} agree")
         line += (": " + "; ".join(label(r) for _, r in clear.iterrows()) + "." if len(clear) else ".")
-        exceeds_at = rows[effect_at.replace("effect_at_", "exceeds_at_")]
-        if exceeds_at.notna().any():  # the check has seeds of its own: judged against its own spread
-            there = rows[exceeds_at == True]  # noqa: E712
-            spread_at = effect_at.replace("effect_at_", "seed_spread_at_")
+        if rows[exceeds_at].notna().any():  # the check has seeds of its own: judged against its own spread
+            there = rows[rows[exceeds_at] == True]  # noqa: E712
             line += (f" Beyond the seed spread {under} ({len(there)}): "
                      + ("; ".join(f"{label(r)} (spread {r[spread_at]:.3g})" for _, r in there.iterrows()) or "none") + ".")
         else:

@@ -129,6 +129,26 @@ def setting_label(table):
     return np.where(length != "", length + " frames", np.where(condition != "", "target " + condition, ""))
 
 
+def robustness_wide(table, groups, metrics=("foot_skate", "last_frame_to_target_cm")):
+    """The model's far-target and changed-duration figures, one row per group of ``groups`` (in
+    that order; means over seeds), one column per section, metric and setting."""
+    robust = table[table["section"].isin(["far_targets", "changed_duration"]) & (table["method"] == "model")
+                   & table["metric"].isin(metrics) & table["group"].isin(groups)]
+    robust = robust.sort_values(["section", "metric", "length", "condition"]).assign(setting=lambda t: setting_label(t))
+    return robust.pivot_table(index="group", columns=["section", "metric", "setting"], values="value",
+                              aggfunc="mean", sort=False).reindex(groups)
+
+
+def config_per_group(configs: dict) -> dict:
+    """``{group: config}`` from ``{variant: config}``: the first run of each group, whose seeds
+    share its configuration; the checks (``<group>@<tag>``) are left out."""
+    chosen = {}
+    for name, config in configs.items():
+        if "@" not in name:
+            chosen.setdefault(group_of(name), config)
+    return chosen
+
+
 def noise_decay_curve(config, dts):
     """``λ(dt)`` of a sampler configuration (a dict with the z_target knobs, as in
     ``summary.json``'s ``config`` or a variant's parameters): 0 without target noise, 1 at every
