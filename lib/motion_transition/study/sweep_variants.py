@@ -182,8 +182,8 @@ SWEEP_PROFILES = {
     # z_target and z_dt sweeps run at LSTM 512: the paper-size sampler was still improving after
     # 2,659 iterations (112 min), which the sweeps' 26 trainings cannot afford; the paper's and
     # the no-noise / no-embedding settings also run at the paper's size, as the check. The
-    # budget, 2,000 iterations (0.67 % of the paper's 300,000; 34-87 min a variant, two at a
-    # time), is where the LSTM-512 paper setting beats Interpolation on L2P at 5, 15, 30 and 45
+    # budget, 2,000 iterations (0.67 % of the paper's 300,000; each variant's minutes are in its
+    # summary.json, the range in the README), is where the LSTM-512 paper setting beats Interpolation on L2P at 5, 15, 30 and 45
     # frames over its three seeds, its loss near a plateau but not at one (the figures: notebook
     # 04, "Is the budget enough?", and the README).
     "full": {
