@@ -36,6 +36,8 @@ manifold_checkpoint = None
 run_sweeps = True
 # The per-frame budget a game team would hold the sampler to (ms, one character, one thread).
 budget_ms = 1.0
+# The latencies timed here: rounds over the variants in turn, each turn 20 transitions of 30 frames.
+latency_rounds = 10
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -43,6 +45,7 @@ from motion_transition.util.repository import enter_root
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
 import matplotlib.pyplot as plt
+import numpy as np
 from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_effects, sweep_results
@@ -61,27 +64,32 @@ out = sweep.out
 # ## Latency, timed here
 #
 # The variants train two at a time, so the latency each report measured may have shared the
-# cores with another run. Each variant's real-time path is timed again here, one after another,
-# with its own trained weights (from its run folder; a variant whose run folder is gone keeps
-# its report's figure, and the table says so).
+# cores with another run. Each variant's real-time path is timed again here, with its own
+# trained weights from its run folder, the variants in turn for `latency_rounds` rounds (the
+# order rotated each round), so that a slow spell of a shared host falls on all of them alike;
+# run this notebook while nothing else trains. A variant whose run folder is gone is timed on
+# the weights of another finished variant with the same sampler sizes (the step's cost depends on
+# its shapes, not on its weights), and keeps its report's figure only when there is none; column
+# `timed` says which.
 
 # %%
 from motion_transition.data.datasets import load_motion_data
 from motion_transition.evaluation.benchmark import load_benchmark
 
 bench = load_benchmark(load_motion_data(dataset, data_path, cache_dir=sweep.base.get("cache_dir") or "build/cache"))
-table = sweep.retime(table, bench)
+table = sweep.retime(table, bench, rounds=latency_rounds)
 table.to_csv(out / f"{sweep.sweep}_table.csv", index=False)
 timed = table[table["section"] == "realtime"]
-timed[timed["metric"].isin(["ms_per_frame_median", "ms_per_frame_p90"])][["variant", "metric", "value", "timed"]].round(4)
+timed[timed["metric"].isin(["ms_per_frame_median", "ms_per_frame_p90", *sweep_results.ROUND_LATENCIES])][
+    ["variant", "metric", "value", "timed"]].round(4)
 
 # %% [markdown]
 # ## The frontier
 #
 # Means over each size's seeds. Latency: the median (and 90th percentile) milliseconds per
-# frame of the real-time path, as each variant's own report measured it. Quality: the
-# benchmark's L2P at 30 frames (left) and foot skate (right), with Interpolation's L2P for
-# scale. The dashed line is the per-frame budget.
+# frame of the real-time path, as timed above (the bar: its fastest to its slowest round).
+# Quality: the benchmark's L2P at 30 frames (left) and foot skate (right), with Interpolation's
+# L2P for scale. The dashed line is the per-frame budget.
 
 # %%
 frontier = sweep_results.size_frontier(table)
@@ -105,12 +113,19 @@ frontier.round(4)
 comparison = sweep_effects.compare_to_reference(table, "paper", "benchmark", "model", ["L2P", "foot_skate", "arrival_cm"])
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
 fast_enough = frontier[frontier["ms_per_frame_median"] <= budget_ms]
+
+
+def latency_text(row):
+    rounds = (f"; its rounds {row['ms_per_frame_best_round']:.3f}-{row['ms_per_frame_worst_round']:.3f}"
+              if np.isfinite(row["ms_per_frame_best_round"]) else "")
+    return f"LSTM {int(row['lstm_size'])} ({row['ms_per_frame_median']:.3f} ms{rounds})"
+
+
 lines = [sweep.budget_line(), "",
          sweep_effects.describe_comparison(comparison),
          "",
-         f"Within {budget_ms:g} ms per frame here: "
-         + (", ".join(f"LSTM {int(r['lstm_size'])} ({r['ms_per_frame_median']:.3f} ms)" for _, r in fast_enough.iterrows())
-            or "none of the sizes") + "."]
+         f"Within {budget_ms:g} ms per frame here (the median over all rounds): "
+         + (", ".join(latency_text(r) for _, r in fast_enough.iterrows()) or "none of the sizes") + "."]
 display(Markdown("\n".join(lines)))
 
 # %%

@@ -514,6 +514,83 @@ def test_a_variants_weights_are_found_through_the_twin_it_was_copied_from(sandbo
     assert setup.checkpoint_of("never-run") is None
 
 
+def test_a_variant_whose_run_folder_is_gone_is_timed_on_weights_of_its_own_sizes(sandbox, monkeypatch):
+    runner = FakeRunner()
+    base = sweeps.base_parameters("tiny")
+    _run(runner, variants=["paper-s0", "none-s0"], base=base)
+    sweeps.run_sweep("lstm_size", ["lstm=256"], base, "synthetic", runner=runner)
+    runs = sandbox / "build/runs/synthetic/ablations"
+    for run in ("z_target/none-s0", "lstm_size/lstm=256"):  # paper-s0's run folder has no weights left
+        (runs / run / "inference.pt").write_text("weights")
+    chosen = [v for v in sweeps.Z_TARGET_VARIANTS if v.name in ("paper-s0", "none-s0")]
+    z_target = sweep_results.SweepNotebook("z_target", "synthetic", "tiny", chosen, base, sandbox / "out", sandbox / "reports")
+    assert z_target.checkpoint_of("paper-s0") is None
+    # none-s0 has the paper's sizes (the noise is not in the real-time graph); lstm=256 has not
+    assert z_target.stand_in_of("paper-s0") == ("z_target/none-s0", runs / "z_target/none-s0/inference.pt")
+    sizes = {v.name: v for v in sweeps.LSTM_SIZE_VARIANTS}
+    lstm_size = sweep_results.SweepNotebook("lstm_size", "synthetic", "tiny", [sizes["lstm=256"]], base,
+                                            sandbox / "out", sandbox / "reports")
+    (runs / "lstm_size/lstm=256/inference.pt").unlink()
+    assert lstm_size.stand_in_of("lstm=256") is None  # no other run of LSTM 256 is left
+
+    timed_on = []
+
+    def frame_times(gen, bench, repeats):  # the k-th turn's frames all take k ms
+        timed_on.append(gen)
+        return np.full(repeats * 30, float(len(timed_on) - 1))
+
+    monkeypatch.setattr(sweep_results, "realtime_generator", lambda checkpoint: checkpoint)
+    monkeypatch.setattr(sweep_results, "realtime_frame_times", frame_times)
+    table = pd.DataFrame([{"variant": v, "group": sweeps.group_of(v), "seed": 0, "section": "realtime", "method": "model",
+                           "metric": "ms_per_frame_median", "length": None, "condition": None, "value": 9.0}
+                          for v in ("paper-s0", "none-s0")])
+    retimed_table = z_target.retime(table, bench=None, rounds=3, repeats=2)
+    rounds = retimed_table[retimed_table["metric"].isin(sweep_results.ROUND_LATENCIES)]
+    assert rounds.set_index(["variant", "metric"])["value"].to_dict() == {
+        ("paper-s0", "ms_per_frame_best_round"): 0.0, ("paper-s0", "ms_per_frame_worst_round"): 4.0,
+        ("none-s0", "ms_per_frame_best_round"): 1.0, ("none-s0", "ms_per_frame_worst_round"): 5.0}
+    retimed = retimed_table[retimed_table["metric"] == "ms_per_frame_median"].set_index("variant")
+    assert timed_on == [runs / "z_target/none-s0/inference.pt"] * 6  # paper-s0 on none-s0's weights
+    # turns p, n | n, p | p, n: paper-s0 gets turns 0, 3, 4 and none-s0 1, 2, 5 (one after the
+    # other, not interleaved, the medians would be 1 and 4)
+    assert retimed.loc["paper-s0", "value"] == 3.0 and retimed.loc["none-s0", "value"] == 2.0
+    assert retimed.loc["none-s0", "timed"] == "here, alone, 3 interleaved rounds"
+    assert "on the weights of z_target/none-s0" in retimed.loc["paper-s0", "timed"]
+    unmatched = lstm_size.retime(table.assign(variant="lstm=256"), bench=None)
+    assert (unmatched["value"] == 9.0).all() and (unmatched["timed"] == "in its report").all()
+
+
+def test_the_frontier_carries_the_spread_of_the_timing_rounds_and_draws_it():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [(v, g, s, "size", "lstm_size", None, size) for v, g, s, size in
+            [("lstm=256", "lstm=256", 0, 256), ("paper-s0", "paper", 0, 1024), ("paper-s1", "paper", 1, 1024)]]
+    rows += [("lstm=256", "lstm=256", 0, "realtime", "ms_per_frame_median", None, 0.4),
+             ("lstm=256", "lstm=256", 0, "realtime", "ms_per_frame_best_round", None, 0.3),
+             ("lstm=256", "lstm=256", 0, "realtime", "ms_per_frame_worst_round", None, 0.9),
+             ("paper-s0", "paper", 0, "realtime", "ms_per_frame_median", None, 1.2),  # in its report: no rounds
+             ("paper-s1", "paper", 1, "realtime", "ms_per_frame_median", None, 1.4),
+             ("lstm=256", "lstm=256", 0, "benchmark", "L2P", 30, 1.4),
+             ("paper-s0", "paper", 0, "benchmark", "L2P", 30, 1.0), ("paper-s1", "paper", 1, "benchmark", "L2P", 30, 1.2)]
+    table = pd.DataFrame([{"variant": v, "group": g, "seed": k, "section": sec, "method": "model", "metric": m,
+                           "length": length, "condition": None, "value": x} for v, g, k, sec, m, length, x in rows])
+    frontier = sweep_results.size_frontier(table)
+    assert list(frontier.index) == ["lstm=256", "paper"]  # smallest first
+    assert frontier.loc["paper", "ms_per_frame_median"] == pytest.approx(1.3)
+    assert frontier.loc["paper", "L2P@30"] == pytest.approx(1.1) and frontier.loc["paper", "n_seeds"] == 2
+    assert frontier.loc["lstm=256", "ms_per_frame_best_round"] == 0.3
+    assert np.isnan(frontier.loc["paper", "ms_per_frame_worst_round"])
+    fig, ax = plt.subplots()
+    sweep_results.plot_frontier(ax, frontier, "L2P@30")
+    bars = [c for c in ax.containers if isinstance(c, matplotlib.container.ErrorbarContainer)]
+    assert len(bars) == 1  # one bar, for the one size that was timed in rounds
+    (segment,) = bars[0].lines[2][0].get_segments()
+    assert segment[:, 0].tolist() == pytest.approx([0.3, 0.9]) and segment[:, 1].tolist() == pytest.approx([1.4, 1.4])
+    plt.close(fig)
+
+
 def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size():
     rows = [("paper-s0", "paper", 0, 1.0), ("paper-s1", "paper", 1, 1.1), ("none-s0", "none", 0, 1.5),
             ("none-s1", "none", 1, 1.6), ("paper@1024-s0", "paper@1024", 0, 0.9), ("none@1024-s0", "none@1024", 0, 0.8)]

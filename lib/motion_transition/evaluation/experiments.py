@@ -218,14 +218,12 @@ def noise_loudness(sampler, bench: BenchmarkSet, dts=range(0, 61, 2), n_frames: 
     return pd.DataFrame(rows)
 
 
-def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-int8", n_frames: int = 30,
-                     repeats: int = 20, window: int = 0) -> dict:
-    """Per-frame latency of the real-time path a game would run: ``backend``'s step graph in
-    :class:`~motion_transition.inference.realtime.BoundLoop`, batch 1, one thread, on the
-    benchmark window ``window``. Each repeat plays one ``n_frames`` transition (the context is
-    read once before, as a game reads it when the request arrives); the figures are over all
-    frames of all repeats after one untimed transition. Milliseconds."""
-    gen = FastGenerator.from_checkpoint(checkpoint, backend=backend, threads=1)
+def realtime_frame_times(gen: FastGenerator, bench: BenchmarkSet, n_frames: int = 30, repeats: int = 20,
+                         window: int = 0) -> np.ndarray:
+    """Milliseconds of each frame of ``gen``'s real-time loop
+    (:class:`~motion_transition.inference.realtime.BoundLoop`, batch 1) on the benchmark window
+    ``window``: ``repeats`` transitions of ``n_frames`` after one untimed one, the context read
+    once before each, as a game reads it when the request arrives. Shape ``(repeats * n_frames,)``."""
     c = bench.context
     q, p = bench.local_quats[window:window + 1], bench.root_positions[window:window + 1]
     context, target = (q[:, :c], p[:, :c]), (q[:, c + n_frames], p[:, c + n_frames])
@@ -237,10 +235,27 @@ def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-in
             loop.step(n_frames + 1 - k)
             if repeat:
                 times.append(time.perf_counter() - t0)
-    ms = 1000.0 * np.asarray(times)
+    return 1000.0 * np.asarray(times)
+
+
+def latency_figures(ms: np.ndarray, backend: str = "compact-int8") -> dict:
+    """The summary of per-frame milliseconds ``ms`` (batch 1, one thread) that reports carry."""
     return {"backend": backend, "batch": 1, "threads": 1, "frames": int(ms.size),
             "ms_per_frame_median": float(np.median(ms)), "ms_per_frame_p90": float(np.percentile(ms, 90)),
             "ms_per_frame_max": float(ms.max())}
+
+
+def realtime_generator(checkpoint, backend: str = "compact-int8") -> FastGenerator:
+    """The real-time path a game would run: ``backend``'s step graph on one thread."""
+    return FastGenerator.from_checkpoint(checkpoint, backend=backend, threads=1)
+
+
+def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-int8", n_frames: int = 30,
+                     repeats: int = 20, window: int = 0) -> dict:
+    """Per-frame latency of the real-time path (:func:`realtime_generator`, batch 1, one thread)
+    over the frames of :func:`realtime_frame_times`: :func:`latency_figures`. Milliseconds."""
+    ms = realtime_frame_times(realtime_generator(checkpoint, backend), bench, n_frames, repeats, window)
+    return latency_figures(ms, backend)
 
 
 def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", lengths=(5, 15, 30, 45)):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from motion_transition.evaluation.experiments import realtime_latency
+from motion_transition.evaluation.experiments import latency_figures, realtime_frame_times, realtime_generator
 from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
 from motion_transition.study.sweep_effects import seed_spread
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
@@ -326,10 +326,15 @@ def plot_losses(ax, losses, column="loss"):
 FRONTIER_METRICS = (("L2P", 30), ("foot_skate", 30), ("arrival_cm", 30), ("L2P", 5), ("L2P", 45))
 
 
+# The fastest and slowest round's median of a retimed variant: how much a shared host moved it.
+ROUND_LATENCIES = ("ms_per_frame_best_round", "ms_per_frame_worst_round")
+
+
 def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> pd.DataFrame:
     """One row per group of the size sweep, means over its seeds: the sampler's widths, the
     real-time latency (ms per frame) and the benchmark scores of :data:`FRONTIER_METRICS`
-    (columns "L2P@30" and so on), smallest LSTM first; ``n_seeds`` counts the seeds."""
+    (columns "L2P@30" and so on), smallest LSTM first; ``n_seeds`` counts the seeds. The
+    latencies of :data:`ROUND_LATENCIES` are NaN for a group no round of :meth:`SweepNotebook.retime` timed."""
     model = table[table["method"] == "model"]
     rows = {}
     for group, part in model.groupby("group", sort=False):
@@ -337,7 +342,7 @@ def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> 
         for metric in ("lstm_size", "encoder_hidden", "encoding_size"):
             values = part[(part["section"] == "size") & (part["metric"] == metric)]["value"]
             row[metric] = int(values.iloc[0]) if len(values) else np.nan
-        for metric in (latency, "ms_per_frame_p90"):
+        for metric in (latency, "ms_per_frame_p90", *ROUND_LATENCIES):
             values = part[(part["section"] == "realtime") & (part["metric"] == metric)]["value"]
             row[metric] = float(values.mean()) if len(values) else np.nan
         for metric, length in FRONTIER_METRICS:
@@ -353,8 +358,16 @@ def plot_frontier(ax, frontier: pd.DataFrame, metric: str = "L2P@30", latency: s
                   budget_ms: float = 1.0, reference: float | None = None, reference_label: str = "interpolation"):
     """Quality against latency, one point per size (labelled by its LSTM width), joined in size
     order; the per-frame budget as a vertical line and, when given, a baseline's score as a
-    horizontal one."""
+    horizontal one. Where the median latency was retimed in rounds, a bar spans its fastest to
+    its slowest round."""
     ax.plot(frontier[latency], frontier[metric], "o-")
+    if latency == "ms_per_frame_median" and set(ROUND_LATENCIES) <= set(frontier.columns):
+        best, worst = (frontier[column] for column in ROUND_LATENCIES)
+        known = best.notna() & worst.notna()
+        if known.any():
+            ax.errorbar(frontier[latency][known], frontier[metric][known], fmt="none", ecolor="0.4", capsize=3,
+                        xerr=[(frontier[latency] - best)[known], (worst - frontier[latency])[known]],
+                        label="fastest to slowest round")
     for group, row in frontier.iterrows():
         ax.annotate(f"LSTM {int(row['lstm_size'])}" if np.isfinite(row["lstm_size"]) else group,
                     (row[latency], row[metric]), textcoords="offset points", xytext=(5, 5), fontsize=8)
@@ -367,6 +380,23 @@ def plot_frontier(ax, frontier: pd.DataFrame, metric: str = "L2P@30", latency: s
 
 
 # --------------------------------------------------------------------------- notebooks 04 and 05
+
+
+# The SamplerConfig fields that set the real-time step's shapes.
+SIZE_FIELDS = ("lstm_size", "encoder_hidden", "encoding_size", "time_embedding_size")
+
+
+def _sampler_sizes(parameters: dict) -> dict:
+    """The sampler sizes a variant's parameters give (the paper's where they set none)."""
+    return {field: int(parameters.get(field, getattr(SamplerConfig, field))) for field in SIZE_FIELDS}
+
+
+def _weights_of(marker) -> Path | None:
+    """``inference.pt`` of the run folder a done-marker says trained the variant, or None."""
+    if not marker or not marker.get("trained_in"):
+        return None
+    path = under_root(marker["trained_in"]) / "inference.pt"
+    return path if path.is_file() else None
 
 
 @dataclass
@@ -418,28 +448,69 @@ class SweepNotebook:
     def checkpoint_of(self, name: str) -> Path | None:
         """The inference weights a finished variant was evaluated with (``inference.pt`` of the
         run folder that trained it, its marker's ``trained_in``), or None when that is gone."""
-        marker = read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER)
-        if not marker or not marker.get("trained_in"):
-            return None
-        path = under_root(marker["trained_in"]) / "inference.pt"
-        return path if path.is_file() else None
+        return _weights_of(read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER))
 
-    def retime(self, table: pd.DataFrame, bench, repeats: int = 20) -> pd.DataFrame:
-        """``table`` with each variant's real-time latency measured again here, one variant after
-        another on a quiet machine: the variants train two at a time, so the figure a report
-        measured may have shared the cores with another run. A variant whose run folder is
-        gone keeps its report's figure; column ``timed`` says which is which."""
+    def stand_in_of(self, name: str) -> tuple[str, Path] | None:
+        """``(sweep/variant, inference.pt)`` of another finished variant of this data set, in any
+        sweep, whose sampler has the sizes of ``name``'s, for timing ``name`` when its own run
+        folder is gone: the real-time step's cost depends on its shapes, not on its weights (the
+        target noise and the clamp do not enter the step's graph). None when no such run folder
+        is left."""
+        own = read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER)
+        if not own:
+            return None
+        sizes = _sampler_sizes(own.get("parameters", {}))
+        for sweep_name in SWEEPS:
+            for marker_path in sorted(sweep_dir(sweep_name, self.dataset, self.reports_dir).glob(f"*_data/{DONE_MARKER}")):
+                marker = read_json(marker_path)
+                weights = _weights_of(marker)
+                if weights is not None and _sampler_sizes(marker.get("parameters", {})) == sizes:
+                    return f"{sweep_name}/{marker['variant']}", weights
+        return None
+
+    def retime(self, table: pd.DataFrame, bench, rounds: int = 10, repeats: int = 20) -> pd.DataFrame:
+        """``table`` with each variant's real-time latency measured again here, on one thread
+        (meant for a quiet machine): the variants train two at a time, so the figure a report
+        measured may have shared the cores with another run. The variants are timed in
+        turn, ``rounds`` times (each turn ``repeats`` transitions of 30 frames, the order rotated
+        every round), and each figure is over all its frames: a slow spell of the host falls on
+        every variant alike instead of on whichever ran then; rows :data:`ROUND_LATENCIES` give the
+        fastest and slowest round's median. A variant whose run folder is gone
+        is timed on the weights of a stand-in of the same sizes (:meth:`stand_in_of`), and keeps
+        its report's figure only when there is none; column ``timed`` says which is which."""
         table = table.copy()
         table["timed"] = np.where(table["section"] == "realtime", "in its report", "")
+        timed = {}
         for name in self.names:
-            checkpoint = self.checkpoint_of(name)
-            if checkpoint is None:
+            if not (table["variant"] == name).any():
                 continue
-            figures = realtime_latency(checkpoint, bench, repeats=repeats)
+            checkpoint, how = self.checkpoint_of(name), "here, alone"
+            if checkpoint is None:
+                stand_in = self.stand_in_of(name)
+                if stand_in is None:
+                    continue
+                how = f"here, alone, on the weights of {stand_in[0]} (the same sizes; its own are gone)"
+                checkpoint = stand_in[1]
+            timed[name] = (realtime_generator(checkpoint), f"{how}, {rounds} interleaved rounds")
+        frames = {name: [] for name in timed}
+        names = list(timed)
+        for round_index in range(rounds if names else 0):
+            shift = round_index % len(names)
+            for name in names[shift:] + names[:shift]:
+                frames[name].append(realtime_frame_times(timed[name][0], bench, repeats=repeats))
+        added = []
+        for name, (_, how) in timed.items():
+            figures = latency_figures(np.concatenate(frames[name]))
             for metric in ("ms_per_frame_median", "ms_per_frame_p90"):
                 rows = (table["variant"] == name) & (table["section"] == "realtime") & (table["metric"] == metric)
-                table.loc[rows, ["value", "timed"]] = [figures[metric], "here, alone"]
-        return table
+                table.loc[rows, ["value", "timed"]] = [figures[metric], how]
+            round_medians = [float(np.median(ms)) for ms in frames[name]]
+            row = table[(table["variant"] == name)].iloc[0]
+            for metric, value in zip(ROUND_LATENCIES, (min(round_medians), max(round_medians))):
+                added.append({**{column: row[column] for column in ("variant", "group", "seed")}, "section": "realtime",
+                              "method": "model", "metric": metric, "length": np.nan, "condition": np.nan,
+                              "value": value, "timed": how})
+        return pd.concat([table, pd.DataFrame(added, columns=table.columns)], ignore_index=True) if added else table
 
     def budget_line(self) -> str:
         iterations, batch = int(self.base["iterations"]), int(self.base["batch_size"])
