@@ -471,13 +471,13 @@ class SweepNotebook:
     def retime(self, table: pd.DataFrame, bench, rounds: int = 10, repeats: int = 20) -> pd.DataFrame:
         """``table`` with each variant's real-time latency measured again here, on one thread
         (meant for a quiet machine): the variants train two at a time, so the figure a report
-        measured may have shared the cores with another run. The variants are timed in
-        turn, ``rounds`` times (each turn ``repeats`` transitions of 30 frames, the order rotated
-        every round), and each figure is over all its frames: a slow spell of the host falls on
-        every variant alike instead of on whichever ran then; rows :data:`ROUND_LATENCIES` give the
-        fastest and slowest round's median. A variant whose run folder is gone
-        is timed on the weights of a stand-in of the same sizes (:meth:`stand_in_of`), and keeps
-        its report's figure only when there is none; column ``timed`` says which is which."""
+        measured may have shared the cores with another run. The variants are timed in turn,
+        ``rounds`` times (each turn ``repeats`` transitions of 30 frames, the order rotated every
+        round), and each figure is over all its frames: a slow spell of the host falls on every
+        variant alike instead of on whichever ran then; rows :data:`ROUND_LATENCIES` give the
+        fastest and slowest round's median. A variant whose run folder is gone is timed on the
+        weights of a stand-in of the same sizes (:meth:`stand_in_of`), and keeps its report's
+        figure only when there is none; column ``timed`` says which is which."""
         table = table.copy()
         table["timed"] = np.where(table["section"] == "realtime", "in its report", "")
         timed = {}
