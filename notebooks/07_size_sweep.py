@@ -45,7 +45,6 @@ from motion_transition.util.repository import enter_root
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
 import matplotlib.pyplot as plt
-import numpy as np
 from IPython.display import Markdown, display
 
 from motion_transition.study import sweep_effects, sweep_results
@@ -112,20 +111,10 @@ frontier.round(4)
 # %%
 comparison = sweep_effects.compare_to_reference(table, "paper", "benchmark", "model", ["L2P", "foot_skate", "arrival_cm"])
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
-fast_enough = frontier[frontier["ms_per_frame_median"] <= budget_ms]
-
-
-def latency_text(row):
-    rounds = (f"; its rounds {row['ms_per_frame_best_round']:.3f}-{row['ms_per_frame_worst_round']:.3f}"
-              if np.isfinite(row["ms_per_frame_best_round"]) else "")
-    return f"LSTM {int(row['lstm_size'])} ({row['ms_per_frame_median']:.3f} ms{rounds})"
-
-
 lines = [sweep.budget_line(), "",
          sweep_effects.describe_comparison(comparison),
          "",
-         f"Within {budget_ms:g} ms per frame here (the median over all rounds): "
-         + (", ".join(latency_text(r) for _, r in fast_enough.iterrows()) or "none of the sizes") + "."]
+         sweep_results.budget_text(frontier, budget_ms)]
 display(Markdown("\n".join(lines)))
 
 # %%

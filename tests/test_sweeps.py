@@ -500,6 +500,15 @@ def test_the_size_sweep_scales_the_encoders_with_the_lstm():
     assert {k: v for k, v in by["paper-s0"].items() if k in z_target["paper-s0"]} == z_target["paper-s0"]
 
 
+def test_the_variants_table_gives_the_sizes_a_paper_size_check_trains_at(sandbox):
+    chosen = sweeps.select_variants("z_target", ["paper-s0", "paper@1024-s0"], profile="full")
+    setup = sweep_results.SweepNotebook("z_target", "synthetic", "full", chosen, sweeps.base_parameters("full"),
+                                        sandbox / "out", sandbox / "reports")
+    sizes = setup.variants_table().set_index("variant")[list(sweep_results.SIZE_FIELDS)]
+    assert sizes.loc["paper-s0"].tolist() == [512, 256, 128, 128]  # the sweep's scale
+    assert sizes.loc["paper@1024-s0"].tolist() == [1024, 512, 256, 256]  # sets none: the paper's
+
+
 def test_a_variants_weights_are_found_through_the_twin_it_was_copied_from(sandbox):
     runner = FakeRunner()
     base = sweeps.base_parameters("tiny")
@@ -582,6 +591,10 @@ def test_the_frontier_carries_the_spread_of_the_timing_rounds_and_draws_it():
     assert frontier.loc["paper", "L2P@30"] == pytest.approx(1.1) and frontier.loc["paper", "n_seeds"] == 2
     assert frontier.loc["lstm=256", "ms_per_frame_best_round"] == 0.3
     assert np.isnan(frontier.loc["paper", "ms_per_frame_worst_round"])
+    assert sweep_results.budget_text(frontier, 1.0) == (
+        "Within 1 ms per frame here (the median over all rounds): LSTM 256 (0.400 ms; its rounds 0.300-0.900).")
+    assert sweep_results.budget_text(frontier, 1.5).endswith("LSTM 1024 (1.300 ms).")  # no rounds: no range
+    assert sweep_results.budget_text(frontier, 0.1).endswith(": none of the sizes.")
     fig, ax = plt.subplots()
     sweep_results.plot_frontier(ax, frontier, "L2P@30")
     bars = [c for c in ax.containers if isinstance(c, matplotlib.container.ErrorbarContainer)]

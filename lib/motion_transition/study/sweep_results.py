@@ -354,6 +354,20 @@ def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> 
     return frontier.sort_values("lstm_size") if len(frontier) else frontier
 
 
+def budget_text(frontier: pd.DataFrame, budget_ms: float = 1.0, latency: str = "ms_per_frame_median") -> str:
+    """The sentence naming the sizes of a :func:`size_frontier` whose ``latency`` is within
+    ``budget_ms`` per frame, each with its latency and, where it was retimed in rounds, the
+    range of its rounds' medians."""
+    def one(row):
+        rounds = (f"; its rounds {row[ROUND_LATENCIES[0]]:.3f}-{row[ROUND_LATENCIES[1]]:.3f}"
+                  if np.isfinite(row.get(ROUND_LATENCIES[0], np.nan)) else "")
+        return f"LSTM {int(row['lstm_size'])} ({row[latency]:.3f} ms{rounds})"
+
+    fast_enough = frontier[frontier[latency] <= budget_ms]
+    named = ", ".join(one(row) for _, row in fast_enough.iterrows()) or "none of the sizes"
+    return f"Within {budget_ms:g} ms per frame here (the median over all rounds): {named}."
+
+
 def plot_frontier(ax, frontier: pd.DataFrame, metric: str = "L2P@30", latency: str = "ms_per_frame_median",
                   budget_ms: float = 1.0, reference: float | None = None, reference_label: str = "interpolation"):
     """Quality against latency, one point per size (labelled by its LSTM width), joined in size
@@ -417,8 +431,11 @@ class SweepNotebook:
         return [v.name for v in self.chosen]
 
     def variants_table(self) -> pd.DataFrame:
+        """One row per chosen variant: what it tests, its parameters, the sampler sizes it trains
+        at (the paper's where it sets none, as a paper-size check does) and its seed."""
         return pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
-                              "seed": v.parameters.get("seed", self.base["seed"])} for v in self.chosen])
+                              **_sampler_sizes(v.parameters), "seed": v.parameters.get("seed", self.base["seed"])}
+                             for v in self.chosen])
 
     def run(self, run_sweeps: bool = True):
         """Run (or resume, or reuse) the variants when ``run_sweeps``, then gather them:
