@@ -465,7 +465,11 @@ class SweepNotebook:
     def checkpoint_of(self, name: str) -> Path | None:
         """The inference weights a finished variant was evaluated with (``inference.pt`` of the
         run folder that trained it, its marker's ``trained_in``), or None when that is gone."""
-        return _weights_of(read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER))
+        return _weights_of(self._done_marker(name))
+
+    def _done_marker(self, name: str) -> dict | None:
+        """The done-marker a finished variant of this sweep left in its report's data folder."""
+        return read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER)
 
     def stand_in_of(self, name: str) -> tuple[str, Path] | None:
         """``(sweep/variant, inference.pt)`` of another finished variant of this data set, in any
@@ -473,7 +477,7 @@ class SweepNotebook:
         folder is gone: the real-time step's cost depends on its shapes, not on its weights (the
         target noise and the clamp do not enter the step's graph). None when no such run folder
         is left."""
-        own = read_json(sweep_dir(self.sweep, self.dataset, self.reports_dir) / f"{name}_data" / DONE_MARKER)
+        own = self._done_marker(name)
         if not own:
             return None
         sizes = _sampler_sizes(own.get("parameters", {}))
