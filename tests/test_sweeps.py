@@ -507,6 +507,9 @@ def test_the_variants_table_gives_the_sizes_a_paper_size_check_trains_at(sandbox
     sizes = setup.variants_table().set_index("variant")[list(sweep_results.SIZE_FIELDS)]
     assert sizes.loc["paper-s0"].tolist() == [512, 256, 128, 128]  # the sweep's scale
     assert sizes.loc["paper@1024-s0"].tolist() == [1024, 512, 256, 256]  # sets none: the paper's
+    assert not setup.variants_table()["finished"].any()  # nothing has run in the sandbox
+    _run(FakeRunner(), variants=["paper-s0"], base=sweeps.base_parameters("full"))
+    assert setup.variants_table().set_index("variant")["finished"].to_dict() == {"paper-s0": True, "paper@1024-s0": False}
 
 
 def test_a_variants_weights_are_found_through_the_twin_it_was_copied_from(sandbox):
@@ -629,7 +632,15 @@ def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size(
     assert len(by_tag["heldout"]) == 1 and row["effect_at_heldout"] == pytest.approx(0.3) and row["same_direction"]
     text = sweep_effects.describe_scale_check(by_tag["heldout"], "on the held-out content")
     assert "1 of 1 effects point the same way on the held-out content" in text
-    assert "L2P@30 +0.5 (spread 0.1), +0.3 on the held-out content" in text  # the effect that counted, checked
+    assert "L2P@30 +0.5 (spread 0.1), +0.3 on the held-out content." in text  # the effect that counted, checked
+    assert "do not" not in text
+    # An effect beyond the sweep's spread that turns round under the check is named as one that does not agree.
+    turned = both.copy()
+    turned.loc[turned["group"] == "none@heldout", "value"] = 1.7
+    text = sweep_effects.describe_scale_check(sweep_effects.scale_check(turned, "paper", metrics=["L2P"], tag="heldout"),
+                                              "on the held-out content")
+    assert "0 of 1 effects point the same way" in text and "of the 1 beyond the seed spread in the sweep, 0 agree. " \
+        "1 do not: L2P@30 +0.5 (spread 0.1), -0.3 on the held-out content." in text
     # An effect within the sweep's spread (0.05 < 0.1) that is beyond it under the check (0.4) is named apart.
     quiet = both.assign(value=np.where(both["group"] == "none", both["value"] - 0.45, both["value"]))
     quiet.loc[quiet["group"] == "none@heldout", "value"] = 2.4

@@ -110,10 +110,13 @@ def describe_scale_check(check, under="at the paper's size", checks="paper-size 
     lines = []
     for group, rows in check.groupby("group", sort=False):
         clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
+        agree, differ = clear[clear["same_direction"]], clear[~clear["same_direction"].astype(bool)]
         line = (f"- **{group}**: {int(rows['same_direction'].sum())} of {len(rows)} effects point the same way "
-                f"{under}; of the {len(clear)} beyond the seed spread in the sweep, "
-                f"{int(clear['same_direction'].sum())} agree")
-        line += (": " + "; ".join(label(r) for _, r in clear.iterrows()) + "." if len(clear) else ".")
+                f"{under}; of the {len(clear)} beyond the seed spread in the sweep, {len(agree)} agree")
+        line += (": " + "; ".join(label(r) for _, r in agree.iterrows()) if len(agree) else "")
+        # The ones that turn round are the check's news: named on their own, not left to the signs.
+        line += (f". {len(differ)} do not: " + "; ".join(label(r) for _, r in differ.iterrows()) + "."
+                 if len(differ) else ".")
         if rows[exceeds_at].notna().any():  # the check has seeds of its own: judged against its own spread
             there = rows[rows[exceeds_at] == True]  # noqa: E712
             line += (f" Beyond the seed spread {under} ({len(there)}): "

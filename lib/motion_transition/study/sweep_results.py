@@ -432,9 +432,12 @@ class SweepNotebook:
 
     def variants_table(self) -> pd.DataFrame:
         """One row per chosen variant: what it tests, its parameters, the sampler sizes it trains
-        at (the paper's where it sets none, as a paper-size check does) and its seed."""
+        at (the paper's where it sets none, as a paper-size check does), its seed and whether it
+        has finished (its report's done-marker exists; a sweep is completed over several sittings,
+        and the results below gather only the finished ones)."""
         return pd.DataFrame([{"variant": v.name, "group": v.group, "what it tests": v.description, **v.parameters,
-                              **_sampler_sizes(v.parameters), "seed": v.parameters.get("seed", self.base["seed"])}
+                              **_sampler_sizes(v.parameters), "seed": v.parameters.get("seed", self.base["seed"]),
+                              "finished": self._done_marker(v.name) is not None}
                              for v in self.chosen])
 
     def run(self, run_sweeps: bool = True):

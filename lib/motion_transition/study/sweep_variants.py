@@ -191,7 +191,10 @@ SWEEP_PROFILES = {
                         "two variants at a time"),
         "dataset": "bandai-namco-2",
         "scale": {"z_target": 512, "z_dt": 512},
-        "paper_size_checks": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"]},
+        # Two seeds of the z_target check: on its first the feet skated less without noise, the
+        # opposite of the LSTM-512 sweep's one effect, and one seed has no spread to judge it by.
+        "paper_size_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1"],
+                              "z_dt": ["paper-s0", "none-s0"]},
         # Three seeds: on one, no noise skated less on the held-out content, the opposite of the
         # sweep's one effect beyond its spread, and only seeds can say whether that is noise.
         "heldout_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1", "paper-s2", "none-s2"]},
