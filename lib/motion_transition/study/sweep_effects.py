@@ -110,7 +110,8 @@ def describe_scale_check(check, under="at the paper's size", checks="paper-size 
     lines = []
     for group, rows in check.groupby("group", sort=False):
         clear = rows[rows["exceeds_scaled"] == True]  # noqa: E712 (None means not judged)
-        agree, differ = clear[clear["same_direction"]], clear[~clear["same_direction"].astype(bool)]
+        same = clear["same_direction"].astype(bool)
+        agree, differ = clear[same], clear[~same]
         line = (f"- **{group}**: {int(rows['same_direction'].sum())} of {len(rows)} effects point the same way "
                 f"{under}; of the {len(clear)} beyond the seed spread in the sweep, {len(agree)} agree")
         line += (": " + "; ".join(label(r) for _, r in agree.iterrows()) if len(agree) else "")
