@@ -14,6 +14,7 @@
 # | `paper-s0`, `paper-s1` | the paper's sampler, two seeds: the **seed spread** (`paper-s0` is the paper-size check of notebooks 04 and 05, `paper@1024-s0`, copied, not retrained) |
 # | `lstm=512` | LSTM 512 with the encoders and the encoding (and so `z_dt`) halved: the scale the `full` budget runs notebooks 04 and 05 at, so their `paper-s0` is copied here |
 # | `lstm=256` | LSTM 256, encoders and encoding a quarter of the paper's |
+# | `lstm=512-s1..s2`, `lstm=256-s1..s2` | seeds 1 and 2 of the smaller sizes, the seed spread at each size (LSTM 512's are the scaled sweeps' `paper-s1`, `paper-s2`, copied) |
 #
 # The decoder keeps the paper's widths (512, 256) in every variant, so the sweep isolates the
 # recurrent core and its inputs.

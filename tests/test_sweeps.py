@@ -60,8 +60,15 @@ def test_variant_lists_are_well_formed(name):
     if name in ("z_target", "z_dt"):
         assert seeds["paper"] == ["paper-s0", "paper-s1", "paper-s2"]
         assert seeds["none"] == ["none-s0", "none-s1", "none-s2"]
-    seeded = {v.group for v in variants if v.group != v.name}
-    assert not seeded & {v.name for v in variants}, "a seed group must not share its name with a variant"
+    # A variant may carry its seed group's bare name (the size sweep's `lstm=256` beside
+    # `lstm=256-s1`) only as that group's seed 0 with the same configuration otherwise, so that
+    # the bare name never hides another setting.
+    by_name = {v.name: v for v in variants}
+    for group in {v.group for v in variants if v.group != v.name} & set(by_name):
+        bare = by_name[group]
+        assert bare.parameters.get("seed", 0) == 0, group
+        for member in (v for v in variants if v.group == group and v.name != group):
+            assert {k: x for k, x in member.parameters.items() if k != "seed"} == bare.parameters, member.name
 
 
 def test_z_target_variants_cover_the_brief():
@@ -106,6 +113,14 @@ def test_a_scaled_sweep_keeps_each_variants_question():
     assert (sweeps._effective(sizes["lstm=512"].parameters, defaults)
             == sweeps._effective(z_target["paper-s0"].parameters, defaults)
             == sweeps._effective(at_512["paper-s0"].parameters, defaults))
+    # Its further LSTM-512 seeds are the scaled sweeps' paper-s1 and paper-s2, and each size's seeds
+    # differ from its seed 0 in the seed alone (one group, so the frontier has a spread).
+    for seed in (1, 2):
+        assert (sweeps._effective(sizes[f"lstm=512-s{seed}"].parameters, defaults)
+                == sweeps._effective(z_target[f"paper-s{seed}"].parameters, defaults))
+        for size in (512, 256):
+            seeded = sizes[f"lstm={size}-s{seed}"]
+            assert seeded.group == f"lstm={size}" and seeded.parameters == {**sizes[f"lstm={size}"].parameters, "seed": seed}
     assert sweeps._effective(z_target["paper@1024-s0"].parameters, defaults) == sweeps._effective(sizes["paper-s0"].parameters, defaults)
     assert sweeps.at_scale(sweeps.Z_DT_VARIANTS[0], 1024) is sweeps.Z_DT_VARIANTS[0]
     # The held-out-content checks: at the sweep's scale, on that split and its own manifold.

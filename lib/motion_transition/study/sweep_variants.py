@@ -100,6 +100,12 @@ LSTM_SIZE_VARIANTS = (
     *_seeded("paper", {**_noise(), **_embedding()}, PAPER_SIZE, seeds=(0, 1)),
     Variant("lstm=512", scaled_sizes(512), "LSTM 512, encoders 256 -> 128, z_dt of 128 dims: a quarter of the LSTM's products"),
     Variant("lstm=256", scaled_sizes(256), "LSTM 256, encoders 128 -> 64, z_dt of 64 dims: a sixteenth"),
+    # Seeds 1 and 2 of the smaller sizes, so that the frontier has a spread at each size; those of
+    # LSTM 512 are the z_target sweep's paper-s1 and paper-s2 (the same configuration), copied.
+    *(Variant(f"lstm={size}-s{seed}", {**sizes, "seed": seed},
+              f"LSTM {size}, encoders {sizes['encoder_hidden']} -> {sizes['encoding_size']}, "
+              f"z_dt of {sizes['time_embedding_size']} dims (seed {seed})")
+      for size, sizes in ((512, scaled_sizes(512)), (256, scaled_sizes(256))) for seed in (1, 2)),
 )
 
 SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS}
