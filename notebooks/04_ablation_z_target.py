@@ -238,7 +238,7 @@ display(Markdown("\n".join(text)))
 # The `full` budget runs this sweep at LSTM 512 (encoders 256 → 128, `z_dt` of 128 dims): the
 # paper-size sampler was still improving after 2,659 iterations (112 min on 2 cores), which the 26
 # trainings of the three sweeps cannot afford. It also runs the paper's setting and `none` at the paper's size
-# (`paper@1024-s0`, `none@1024-s0`, and a second seed of each, `-s1`, once it has trained). Below,
+# (`paper@1024-s0`, `none@1024-s0`, and a second seed of each, `-s1`). Below,
 # each effect against `paper` at the sweep's scale (with its seed spread) beside the same effect
 # at the paper's size: from one seed there its direction, not its size, is the check; with two,
 # it is also judged against its own spread.

@@ -106,14 +106,21 @@ frontier.round(4)
 # %% [markdown]
 # ## What the smaller samplers cost, against the seed spread
 #
-# Each size's mean against the paper's (`paper`); a difference counts only where it exceeds
-# the seed spread, and with a single seed of `paper` nothing is judged.
+# Each size's mean against the paper's (`paper`), and against LSTM 512 (`lstm=512`, the scale
+# notebooks 04 and 05 run their sweeps at, so the size a reader of those notebooks holds); a
+# difference counts only where it exceeds the seed spread (the larger range over seeds of the
+# two groups), and with a single seed of the reference nothing is judged.
 
 # %%
-comparison = sweep_effects.compare_to_reference(table, "paper", "benchmark", "model", ["L2P", "foot_skate", "arrival_cm"])
+metrics = ["L2P", "foot_skate", "arrival_cm"]
+comparison = sweep_effects.compare_to_reference(table, "paper", "benchmark", "model", metrics)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
+comparison_512 = sweep_effects.compare_to_reference(table, "lstm=512", "benchmark", "model", metrics)
+comparison_512.to_csv(out / "comparison_to_lstm512.csv", index=False)
 lines = [sweep.budget_line(), "",
          sweep_effects.describe_comparison(comparison),
+         "",
+         sweep_effects.describe_comparison(comparison_512, reference="lstm=512"),
          "",
          sweep_results.budget_text(frontier, budget_ms)]
 display(Markdown("\n".join(lines)))
