@@ -676,6 +676,37 @@ def test_the_paper_size_check_is_read_against_the_paper_setting_at_its_own_size(
            "content (spread 0.2)." in text
 
 
+def test_a_measurement_two_sections_share_is_counted_once():
+    # foot skate at 30 frames, unchanged, is the benchmark's figure and both robustness sections'
+    # unchanged case; the changed cases and the other metrics differ and stay.
+    values = {("paper-s0", "paper"): 0.40, ("none-s0", "none"): 0.45}
+    rows = []
+    for (variant, group), skate in values.items():
+        base = {"variant": variant, "group": group, "seed": 0, "method": "model"}
+        rows += [{**base, "section": "benchmark", "metric": "foot_skate", "length": 30, "condition": None, "value": skate},
+                 {**base, "section": "benchmark", "metric": "L2P", "length": 30, "condition": None, "value": skate * 3},
+                 {**base, "section": "far_targets", "metric": "foot_skate", "length": np.nan, "condition": "1x", "value": skate},
+                 {**base, "section": "far_targets", "metric": "foot_skate", "length": np.nan, "condition": "2x",
+                  "value": skate + 0.1},
+                 {**base, "section": "changed_duration", "metric": "foot_skate", "length": 30, "condition": "1x",
+                  "value": skate},
+                 {**base, "section": "changed_duration", "metric": "frames_late", "length": 30, "condition": "1x",
+                  "value": skate},  # the same number, but another metric: not a repeat
+                 {**base, "section": "unused", "metric": "foot_skate", "length": 30, "condition": None, "value": skate}]
+    table = pd.DataFrame(rows)
+    compared = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["foot_skate"]),
+                ("changed_duration", ["foot_skate", "frames_late"]))
+    kept = sweep_effects.drop_repeated_measurements(table, compared)
+    left = sorted(set(zip(kept["section"], kept["metric"], kept["condition"].fillna(""))))
+    assert left == [("benchmark", "L2P", ""), ("benchmark", "foot_skate", ""), ("changed_duration", "frames_late", "1x"),
+                    ("far_targets", "foot_skate", "2x")]
+    assert len(kept) == 8  # two variants each
+    # If one variant's value differs, the two are different measurements and both stay.
+    table.loc[(table["section"] == "far_targets") & (table["condition"] == "1x") & (table["group"] == "none"), "value"] = 0.46
+    kept = sweep_effects.drop_repeated_measurements(table, compared)
+    assert ((kept["section"] == "far_targets") & (kept["condition"] == "1x")).sum() == 2
+
+
 def test_loss_flattening_measures_the_last_stretch_of_wall_clock():
     seconds = np.arange(0, 3601, 60.0)  # an hour, one logged point a minute, one length bin
     log = pd.DataFrame({"variant": "paper-s0", "group": "paper", "seed": 0, "seconds": seconds,

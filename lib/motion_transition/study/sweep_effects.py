@@ -21,6 +21,28 @@ def seed_spread(table, by=("section", "method", "metric", "length", "condition")
     return out
 
 
+def drop_repeated_measurements(table, compared):
+    """``table`` restricted to the ``compared`` ``(section, metrics)`` pairs, less every
+    measurement that repeats one an earlier pair already holds, so that no effect is counted
+    twice: the robustness experiments' unchanged case (the target where the data puts it, the
+    duration as recorded) is the benchmark's 30-frame transition again, and the far-target and
+    changed-duration sections both hold it. A measurement (section, method, metric, length,
+    condition) repeats another of the same method and metric when every variant has the same
+    value in both (exactly: they are one computation on the same windows). The first in
+    ``compared`` order is kept."""
+    keys = ["section", "method", "metric", "length", "condition"]
+    wanted = pd.concat([table[(table["section"] == section) & table["metric"].isin(metrics)]
+                        for section, metrics in compared], ignore_index=True)
+    seen, dropped = set(), []
+    for key, rows in wanted.groupby(keys, sort=False, dropna=False):
+        values = tuple(sorted(zip(rows["variant"], rows["value"])))
+        signature = (key[1], key[2], values)  # method, metric and every variant's value
+        if signature in seen:
+            dropped.append(rows.index)
+        seen.add(signature)
+    return wanted.drop(index=np.concatenate(dropped)) if dropped else wanted
+
+
 def compare_to_reference(table, reference="paper", section="benchmark", method="model", metrics=None):
     """Each group's mean against the ``reference`` group's, with the seed spread.
 
