@@ -220,16 +220,9 @@ display(Markdown(setup.budget_line() + " L2P / Interpolation of the paper's sett
 # The figures every comparison below judges; the paper-size and held-out-content checks test the same ones.
 COMPARED = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["foot_skate", "last_frame_to_target_cm"]),
             ("changed_duration", ["foot_skate", "last_frame_to_target_cm"]))
-# One measurement, one effect: the robustness sections' unchanged case (1x) is the benchmark's
-# 30-frame transition again, so its repeats are dropped before anything is counted.
-compared_everything = sweep_effects.drop_repeated_measurements(everything, COMPARED)
-compared = compared_everything[~compared_everything["group"].str.endswith(f"@{HELDOUT_TAG}")]
-comparisons = []
-for section, metrics in COMPARED:
-    comparison = sweep_effects.compare_to_reference(compared, "paper", section, "model", metrics)
-    comparison.insert(0, "section", section)
-    comparisons.append(comparison)
-comparison = pd.concat(comparisons, ignore_index=True)
+# One measurement, one effect: the unchanged case (1x) of the robustness sections is the
+# benchmark's 30-frame transition again, and is counted once.
+comparison = sweep_effects.compare_sections(table, COMPARED)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
 text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
@@ -248,8 +241,7 @@ display(Markdown("\n".join(text)))
 # it is also judged against its own spread.
 
 # %%
-check = pd.concat([sweep_effects.scale_check(compared, "paper", section, "model", metrics).assign(section=section)
-                   for section, metrics in COMPARED], ignore_index=True)
+check = sweep_effects.scale_check_sections(table, COMPARED)
 check.to_csv(out / "scale_check.csv", index=False)
 display(Markdown(sweep_effects.describe_scale_check(check)))
 check.round(4)
@@ -268,8 +260,7 @@ check.round(4)
 # its own seed spread. Last, the held-out runs' own figures.
 
 # %%
-heldout_check = pd.concat([sweep_effects.scale_check(compared_everything, "paper", section, "model", metrics, tag=HELDOUT_TAG)
-                           .assign(section=section) for section, metrics in COMPARED], ignore_index=True)
+heldout_check = sweep_effects.scale_check_sections(everything, COMPARED, tag=HELDOUT_TAG)
 heldout_check.to_csv(out / "heldout_check.csv", index=False)
 display(Markdown(sweep_effects.describe_scale_check(heldout_check, "on the held-out content", "held-out-content checks")))
 heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (everything["section"] == "benchmark")

@@ -188,15 +188,9 @@ for x in ("step", "seconds"):   # against iterations, then against wall-clock ti
 # The figures every comparison below judges; the paper-size check tests the same ones.
 COMPARED = (("benchmark", ["L2P", "foot_skate"]),
             ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"]))
-# One measurement, one effect: the changed-duration section's unchanged case (1x) is the
-# benchmark's 30-frame transition again, so its repeats are dropped before anything is counted.
-compared = sweep_effects.drop_repeated_measurements(table, COMPARED)
-comparisons = []
-for section, metrics in COMPARED:
-    comparison = sweep_effects.compare_to_reference(compared, "paper", section, "model", metrics)
-    comparison.insert(0, "section", section)
-    comparisons.append(comparison)
-comparison = pd.concat(comparisons, ignore_index=True)
+# One measurement, one effect: the unchanged case (1x) of the robustness sections is the
+# benchmark's 30-frame transition again, and is counted once.
+comparison = sweep_effects.compare_sections(table, COMPARED)
 comparison.to_csv(out / "comparison_to_paper.csv", index=False)
 text = [setup.budget_line()]
 for section, part in comparison.groupby("section", sort=False):
@@ -214,8 +208,7 @@ display(Markdown("\n".join(text)))
 # direction, not its size, is the check.
 
 # %%
-check = pd.concat([sweep_effects.scale_check(compared, "paper", section, "model", metrics).assign(section=section)
-                   for section, metrics in COMPARED], ignore_index=True)
+check = sweep_effects.scale_check_sections(table, COMPARED)
 check.to_csv(out / "scale_check.csv", index=False)
 display(Markdown(sweep_effects.describe_scale_check(check)))
 check.round(4)

@@ -701,6 +701,11 @@ def test_a_measurement_two_sections_share_is_counted_once():
     assert left == [("benchmark", "L2P", ""), ("benchmark", "foot_skate", ""), ("changed_duration", "frames_late", "1x"),
                     ("far_targets", "foot_skate", "2x")]
     assert len(kept) == 8  # two variants each
+    # The notebooks' comparisons and checks count each measurement once the same way.
+    comparison = sweep_effects.compare_sections(table, compared)
+    assert list(comparison["section"]) == ["benchmark", "benchmark", "far_targets", "changed_duration"]
+    assert sorted(comparison["difference"]) == pytest.approx([0.05, 0.05, 0.05, 0.15])
+    assert list(sweep_effects.scale_check_sections(table, compared).columns)[-1] == "section"
     # If one variant's value differs, the two are different measurements and both stay.
     table.loc[(table["section"] == "far_targets") & (table["condition"] == "1x") & (table["group"] == "none"), "value"] = 0.46
     kept = sweep_effects.drop_repeated_measurements(table, compared)

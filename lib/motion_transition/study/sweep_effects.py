@@ -76,6 +76,27 @@ def compare_to_reference(table, reference="paper", section="benchmark", method="
     return pd.DataFrame(rows)
 
 
+def compare_sections(table, compared, reference="paper", method="model"):
+    """:func:`compare_to_reference` for each ``(section, metrics)`` of ``compared``, as one table
+    with a leading ``section`` column, each measurement counted once
+    (:func:`drop_repeated_measurements`)."""
+    table = drop_repeated_measurements(table, compared)
+    parts = []
+    for section, metrics in compared:
+        part = compare_to_reference(table, reference, section, method, metrics)
+        part.insert(0, "section", section)
+        parts.append(part)
+    return pd.concat(parts, ignore_index=True)
+
+
+def scale_check_sections(table, compared, reference="paper", method="model", tag=None):
+    """:func:`scale_check` for each ``(section, metrics)`` of ``compared``, as one table with a
+    ``section`` column, each measurement counted once (:func:`drop_repeated_measurements`)."""
+    table = drop_repeated_measurements(table, compared)
+    return pd.concat([scale_check(table, reference, section, method, metrics, tag=tag).assign(section=section)
+                      for section, metrics in compared], ignore_index=True)
+
+
 def scale_check(table, reference="paper", section="benchmark", method="model", metrics=None, tag=None):
     """Whether a sweep's checks agree with it: for each group ``g`` also run as ``g@<tag>`` (the
     paper's size, ``@1024``; the held-out-content split, ``@heldout``), its effect against
