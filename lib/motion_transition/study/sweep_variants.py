@@ -56,32 +56,54 @@ def _seeded(group: str, parameters: dict, description: str, seeds=(0, 1, 2)) -> 
     return tuple(Variant(f"{group}-s{k}", {**parameters, "seed": k}, f"{description} (seed {k})") for k in seeds)
 
 
+def _replicated(variant: Variant, seeds=(1, 2)) -> tuple:
+    """Seeds ``1..`` of a one-seed variant (itself seed 0 under its bare name): a lead picked on
+    seed 0 is confirmed, or not, on seeds it was not picked from."""
+    return tuple(Variant(f"{variant.name}-s{k}", {**variant.parameters, "seed": k}, f"{variant.description} (seed {k})")
+                 for k in seeds)
+
+
 PAPER_NOISE = "the paper's schedule: std 0.5, no noise within 5 frames of the target, full noise from 30"
 PAPER_EMBEDDING = "the paper's sinusoid, d = 256, with dt clamped at 30 frames (the longest trained transition)"
+
+_CONSTANT = Variant("constant", _noise(decay=False), "noise of std 0.5 at every dt, even at the target (λ = 1)")
+_T_PERIOD_15 = Variant("t_period=15", _noise(t_period=15.0), "full noise only from 15 frames away (a shorter ramp)")
+_STD_QUARTER = Variant("std=0.25", _noise(std=0.25), "half the paper's noise")
+_STD_ONE = Variant("std=1.0", _noise(std=1.0), "twice the paper's noise (std 1, which is also 'variance 1')")
 
 Z_TARGET_VARIANTS = (
     *_seeded("paper", _noise(), PAPER_NOISE),
     *_seeded("none", _noise(target_noise=False), "no target noise at all"),
-    Variant("constant", _noise(decay=False), "noise of std 0.5 at every dt, even at the target (λ = 1)"),
+    _CONSTANT,
     Variant("t_zero=0", _noise(t_zero=0.0), "noise fades to zero only at the target itself"),
     Variant("t_zero=10", _noise(t_zero=10.0), "the last 10 frames are noise-free"),
-    Variant("t_period=15", _noise(t_period=15.0), "full noise only from 15 frames away (a shorter ramp)"),
+    _T_PERIOD_15,
     Variant("t_period=60", _noise(t_period=60.0), "a longer ramp: never full noise inside the 5-30 training range"),
-    Variant("std=0.25", _noise(std=0.25), "half the paper's noise"),
-    Variant("std=1.0", _noise(std=1.0), "twice the paper's noise (std 1, which is also 'variance 1')"),
+    _STD_QUARTER,
+    _STD_ONE,
+    # Replication seeds of the leads a reader of the paper would most want settled: the decay,
+    # the ramp and the noise level. t_zero=0/10 and t_period=60 stay at one seed (leads): their
+    # seed-0 differences were the smallest of the sweep.
+    *_replicated(_CONSTANT), *_replicated(_T_PERIOD_15), *_replicated(_STD_ONE), *_replicated(_STD_QUARTER),
 )
+
+_D_QUARTER = Variant("d=64", _embedding(size=64), "a quarter of the sinusoid: only the first quarter of the encoding dims get it")
+_CLAMP_HALF = Variant("clamp=15", _embedding(clamp=15.0), "dt clamped at 15 frames: the embedding stops counting halfway "
+                      "through the trained 5-30 range")
 
 Z_DT_VARIANTS = (
     *_seeded("paper", _embedding(), PAPER_EMBEDDING),
     *_seeded("none", _embedding(on=False), "no time-to-arrival embedding: the sampler must infer dt itself"),
-    Variant("d=64", _embedding(size=64), "a quarter of the sinusoid: only the first quarter of the encoding dims get it"),
+    _D_QUARTER,
     Variant("d=128", _embedding(size=128), "half of the sinusoid: only the first half of the encoding dims get it"),
     Variant("clamp=0", _embedding(clamp=0.0), "no clamp: long transitions get embeddings never seen in training"),
-    Variant("clamp=15", _embedding(clamp=15.0), "dt clamped at 15 frames: the embedding stops counting halfway "
-            "through the trained 5-30 range"),
+    _CLAMP_HALF,
     Variant("clamp=45", _embedding(clamp=45.0), "dt clamped at 45 frames, beyond the trained 30"),
+    # Replication seeds: the embedding's size and the clamp inside the trained range. clamp=0 and
+    # clamp=45 are bit-equal at this budget (training never reaches dt 46), so seeds would repeat
+    # a known answer; d=128 stays a one-seed lead.
+    *_replicated(_D_QUARTER), *_replicated(_CLAMP_HALF),
 )
-
 
 
 def scaled_sizes(lstm_size: int, time_embedding_size: int = SamplerConfig.time_embedding_size):
