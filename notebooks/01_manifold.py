@@ -79,7 +79,7 @@ from motion_transition.study import plots
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
 from motion_transition.util.atomic import file_sha256
-from motion_transition.models.checkpoints import load_manifold
+from motion_transition.models.checkpoints import load_manifold, read_checkpoint
 from motion_transition.training.config import PAPER_MANIFOLD_ITERATIONS, TrainConfig
 from motion_transition.training.trainer import Trainer
 
@@ -176,7 +176,7 @@ print(f"contact: speed below {conventions.CONTACT_SPEED_CM_PER_FRAME} cm/frame "
 # learning rate falls over *this* run's stage 1, whatever its length.
 
 # %%
-final = torch.load(checkpoint_path, weights_only=False)
+final = read_checkpoint(checkpoint_path, "manifold")
 per_epoch = trainer.iterations_per_epoch
 hardware = hardware_record(trainer.device)
 budget = pd.DataFrame({

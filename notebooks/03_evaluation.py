@@ -54,6 +54,7 @@ from IPython.display import Markdown, display
 
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
+from motion_transition.models.checkpoints import read_checkpoint
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
@@ -64,7 +65,7 @@ out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
 data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
 bench = benchmark.load_benchmark(data)
-ckpt = torch.load(sampler_checkpoint, weights_only=False)
+ckpt = read_checkpoint(sampler_checkpoint, "sampler")
 trained = {"iterations": ckpt["step"], "paper_iterations": PAPER_SAMPLER_ITERATIONS,
            "fraction_of_paper": ckpt["step"] / PAPER_SAMPLER_ITERATIONS,
            "training_hours": ckpt["elapsed_seconds"] / 3600, "dataset": ckpt["dataset"],

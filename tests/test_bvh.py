@@ -12,6 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from motion_transition.data.bvh import files as bvh_files, motion as bvh_motion
+from motion_transition.data.skeleton import bone_length_difference
 from motion_transition.data.bvh import (BVH, BVHError, BVHSource, format_bvh, from_local_transforms, list_bvh_sources,
                                         local_transforms, parse_bvh, read_bvh, read_bvh_bytes, read_bvh_source,
                                         rotation_order, write_bvh)
@@ -249,7 +250,8 @@ def test_write_is_atomic(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", failing_replace)
-    with pytest.raises(OSError):
+    # An OSError, or the atomic writer's one-line DestinationError (a ValueError) naming it.
+    with pytest.raises((OSError, ValueError), match="disk full"):
         write_bvh(bvh, target)
     assert target.read_text() == "old contents"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.bvh"]
@@ -703,15 +705,42 @@ def test_error_infinite_frame_time_and_offset():
     expect_error(replace_line(text, m, "\t\tOFFSET 1.0 nan 2.0"), "non-finite value 'nan' in OFFSET", line=m)
 
 
+def metre_scale(joints, motion):
+    """The same clip written in metres: every OFFSET (End Sites too) and position channel x 0.01."""
+    scaled = [(name, parent, tuple(0.01 * v for v in offset), channels,
+               None if end is None else tuple(0.01 * v for v in end)) for name, parent, offset, channels, end in joints]
+    positions = [name.endswith("position") for *_, channels, _ in joints for name in channels]
+    return scaled, np.where(positions, 0.01 * motion, motion)
+
+
+def float32_overflow(joints, motion, rng):
+    """The clip with one value (a motion value, or an OFFSET) that float64 holds but float32 does not."""
+    joints, motion = [list(j) for j in joints], motion.copy()
+    big = float(rng.choice([1e39, -3.5e38, 1e300]))
+    if rng.random() < 0.8:
+        motion[int(rng.integers(0, len(motion))), int(rng.integers(0, motion.shape[1]))] = big
+    else:
+        joint = int(rng.integers(0, len(joints)))
+        offset = list(joints[joint][2])
+        offset[int(rng.integers(0, 3))] = big
+        joints[joint][2] = tuple(offset)
+    return [tuple(j) for j in joints], motion
+
+
 def test_fuzzed_files_read_or_fail_with_a_bvh_error_naming_the_file():
-    # Truncations, swapped and dropped tokens, random bytes and huge numbers: each mutated file
-    # either reads or raises BVHError with the file's name; never another exception.
+    # Truncations, swapped and dropped tokens, random bytes, huge numbers, values beyond
+    # float32 and whole files in metres: each mutated file either reads, to values that are
+    # finite in float32 and inside the reader's bound, or raises BVHError with the file's name;
+    # never another exception. Overflows always fail; metre files always read, scaled.
     rng = np.random.default_rng(2026)
-    base = good_text(frames=6).encode()
+    joints = lafan_joints()
+    base_motion = random_motion(joints, 6, seed=9)
+    base = bvh_text(joints, base_motion).encode()
     tokens = base.split(b" ")
     outcomes = {"read": 0, "error": 0}
-    for k in range(300):
-        kind = k % 5
+    for k in range(350):
+        kind = k % 7
+        name = f"fuzz_{k:03d}.bvh"
         if kind == 0:
             data = base[: int(rng.integers(0, len(base)))]
         elif kind == 1:
@@ -728,15 +757,31 @@ def test_fuzzed_files_read_or_fail_with_a_bvh_error_naming_the_file():
             for i in rng.integers(0, len(data), 8):
                 data[i] = int(rng.integers(0, 256))
             data = bytes(data)
-        else:
+        elif kind == 4:
             t = list(tokens)
             t[int(rng.integers(0, len(t)))] = rng.choice([b"1e308", b"-1e309", b"9" * 40, b"0x1F", b"1e-400"])
             data = b" ".join(t)
-        name = f"fuzz_{k:03d}.bvh"
+        elif kind == 5:
+            data = bvh_text(*float32_overflow(joints, base_motion, rng)).encode()
+            with pytest.raises(BVHError, match=f"^{re.escape(name)}, line \\d+: .*overflows float32"):
+                read_bvh_bytes(data, source=name)
+        else:
+            motion = random_motion(joints, 6, seed=int(rng.integers(0, 1000)))
+            metres, metre_motion = metre_scale(joints, motion)
+            data = bvh_text(metres, metre_motion).encode()
+            parsed = read_bvh_bytes(data, source=name)
+            centimetres = read_bvh_bytes(bvh_text(joints, motion).encode(), source=name)
+            np.testing.assert_allclose(parsed.offsets, 0.01 * centimetres.offsets, atol=1e-6)
+            np.testing.assert_allclose(parsed.motion, metre_motion, atol=1e-6)
+            assert "looks like metres (bones 100× shorter than the model's" in bone_length_difference(
+                parsed.names, parsed.offsets, centimetres.offsets)
         try:
-            read_bvh_bytes(data, source=name)
+            parsed = read_bvh_bytes(data, source=name)
             outcomes["read"] += 1
         except BVHError as error:
             assert name in str(error), str(error)
             outcomes["error"] += 1
+            continue
+        for values in [parsed.motion, parsed.offsets, *parsed.end_sites.values()]:
+            assert np.isfinite(values.astype(np.float32)).all() and np.abs(values).max(initial=0) <= 1e6, name
     assert outcomes["error"] > 100 and outcomes["read"] > 0, outcomes

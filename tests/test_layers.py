@@ -17,7 +17,7 @@ ROOT_NAME = "motion_transition"
 # Lower numbers sit lower. Evaluation and training share a rank: neither may import the other.
 LAYERS = {"conventions": 0, "util": 0, "data": 1, "models": 2, "inference": 3, "evaluation": 4, "training": 4,
           "study": 5}
-ENTRY_POINTS = {"transition", "fast_inference", "benchmark", "sweeps", "train"}
+ENTRY_POINTS = {"transition", "fast_inference", "benchmark", "sweeps", "train", "checkpoint_convert"}
 MAX_LINES = 600
 
 

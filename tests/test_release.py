@@ -45,7 +45,7 @@ def test_every_released_checkpoint_is_listed_with_its_sha256():
 def test_released_checkpoints_hold_inference_weights_only_and_load(sums):
     for name in _listed(sums):
         path = sums.parent / name
-        ckpt = torch.load(path, weights_only=False, map_location="cpu")
+        ckpt = torch.load(path, weights_only=True, map_location="cpu")  # plain values only: nothing to allow-list
         assert "optimizer" not in ckpt and "rng" not in ckpt, f"{path} carries training state"
         model = (load_sampler if ckpt["kind"] == "sampler" else load_manifold)(path)
         assert sum(p.numel() for p in model.parameters()) > 0

@@ -6,6 +6,7 @@ through run_study; everything else is checked without a kernel.
 """
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -17,6 +18,19 @@ import nbformat
 import pytest
 
 from motion_transition.study import notebooks as study_notebooks, profiles, reports as study_reports, runner as study
+from motion_transition.util.repository import BUILD_DIR_ENV
+
+
+@pytest.fixture(autouse=True)
+def _restore_build_dir_setting():
+    """``main(["--build-dir", ...])`` exports the folder to its notebooks through the
+    environment; a test that calls it in-process must not hand it on to the next test."""
+    before = os.environ.get(BUILD_DIR_ENV)
+    yield
+    if before is None:
+        os.environ.pop(BUILD_DIR_ENV, None)
+    else:
+        os.environ[BUILD_DIR_ENV] = before
 
 FIXTURES = Path(__file__).parent / "fixtures" / "notebooks"
 REPO = Path(__file__).resolve().parents[1]
@@ -103,6 +117,7 @@ def test_a_failed_run_leaves_the_published_report_data_alone(cli_run, tmp_path):
     base = tmp_path
     published = reports / "00_hello_data" / "hello.json"
     before = published.read_text()
+    row_before = json.loads((reports / "index.json").read_text())["notebooks"]["00_hello"]
     command = [sys.executable, "-m", "motion_transition.study", "--notebooks-dir", str(FIXTURES),
                "--reports-dir", str(reports.parent), "--build-dir", str(build), "--notebooks", "00_hello",
                "-p", "greeting=second", "-p", "fail=true"]
@@ -112,6 +127,13 @@ def test_a_failed_run_leaves_the_published_report_data_alone(cli_run, tmp_path):
     assert json.loads(before)["greeting"] == "hi there"
     assert json.loads((build / "failed" / "00_hello_data" / "hello.json").read_text())["greeting"] == "second"
     assert not list((build / "staging").iterdir())   # the run's scratch folder is gone
+    # The index still says what the published report is; the failure is recorded beside it.
+    row = json.loads((reports / "index.json").read_text())["notebooks"]["00_hello"]
+    failure = row.pop("last_failure")
+    assert row == row_before
+    assert failure["error"] == "cell 2: RuntimeError: asked to fail after writing its data"
+    assert failure["parameters"]["greeting"] == "second" and failure["parameters"]["fail"] is True
+    assert "last run failed" in (reports / "index.html").read_text()
 
 
 def test_two_runs_at_once_into_different_reports_folders_keep_their_own_data(tmp_path):
@@ -150,7 +172,9 @@ def test_index_lists_each_notebook_run(cli_run):
     assert hello["status"] == "ok" and hello["html"] == "00_hello.html"
     assert hello["data_dir"] == "00_hello_data/" and hello["parameters"]["greeting"] == "hi there"
     assert hello["ignored"] == ["seed", "unknown_knob"]
-    assert boom["status"] == "failed" and "ValueError" in boom["error"] and "html" not in boom
+    # 01_boom has no report: its row is a failure's, with the failure itself beside the status.
+    assert boom["status"] == "failed" and "html" not in boom
+    assert boom["last_failure"]["error"] == "cell 2: ValueError: boom from the fixture"
     page = (reports / "index.html").read_text()
     assert 'href="00_hello.html"' in page and 'href="00_hello_data/"' in page
 
@@ -250,18 +274,40 @@ def test_declared_parameters_come_from_the_tagged_cell(tmp_path):
     assert declared == {"dataset", "data_path", "profile", "output_dir", "greeting", "fail", "wait_for", "reports_dir"}
 
 
-def test_a_failure_keeps_the_last_good_report_link():
+def _ok_and_failed_results():
+    """An ok run of a notebook, then a failed run of it with other parameters."""
     ok = study.NotebookResult(
-        "01_x", "ok", 2.0, "2024-01-01T00:00:00+00:00", "tiny", {}, html=Path("01_x.html"),
+        "01_x", "ok", 2.0, "2024-01-01T00:00:00+00:00", "full", {"seed": 0}, html=Path("01_x.html"),
         ipynb=Path("01_x.ipynb"), data_dir=Path("01_x_data"),
     )  # fmt: skip
     failed = study.NotebookResult(
-        "01_x", "failed", 1.0, "2024-02-01T00:00:00+00:00", "tiny", {},
-        failure=study.CellFailure(4, "fit()", "RuntimeError", "nan loss"),
+        "01_x", "failed", 1.0, "2024-02-01T00:00:00+00:00", "tiny", {"seed": 7},
+        failure=study.CellFailure(4, "fit()", "RuntimeError", "nan loss\nat step 12"),
     )  # fmt: skip
-    row = study_reports.index_row(failed, study_reports.index_row(ok))
-    assert row["status"] == "failed" and row["error"] == "cell 4: RuntimeError: nan loss"
-    assert row["html"] == "01_x.html" and row["last_ok"] == "2024-01-01T00:00:00+00:00"
+    return ok, failed
+
+
+def test_a_failure_keeps_the_published_row_and_records_itself_beside_it():
+    ok, failed = _ok_and_failed_results()
+    published = study_reports.index_row(ok)
+    row = study_reports.index_row(failed, published)
+    assert {key: value for key, value in row.items() if key != "last_failure"} == published
+    assert row["last_failure"] == {"date": "2024-02-01T00:00:00+00:00", "error": "cell 4: RuntimeError: nan loss",
+                                   "wall_s": 1.0, "profile": "tiny", "parameters": {"seed": 7}}
+    assert study_reports.index_row(failed) == {"status": "failed", "last_failure": row["last_failure"]}
+    assert study_reports.index_row(ok, row) == published   # a later ok run is the news again
+
+
+def test_the_index_page_shows_a_last_failure_discreetly(tmp_path):
+    ok, failed = _ok_and_failed_results()
+    dataset_dir = tmp_path / "synthetic"
+    study_reports.update_index(dataset_dir, "synthetic", ok)
+    study_reports.update_index(dataset_dir, "synthetic", failed)
+    row = json.loads((dataset_dir / "index.json").read_text())["notebooks"]["01_x"]
+    assert row["status"] == "ok" and row["parameters"] == {"seed": 0} and row["last_failure"]["parameters"] == {"seed": 7}
+    page = (dataset_dir / "index.html").read_text()
+    assert '<span class="ok">ok</span><details class="last-failure"><summary>last run failed, 2024-02-01' in page
+    assert "cell 4: RuntimeError: nan loss" in page and 'href="01_x.html"' in page
 
 
 def test_check_pairing_and_sync(tmp_path):
@@ -392,3 +438,59 @@ def test_a_build_folder_linked_from_elsewhere_keeps_its_path_under_the_root(tmp_
     assert paths.for_notebook(root / "reports" / ".." / "build" / "y") == "build/y"
     assert paths.for_notebook(elsewhere / "z") == (elsewhere / "z").resolve().as_posix()  # outside: absolute
     assert paths.for_notebook(paths.build_dir / "staging") == "build/staging"
+
+
+# --------------------------------------------------------------------------- checks before any work
+
+
+@pytest.mark.parametrize("value, default, expected", [
+    ("abc", 0, "an integer"),
+    (1.5, 0, "an integer"),
+    (True, 0, "an integer"),
+    (3, 0, None),
+    (3, 0.5, None),
+    (True, 0.5, "a finite number"),
+    (1, False, "true or false"),
+    (3, "walk", "a string (quote digits to make them one: '\"12\"')"),
+    ("3", "walk", None),
+    ("x", [1, 2], "a list"),
+    ([5, "x"], [5, 8], "a list of integers"),
+    (["a"], [], None),
+    ({"a": 1}, None, None),   # no literal default: any value
+    ([1], {"a": 1}, "an object ({...})"),
+])
+def test_parameter_mismatch_follows_the_type_of_the_default(value, default, expected):
+    assert study_notebooks.parameter_mismatch(value, default) == expected
+
+
+def test_override_problems_name_the_parameter_the_value_and_the_notebooks():
+    notebooks = [REPO / "notebooks" / "00_data.py", REPO / "notebooks" / "01_manifold.py"]
+    problems = study.override_problems(notebooks, {"seed": "abc", "batch_size": 0, "lr": 1e-3, "dataset": "x",
+                                                   "n_samples": 0})
+    assert problems == ['parameter seed = "abc": expected an integer, the type of its default in 00_data, 01_manifold',
+                        "parameter batch_size = 0: expected a positive number"]   # n_samples: 02's only
+
+
+def test_a_bad_parameter_is_refused_before_any_notebook_runs(tmp_path, capsys):
+    argv = ["--notebooks-dir", str(FIXTURES), "--reports-dir", str(tmp_path / "reports"),
+            "--build-dir", str(tmp_path / "build"), "-p", "fail=3", "-p", "greeting=3"]
+    assert study.main(argv) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "study: parameter fail = 3: expected true or false, the type of its default in 00_hello",
+        "study: parameter greeting = 3: expected a string (quote digits to make them one: '\"12\"'), "
+        "the type of its default in 00_hello",
+    ]
+    assert not (tmp_path / "reports").exists() and not (tmp_path / "build").exists()
+
+
+@pytest.mark.parametrize("selection", ["", ",", " , "])
+def test_an_empty_notebook_selection_is_refused_not_taken_for_all(tmp_path, capsys, selection):
+    argv = ["--notebooks-dir", str(FIXTURES), "--notebooks", selection, "--reports-dir", str(tmp_path / "reports"),
+            "--build-dir", str(tmp_path / "build")]
+    assert study.main(argv) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"study: --notebooks {selection!r} names no notebook; give stems or numbers (00_data,01), "
+        "or leave the option out to run them all"]
+    assert not (tmp_path / "reports").exists()
+    with pytest.raises(ValueError, match="empty"):
+        study_notebooks.select_notebooks(study_notebooks.discover_notebooks(FIXTURES), [])

@@ -73,7 +73,7 @@ def test_run_resumed_after_a_crash_is_bit_identical(data, tmp_path, monkeypatch)
     monkeypatch.setattr(Trainer, "sample_batch", dies_at_step_6)
     with pytest.raises(Crash):
         Trainer(manifold_config(run_dir), data).run()
-    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"] == STEPS // 2
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=True)["step"] == STEPS // 2
     monkeypatch.setattr(Trainer, "sample_batch", original)
 
     resumed = Trainer(manifold_config(run_dir), data)
@@ -147,7 +147,7 @@ def test_nan_in_a_batch_stops_training_and_keeps_the_checkpoint(data, tmp_path, 
     assert "non-finite" in message
     assert str(trainer.checkpoint_path) in message
     assert file_sha256(trainer.checkpoint_path) == on_disk["sha256"]
-    checkpoint = torch.load(trainer.checkpoint_path, weights_only=False)
+    checkpoint = torch.load(trainer.checkpoint_path, weights_only=True)
     assert checkpoint["step"] == 2
     model = load_manifold(trainer.checkpoint_path)
     assert all(torch.isfinite(p).all() for p in model.parameters())
@@ -160,7 +160,7 @@ def test_checkpoint_carries_config_step_stage_optimiser_rng_and_loss_scales(data
     config = manifold_config(tmp_path / "ckpt", stage1_iterations=2, stage2_iterations=2)
     trainer = Trainer(config, data)
     trainer.run()
-    ckpt = torch.load(trainer.checkpoint_path, weights_only=False)
+    ckpt = torch.load(trainer.checkpoint_path, weights_only=True)
     assert ckpt["kind"] == "manifold"
     assert ckpt["train_config"] == dataclasses.asdict(config)
     assert ckpt["model_config"] == dataclasses.asdict(ManifoldConfig(**TINY_MANIFOLD))
@@ -198,7 +198,7 @@ def test_export_writes_no_optimiser_state(data, tmp_path):
     trainer.export(path.parent / "other.pt")  # a second release: one line each, sorted, `sha256sum -c` form
     assert (path.parent / "SHA256SUMS").read_text() == (
         f"{sha256}  manifold.pt\n{hashlib.sha256((path.parent / 'other.pt').read_bytes()).hexdigest()}  other.pt\n")
-    released = torch.load(path, weights_only=False)
+    released = torch.load(path, weights_only=True)
     assert "optimizer" not in released and "rng" not in released
     assert released["train_config"] == dataclasses.asdict(trainer.config) and released["step"] == 2
     model = load_manifold(path)
@@ -214,7 +214,7 @@ def test_a_non_finite_gradient_stops_training_before_it_reaches_weights_or_a_che
     first.register_hook(lambda g: g * float("nan") if trainer.step == 3 else g)
     with pytest.raises(TrainingError, match="non-finite gradient at step 3"):
         trainer.run()
-    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["step"] == 2
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=True)["step"] == 2
     assert all(torch.isfinite(p).all() for p in trainer.model.parameters())
 
 
@@ -222,7 +222,7 @@ def test_stage1_checkpoint_is_the_model_at_the_stage_boundary(data, tmp_path):
     run_dir = tmp_path / "stages"
     trainer = Trainer(manifold_config(run_dir, stop_at_step=3), data)   # stage 1 is 3 steps
     trainer.run()
-    stage1 = torch.load(run_dir / "stage1.pt", weights_only=False)
+    stage1 = torch.load(run_dir / "stage1.pt", weights_only=True)
     assert stage1["step"] == 3 and "optimizer" not in stage1
     for k, v in trainer.model.state_dict().items():
         assert torch.equal(stage1["model"][k], v), k
@@ -271,3 +271,99 @@ def test_two_sampler_runs_of_one_configuration_are_bit_equal(data, tmp_path):
         runs.append(trainer)
     assert log_rows(tmp_path / "first") == log_rows(tmp_path / "second")
     assert_same_parameters(*runs)
+
+
+# --- the command line checks its fields first (issue 31, item 10) ------------------------------
+
+
+def _train_cli(argv, capsys):
+    """``python -m motion_transition.train`` in this process: ``(status, stderr lines)``."""
+    from motion_transition.training import cli
+
+    status = cli.main(argv)
+    return status, capsys.readouterr().err.splitlines()
+
+
+@pytest.mark.parametrize("setting, line", [
+    ("batch_size=0", "train: --set: batch_size = 0: expected a positive integer"),
+    ("batch_size=abc", 'train: --set: batch_size = "abc": expected an integer'),
+    ("batch_size=4.5", "train: --set: batch_size = 4.5: expected an integer"),
+    ("lr=true", "train: --set: lr = true: expected a finite number"),
+    ("iterations=-3", "train: --set: iterations = -3: expected a positive integer"),
+    ("seed=-1", "train: --set: seed = -1: expected an integer >= 0"),
+    ("precision=half", "train: --set: precision = \"half\": expected one of auto, float32, bfloat16"),
+    ("betas=[0.9]", "train: --set: betas = [0.9]: expected two numbers in [0, 1), as [0.5, 0.9]"),
+    ('model={"latent_size": 0}', "train: --set: model.latent_size = 0: expected a positive integer"),
+    ("min_transition=40", "train: --set: min_transition = 40: expected at most max_transition (30)"),
+    ("bogus=1", "train: --set: unknown TrainConfig fields: bogus"),
+])
+def test_the_training_command_refuses_a_bad_field_in_one_line_before_any_work(setting, line, capsys, monkeypatch):
+    from motion_transition.training import cli
+
+    monkeypatch.setattr(cli, "train", lambda config: pytest.fail("trained despite a bad field"))
+    assert _train_cli(["--set", setting], capsys) == (2, [line])
+
+
+def test_the_training_command_names_every_bad_field_and_where_it_was_given(tmp_path, capsys):
+    import json
+
+    config = tmp_path / "run.json"
+    config.write_text(json.dumps({"batch_size": 0, "log_every": "often", "kind": "manifold"}))
+    status, lines = _train_cli(["--config", str(config), "--set", "window=0"], capsys)
+    assert status == 2
+    assert lines == [f"train: {config}: batch_size = 0: expected a positive integer",
+                     f'train: {config}: log_every = "often": expected an integer',
+                     "train: --set: window = 0: expected a positive integer"]
+
+
+@pytest.mark.parametrize("content, problem", [
+    (None, "no such file"),
+    ('{"batch_size": 4,', "not valid JSON (Expecting property name enclosed in double quotes at line 1, column 18)"),
+    ("[4]", "expected a JSON object of TrainConfig fields, found a list"),
+])
+def test_a_missing_or_malformed_config_file_is_one_line(tmp_path, capsys, content, problem):
+    config = tmp_path / "run.json"
+    if content is not None:
+        config.write_text(content)
+    assert _train_cli(["--config", str(config)], capsys) == (2, [f"train: --config {config}: {problem}"])
+
+
+def test_a_bad_set_is_one_line(capsys):
+    assert _train_cli(["--set", "batch_size"], capsys) == (2, ["train: --set 'batch_size': expected KEY=VALUE"])
+
+
+def test_good_fields_reach_the_trainer_as_a_train_config(tmp_path, capsys, monkeypatch):
+    import json
+
+    from motion_transition.training import cli
+
+    reached = []
+    monkeypatch.setattr(cli, "train", lambda config: reached.append(config) or {"step": 0})
+    config = tmp_path / "run.json"
+    config.write_text(json.dumps(dataclasses.asdict(manifold_config(tmp_path / "run"))))   # a run's config.json
+    assert cli.main(["--config", str(config), "--set", "betas=[0.9, 0.999]", "--set", "lr=1"]) == 0
+    (trained,) = reached
+    assert trained == manifold_config(tmp_path / "run", betas=(0.9, 0.999), lr=1)
+
+
+def test_the_command_line_runs_as_a_module_without_a_traceback(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "motion_transition.train", "--set", "batch_size=0"],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.splitlines() == ["train: --set: batch_size = 0: expected a positive integer"]
+
+
+def test_the_split_choices_are_the_data_sets_splits():
+    from motion_transition.data.datasets import SPLITS
+    from motion_transition.training.config import CHOICES
+
+    assert CHOICES["split"] == SPLITS
+
+
+def test_a_default_that_the_given_fields_contradict_is_named_without_an_origin(capsys):
+    status, lines = _train_cli(["--set", "kind=sampler", "--set", "max_transition=45"], capsys)
+    assert (status, lines) == (2, ["train: window = 50: expected at least context_frames + max_transition + 1 "
+                                   "= 56 frames"])

@@ -254,10 +254,14 @@ def _source_changes(manifest: dict, sources) -> list[str]:
 
 def _read_cache(cache: Path) -> tuple[dict | None, str]:
     """The stored cache dictionary, or ``None`` and why it cannot be used."""
+    if not cache.is_file():
+        return None, "is not a regular file"
     try:
-        stored = torch.load(cache, weights_only=False)
-    except Exception as err:  # truncated, zero bytes, foreign: any of torch.load's failures
-        return None, f"cannot be read ({type(err).__name__})"
+        # Tensors and plain values only: a cache that names any other Python object (one an
+        # older version wrote, or a planted file) is rebuilt, never unpickled.
+        stored = torch.load(cache, weights_only=True)
+    except Exception as err:  # truncated, zero bytes, foreign, unsafe: any of torch.load's failures
+        return None, f"cannot be read safely ({type(err).__name__})"
     if not isinstance(stored, dict) or not isinstance(stored.get("manifest"), dict):
         return None, "is not a data-set cache"
     return stored, ""
@@ -330,6 +334,20 @@ def cache_path(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.P
     return Path(cache_dir) / f"{dataset}-{key}.pt"
 
 
+def check_cache_dir(cache_dir) -> None:
+    """Refuse, in one line, a cache folder that cannot hold the cache: a path that is not a
+    folder, or one inside something that is not (before any data is read)."""
+    cache_dir = Path(cache_dir)
+    for place in (cache_dir, *cache_dir.parents):
+        if place.exists() or place.is_symlink():
+            if not place.is_dir():
+                what = "a symlink loop or broken link" if place.is_symlink() and not place.exists() else "not a folder"
+                raise DataError(f"the cache folder {cache_dir} cannot be used: {place} is {what}")
+            if not os.access(place, os.W_OK | os.X_OK):
+                raise DataError(f"the cache folder {cache_dir} cannot be written: {place} is not writable")
+            return
+
+
 def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache",
                      rebuild: bool = False, verbose: bool = False, progress=None) -> MotionData:
     """The data set from its cache, (re)built from the sources when missing or stale
@@ -339,6 +357,7 @@ def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str 
     ``synthetic`` is generated into ``data_path`` first when that folder does not exist.
     """
     data_path = Path(data_path)
+    check_cache_dir(cache_dir)
     cache = cache_path(dataset, data_path, cache_dir)
     manifest_path = cache.with_suffix(".manifest.json")
     with atomic.exclusive(cache.with_suffix(".lock")):
@@ -374,11 +393,12 @@ def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str 
 
 def _to_stored(data: MotionData) -> dict:
     return {"name": data.name, "skeleton": data.skeleton.to_dict(), "local_quats": data.local_quats,
-            "root_positions": data.root_positions, "clip_starts": data.clip_starts, "clips": data.clips,
+            "root_positions": data.root_positions, "clip_starts": torch.from_numpy(np.asarray(data.clip_starts)),
+            "clips": data.clips,
             "manifest": data.manifest}
 
 
 def _from_stored(d: dict) -> MotionData:
     return MotionData(name=d["name"], skeleton=Skeleton.from_dict(d["skeleton"]), local_quats=d["local_quats"],
-                      root_positions=d["root_positions"], clip_starts=np.asarray(d["clip_starts"]), clips=d["clips"],
+                      root_positions=d["root_positions"], clip_starts=np.asarray(d["clip_starts"], dtype=np.int64), clips=d["clips"],
                       manifest=d["manifest"])

@@ -22,6 +22,18 @@ LOWER_BODY_NAMES = {
 }
 
 
+# A clip's bones must match the model's to 10 % of the model's length or 2 cm, whichever is
+# larger: the written BVH carries the model's offsets, so motion captured on a body of another
+# size (or written in another unit) would drive the model's body with steps it does not fit,
+# while the small differences between two captures of one character stay well inside.
+BONE_LENGTH_TOLERANCE = 0.10
+BONE_LENGTH_TOLERANCE_CM = 2.0
+# Bones shorter than this (in the model) are left out of the measured scale: their ratio is noise.
+SCALE_MIN_BONE_CM = 1.0
+# Length units BVH files are written in, as the ratio of their numbers to the same length in cm.
+LENGTH_UNIT_RATIOS = {"metres": 0.01, "decimetres": 0.1, "millimetres": 10.0, "inches": 1 / 2.54, "feet": 1 / 30.48}
+
+
 class SkeletonError(ValueError):
     """A hierarchy the study cannot use (unknown joints, a missing leg joint, ...)."""
 
@@ -103,6 +115,64 @@ class Skeleton:
             lower=list(d["lower"]),
             end_sites={int(k): np.asarray(v) for k, v in d.get("end_sites", {}).items()},
         )
+
+
+def bone_scale(offsets, expected_offsets) -> float:
+    """The median ratio of bone lengths, ``offsets`` over ``expected_offsets`` (both (J, 3),
+    joint 0 left out: its offset is the root's place, not a bone), over the bones of at least
+    :data:`SCALE_MIN_BONE_CM` in the expected skeleton; 1.0 when it has none."""
+    lengths = np.linalg.norm(np.asarray(offsets, dtype=np.float64)[1:], axis=-1)
+    expected = np.linalg.norm(np.asarray(expected_offsets, dtype=np.float64)[1:], axis=-1)
+    measured = expected >= SCALE_MIN_BONE_CM
+    return float(np.median(lengths[measured] / expected[measured])) if measured.any() else 1.0
+
+
+def _times(ratio: float) -> str:
+    """``0.01 -> "100× shorter"``, ``10 -> "10× longer"``."""
+    return f"{1 / ratio:.3g}× shorter" if ratio < 1 else f"{ratio:.3g}× longer"
+
+
+def bone_length_difference(names, offsets, expected_offsets) -> str | None:
+    """``None`` when every bone of ``offsets`` (J, 3) is as long as in ``expected_offsets``
+    (the model's, cm) to :data:`BONE_LENGTH_TOLERANCE` or :data:`BONE_LENGTH_TOLERANCE_CM`,
+    whichever is larger; else what differs, in one line: a unit when the measured scale is
+    within 5 % of one (``"this file looks like metres (bones 100× shorter than the model's)"``),
+    a uniform scale, or the bone that differs most. ``names`` (J,) name the joints."""
+    lengths = np.linalg.norm(np.asarray(offsets, dtype=np.float64)[1:], axis=-1)
+    expected = np.linalg.norm(np.asarray(expected_offsets, dtype=np.float64)[1:], axis=-1)
+    allowed = np.maximum(BONE_LENGTH_TOLERANCE * expected, BONE_LENGTH_TOLERANCE_CM)
+    wrong = np.abs(lengths - expected) > allowed
+    if not wrong.any():
+        return None
+    tolerance = f"{BONE_LENGTH_TOLERANCE:.0%} or {BONE_LENGTH_TOLERANCE_CM:g} cm"
+    ratio = bone_scale(offsets, expected_offsets)
+    if ratio <= 0:
+        return f"its bones have no length (the model's are cm long; tolerance {tolerance})"
+    measured = f"bones {_times(ratio)} than the model's, measured ratio {ratio:.4g}"
+    for unit, unit_ratio in LENGTH_UNIT_RATIOS.items():
+        if abs(ratio / unit_ratio - 1) < 0.05:
+            return f"this file looks like {unit} ({measured}); the model works in centimetres: convert it first"
+    if not (np.abs(lengths - ratio * expected) > ratio * allowed).any():
+        return f"its {measured}, every bone alike (another length unit, or a character of another size?)"
+    worst = int(np.argmax(np.abs(lengths - expected) / allowed))
+    return (f"{int(wrong.sum())} of {len(expected)} bone lengths differ from the model's by more than {tolerance}; "
+            f"the most: {names[worst + 1]} is {lengths[worst]:.3g} long, the model's {expected[worst]:.3g} cm")
+
+
+def hierarchy_difference(skeleton: "Skeleton", expected: "Skeleton") -> str | None:
+    """``None`` when ``skeleton`` can stand for ``expected`` (the same joint names and parents,
+    bones of the same lengths: :func:`bone_length_difference`); else what differs, in one line."""
+    if skeleton.names != expected.names:
+        differ = [f"{a!r} (expected {b!r})" for a, b in zip(skeleton.names, expected.names) if a != b]
+        extra = skeleton.num_joints - expected.num_joints
+        count = f"; {abs(extra)} joints {'more' if extra > 0 else 'fewer'} than the model's" if extra else ""
+        shown = f"joint names differ: {', '.join(differ[:5])}" + (" ..." if len(differ) > 5 else "") if differ else ""
+        return (shown + count).lstrip("; ")
+    if not np.array_equal(skeleton.parents, expected.parents):
+        j = int(np.flatnonzero(skeleton.parents != expected.parents)[0])
+        parent, model_parent = (expected.names[int(p)] for p in (skeleton.parents[j], expected.parents[j]))
+        return f"the parent of joint {skeleton.names[j]!r} is {parent!r}, the model's is {model_parent!r}"
+    return bone_length_difference(skeleton.names, skeleton.offsets, expected.offsets)
 
 
 def find_lower_body(names: list[str]) -> list[int]:

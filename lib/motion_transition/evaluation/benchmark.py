@@ -37,7 +37,7 @@ from motion_transition.data.skeleton import Skeleton, facing_direction, forward_
 from motion_transition.evaluation import metrics
 from motion_transition.inference.fast import BACKENDS, FastGenerator
 from motion_transition.inference.transition import TransitionGenerator
-from motion_transition.util import atomic, hardware
+from motion_transition.util import atomic, hardware, paths
 
 # fn(local_quats (B, T, J, 4), root_positions (B, T, 3), n_context, n_transition)
 #   -> (local_quats (B, n, J, 4), root_positions (B, n, 3)) for frames [n_context, n_context + n)
@@ -282,6 +282,8 @@ def main(argv=None) -> int:
     parser.add_argument("--cache-dir", default="build/cache")
     args = parser.parse_args(argv)
     try:
+        if args.json:  # refused now, not once the benchmark has run
+            paths.check_output_file(args.json, "--json", example_name="results.json", create_folders=True)
         lengths = [int(x) for x in args.lengths.split(",") if x]
         methods = make_methods([m for m in args.methods.split(",") if m], args.checkpoint)  # CheckpointError: a ValueError
         t0 = time.perf_counter()

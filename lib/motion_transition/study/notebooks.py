@@ -4,6 +4,7 @@ kernel, and keeping each ``NN_name.py`` paired with its output-free ``NN_name.ip
 
 import ast
 import dataclasses
+import math
 import os
 import sys
 from pathlib import Path
@@ -46,10 +47,13 @@ def discover_notebooks(notebooks_dir):
 def select_notebooks(available, names):
     """The notebooks of ``available`` named in ``names``, in name order.
 
-    A name is a stem (``01_manifold``) or its number (``01``). ``names`` None means all.
+    A name is a stem (``01_manifold``) or its number (``01``). ``names`` None means all; an
+    empty selection is refused (a ValueError), never taken for all.
     """
-    if not names:
+    if names is None:
         return list(available)
+    if not names:
+        raise ValueError("the notebook selection is empty; name at least one notebook (a stem or its number)")
     by_stem = {path.stem: path for path in available}
     chosen = set()
     for name in names:
@@ -212,3 +216,36 @@ def config_disagreements(defaults: dict, configs, exempt=()) -> list[str]:
             if value != expected:
                 found.append(f"{field.name} = {value!r}, but {config.__name__}.{field.name} = {expected!r}")
     return found
+
+
+# --------------------------------------------------------------------------- parameter types
+
+_VALUE_KINDS = {bool: ("true or false", "true/false values"), int: ("an integer", "integers"),
+                float: ("a finite number", "numbers"), str: ("a string", "strings"), list: ("a list", "lists"),
+                dict: ("an object ({...})", "objects")}
+
+
+def _fits(value, default) -> bool:
+    """Whether ``value`` is of the type of ``default``; an integer will do for a float, a bool
+    never does for a number (JSON's ``true`` is not a count)."""
+    if isinstance(default, bool) or not isinstance(default, (int, float)):
+        return isinstance(value, type(default))
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return isinstance(value, int) or (isinstance(default, float) and math.isfinite(value))
+
+
+def parameter_mismatch(value, default) -> str | None:
+    """What a value given for a parameter whose ``parameters``-cell default is ``default`` should
+    have been (``"an integer"``), or None when it fits. A default of None (or one that is not a
+    literal, see :func:`parameter_defaults`) takes any value. A non-empty list default whose
+    items share a type asks the same of the value's items."""
+    if default is None:
+        return None
+    singular, _ = _VALUE_KINDS.get(type(default), (f"a {type(default).__name__}", ""))
+    if not _fits(value, default):
+        return singular + (" (quote digits to make them one: '\"12\"')" if isinstance(default, str) else "")
+    if isinstance(default, list) and default and len({type(item) for item in default}) == 1:
+        if any(not _fits(item, default[0]) for item in value):
+            return f"a list of {_VALUE_KINDS.get(type(default[0]), ('', 'values'))[1]}"
+    return None

@@ -179,6 +179,24 @@ PROFILES["heldout"]["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_
 
 DEFAULT_PROFILE = "tiny"
 
+# The runner's schema beyond the types of the parameters cells' defaults (which
+# :func:`motion_transition.study.notebooks.parameter_mismatch` checks): the parameters of any
+# notebook for which zero or less is no run, and those whose 0 means "none" or "off". The
+# command line's values are checked against both before any notebook runs. The training knobs
+# among them follow training/config.py's POSITIVE_FIELDS and NON_NEGATIVE_FIELDS
+# (tests/test_run_safety.py); this module stays free of torch, so they are listed here.
+POSITIVE_PARAMETERS = frozenset({
+    "batch_size", "iterations", "stage1_iterations", "checkpoint_every", "lr", "lr_reference_batch",
+    "min_transition", "max_transition", "latent_size", "experts", "lstm_size", "encoder_hidden", "encoding_size",
+    "time_embedding_size", "context_frames", "n_samples", "slow_windows", "timing_repeats", "inference_batch",
+    "latency_rounds", "eval_sequence_length", "minutes_per_run", "budget_ms",
+})
+NON_NEGATIVE_PARAMETERS = frozenset({
+    "seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "lr_final", "stage2_lr", "max_minutes", "threads",
+    "kl_weight", "kl_free_bits", "kl_warmup_epochs", "target_noise_std", "t_zero", "time_embedding_clamp",
+    "n_examples", "slow_factor", "evaluation_threads",
+})
+
 # Set by the runner or by notebook_parameters, never taken from a profile.
 RESERVED = ("profile", "output_dir", "reports_dir")
 
@@ -254,3 +272,16 @@ def _check_serialisable(params):
         json.dumps(params)
     except TypeError as error:
         raise TypeError(f"notebook parameters must be JSON-serialisable: {error}") from None
+
+
+def parameter_out_of_range(name, value) -> str | None:
+    """What the number ``value`` of the parameter ``name`` should have been by
+    :data:`POSITIVE_PARAMETERS` and :data:`NON_NEGATIVE_PARAMETERS` ("a positive number"), or
+    None when it is in range or not a number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    if name in POSITIVE_PARAMETERS and value <= 0:
+        return "a positive number"
+    if name in NON_NEGATIVE_PARAMETERS and value < 0:
+        return "a number >= 0"
+    return None

@@ -88,7 +88,18 @@ def load_index(dataset_dir):
 
 
 def index_row(result, previous=None):
-    """The index entry of ``result``; a failure keeps the links of the last good report."""
+    """The index entry of a notebook after ``result``.
+
+    An ok run's row is its own: report, data, parameters. A failed run changes nothing of what
+    the repository says about its reports: the row ``previous`` stays as it was, with the
+    failure recorded beside it (``last_failure``: :func:`failure_record`), so that a mistaken
+    run cannot turn a published report into a "failed" one. A notebook that has no row yet gets
+    ``{"status": "failed", "last_failure": ...}``: it has no report.
+    """
+    if not result.ok:
+        row = dict(previous) if previous else {"status": "failed"}
+        row["last_failure"] = failure_record(result)
+        return row
     row = {
         "status": result.status,
         "date": result.date,
@@ -98,17 +109,23 @@ def index_row(result, previous=None):
     }
     if result.ignored:
         row["ignored"] = result.ignored
-    if result.ok:
-        row.update(html=result.html.name, data_dir=f"{result.data_dir.name}/")
-        return row
+    row.update(html=result.html.name, data_dir=f"{result.data_dir.name}/")
+    return row
+
+
+def failure_record(result):
+    """What the index keeps of a failed run: its time, its error in one line, its profile and
+    parameters."""
     failure = result.failure
     where = "" if failure.index is None else f"cell {failure.index}: "
-    row["error"] = f"{where}{failure.ename}: {failure.evalue}"
-    previous = previous or {}
-    if previous.get("html"):
-        row.update({key: previous[key] for key in ("html", "data_dir") if key in previous})
-        row["last_ok"] = previous["date"] if previous.get("status") == "ok" else previous.get("last_ok")
-    return row
+    evalue = failure.evalue.strip().splitlines()[0] if failure.evalue.strip() else ""
+    return {
+        "date": result.date,
+        "error": f"{where}{failure.ename}: {evalue}",
+        "wall_s": round(result.wall_s, 1),
+        "profile": result.profile,
+        "parameters": result.parameters,
+    }
 
 
 def update_index(dataset_dir, dataset, result):
@@ -154,7 +171,16 @@ table { border-collapse: collapse; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
 code { font-size: 0.85em; white-space: pre-wrap; }
 .ok { color: #1a7f37; } .failed { color: #cf222e; }
+details.last-failure { font-size: 0.8em; color: #57606a; margin-top: 0.3em; }
 """
+
+
+def _last_failure_note(failure):
+    """The discreet note of a row's ``last_failure``: folded, its error and parameters inside."""
+    esc = html.escape
+    parameters = esc(json.dumps(failure.get("parameters", {}), sort_keys=True))
+    return (f'<details class="last-failure"><summary>last run failed, {esc(failure.get("date", ""))}</summary>'
+            f'{esc(failure.get("error", ""))}<br><code>{parameters}</code></details>')
 
 
 def _index_cells(name, row):
@@ -162,19 +188,21 @@ def _index_cells(name, row):
     esc = html.escape
     link = f'<a href="{esc(row["html"])}">{esc(name)}</a>' if row.get("html") else esc(name)
     status = f'<span class="{esc(row["status"])}">{esc(row["status"])}</span>'
-    if row.get("error"):
+    if row.get("error"):  # a row of the older layout, where a failure replaced the row
         status += f"<br>{esc(row['error'])}"
     if row.get("last_ok"):
         status += f"<br>report shown: last ok run, {esc(row['last_ok'])}"
+    if row.get("last_failure"):
+        status += _last_failure_note(row["last_failure"])
     data = f'<a href="{esc(row["data_dir"])}">{esc(row["data_dir"])}</a>' if row.get("data_dir") else ""
-    parameters = esc(json.dumps(row.get("parameters", {}), sort_keys=True))
+    parameters = f'<code>{esc(json.dumps(row["parameters"], sort_keys=True))}</code>' if "parameters" in row else ""
     return [
         link,
         status,
-        f"{row.get('wall_s', 0):.1f} s",
+        f"{row['wall_s']:.1f} s" if "wall_s" in row else "",
         esc(row.get("date", "")),
         esc(row.get("profile", "")),
-        f"<code>{parameters}</code>",
+        parameters,
         data,
     ]
 

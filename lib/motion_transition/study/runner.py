@@ -6,7 +6,9 @@ the reviewed source, each paired with an output-free ``NN_name.ipynb`` (see
 
 1. converts the ``.py`` to a notebook in ``build/notebooks/``;
 2. keeps the profile's parameters (:mod:`motion_transition.study.profiles`) plus the command-line
-   overrides that the notebook's ``parameters`` cell declares, and warns about the rest;
+   overrides that the notebook's ``parameters`` cell declares, and warns about the rest (the
+   overrides are checked before the first notebook runs: each must have the type of the cell's
+   default and be in the range :mod:`~motion_transition.study.profiles` declares);
 3. executes it with papermill in the repository root, with ``output_dir`` set to
    ``reports/<dataset>/<name>_data/`` for the data behind its figures (CSV/JSON);
 4. on success writes ``reports/<dataset>/<name>.html`` (the executed notebook itself goes to
@@ -14,7 +16,12 @@ the reviewed source, each paired with an output-free ``NN_name.ipynb`` (see
    cell keeps the executed notebook in ``build/failed/<name>.ipynb`` instead, so that the
    reports never hold a traceback, and stops (later notebooks build on earlier ones);
 5. records the outcome in ``reports/<dataset>/index.json`` and ``index.html``, merged with
-   the rows earlier runs left.
+   the rows earlier runs left (a failure leaves the published row as it was and is recorded
+   beside it, as its ``last_failure``).
+
+Ctrl-C or SIGTERM stops a run on one clean path: the running notebook's scratch folder
+(``build/staging/``) is removed, nothing of it is published, one line says so, and the exit
+status is 130 or 143. A report already being published is finished first.
 
 Command line::
 
@@ -27,9 +34,9 @@ Command line::
 """
 
 import argparse
-import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -44,7 +51,9 @@ from papermill.exceptions import PapermillExecutionError
 from motion_transition.study.notebooks import (ERROR_MARKER_TAG, INJECTED_TAG, KERNEL_ARGUMENTS, KERNEL_NAME,
                                                NOTEBOOK_GLOB, check_kernel, convert_notebook, declared_parameters,
                                                discover_notebooks, select_notebooks, split_parameters, sync_notebooks)
+from motion_transition.study.interrupts import INTERRUPTIONS, Interrupted, StudyKernelManager
 from motion_transition.study.profiles import DEFAULT_PROFILE, notebook_parameters, profile_names
+from motion_transition.study.overrides import ParameterError, override_problems, parse_override
 from motion_transition.study.reports import now_utc, publish, update_index
 from motion_transition.util import atomic, repository
 from motion_transition.util.repository import BUILD_DIR_ENV
@@ -190,22 +199,6 @@ def _git_revision(root):
     return done.stdout.strip() or None
 
 
-def parse_override(text):
-    """``"key=value"`` to ``(key, value)``; the value is JSON when it parses, else a string.
-
-    So ``seed=3`` gives an int, ``flag=true`` a bool, ``x=null`` None, ``name=walk`` a string.
-    """
-    key, sep, raw = text.partition("=")
-    key = key.strip()
-    if not sep or not key.isidentifier():
-        raise ValueError(f"expected key=value with a Python identifier as key, got {text!r}")
-    try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = raw
-    return key, value
-
-
 # --------------------------------------------------------------------------- failures
 
 
@@ -276,37 +269,76 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     Returns a :class:`NotebookResult`; a failure is reported in it, not raised, with the
     executed notebook in ``build/failed/``. ``parameters["dataset"]`` picks the reports folder.
     With a ``label``, prints one progress line: the label, then the outcome and wall time.
+    An interruption (Ctrl-C, or SIGTERM under :func:`main`) removes the run's scratch folder
+    and propagates; the published reports stay as they were.
     """
     name = Path(py_path).stem
-    dataset_dir = paths.dataset_dir(report_folder(parameters))
-    data_dir = dataset_dir / f"{name}_data"
-    failed_copy = paths.build_dir / "failed" / f"{name}.ipynb"
     # This run's own scratch folder (executed notebook, staged data): two runs of one notebook
     # at once, into different reports folders, must not share (or delete) each other's.
     (paths.build_dir / "staging").mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f"{report_folder(parameters)}-{name}-", dir=paths.build_dir / "staging"))
-    executed = scratch / f"{name}.ipynb"
-    start, date = time.monotonic(), now_utc()
-    result = NotebookResult(name, "failed", 0.0, date, profile, {}, data_dir=data_dir)
     progress = _Progress(label)
-    published = None
     try:
-        source = convert_notebook(py_path, paths.build_dir)
-        declared = declared_parameters(source)
-        if "reports_dir" in declared:  # the sweeps publish their variants beside this run's reports
-            parameters = {**parameters, "reports_dir": paths.for_notebook(paths.reports_dir)}
-        result.parameters, result.ignored = split_parameters(parameters, declared)
-        if result.ignored:
-            _warn(f"{name} does not declare, and so ignores: {', '.join(result.ignored)}")
-        # The notebook writes its data into a staging folder, swapped in only if it succeeds: a
-        # failed run leaves the published data as it was.
-        published = paths.root / result.parameters["output_dir"] if "output_dir" in result.parameters else None
-        staging = scratch / f"{name}_data"
-        run_parameters = dict(result.parameters)
-        if published is not None:
-            staging.mkdir()
-            run_parameters["output_dir"] = paths.for_notebook(staging)
-        progress.start()  # after the warnings, which would otherwise split the line
+        return _run_in_scratch(py_path, parameters, paths, profile, scratch, progress)
+    except KeyboardInterrupt:
+        progress.interrupted()
+        raise
+    finally:
+        with INTERRUPTIONS.deferred():  # a second Ctrl-C waits for the clean-up
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run_in_scratch(py_path, parameters, paths, profile, scratch, progress):
+    """:func:`run_notebook` with its scratch folder made: execute, then publish or keep the failure."""
+    name = Path(py_path).stem
+    dataset_dir = paths.dataset_dir(report_folder(parameters))
+    executed, staging = scratch / f"{name}.ipynb", scratch / f"{name}_data"
+    start = time.monotonic()
+    result = NotebookResult(name, "failed", 0.0, now_utc(), profile, {}, data_dir=dataset_dir / f"{name}_data")
+    try:
+        _execute(py_path, parameters, paths, result, executed, staging, progress)
+        exception = None
+    except Exception as error:  # any failure of the run is reported the same way
+        exception = error
+    INTERRUPTIONS.raise_pending()  # an interrupted run is neither published nor kept as a failure
+    result.wall_s = time.monotonic() - start
+
+    nb = nbformat.read(executed, as_version=4) if executed.exists() else None
+    # A cell tagged raises-exception lets papermill go on, but its traceback must not be
+    # published either, hence the check of a "successful" notebook too.
+    result.failure = locate_failure(nb, exception) if nb is not None else None
+    if result.failure is None and exception is not None:
+        result.failure = CellFailure(None, "", type(exception).__name__, _exception_text(exception))
+    # Once begun, keeping a failure or publishing a report finishes before an interruption
+    # stops the run: a report is never half-published.
+    with INTERRUPTIONS.deferred():
+        if result.failure is not None:
+            _keep_failure(result, nb, executed, staging, paths)
+        else:
+            _publish_success(result, nb, staging, dataset_dir, paths)
+    progress.finish(result)
+    return result
+
+
+def _execute(py_path, parameters, paths, result, executed, staging, progress):
+    """Execute the notebook into ``executed``, its data into ``staging``; fills in the
+    parameters ``result`` passed and ignored. Raises what the execution raised."""
+    name = Path(py_path).stem
+    source = convert_notebook(py_path, paths.build_dir)
+    declared = declared_parameters(source)
+    if "reports_dir" in declared:  # the sweeps publish their variants beside this run's reports
+        parameters = {**parameters, "reports_dir": paths.for_notebook(paths.reports_dir)}
+    result.parameters, result.ignored = split_parameters(parameters, declared)
+    if result.ignored:
+        _warn(f"{name} does not declare, and so ignores: {', '.join(result.ignored)}")
+    # The notebook writes its data into a staging folder, swapped in only if it succeeds: a
+    # failed run leaves the published data as it was.
+    run_parameters = dict(result.parameters)
+    if "output_dir" in result.parameters:
+        staging.mkdir()
+        run_parameters["output_dir"] = paths.for_notebook(staging)
+    progress.start()  # after the warnings, which would otherwise split the line
+    with INTERRUPTIONS.watching():
         papermill.execute_notebook(
             str(source),
             str(executed),
@@ -316,42 +348,33 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
             cwd=str(paths.root),
             progress_bar=False,
             extra_arguments=KERNEL_ARGUMENTS,
+            kernel_manager_class=StudyKernelManager,
+            on_cell_start=INTERRUPTIONS.stop_before_cell,
         )
-        exception = None
-    except Exception as error:  # any failure of the run is reported the same way
-        exception = error
-    result.wall_s = time.monotonic() - start
 
-    nb = nbformat.read(executed, as_version=4) if executed.exists() else None
-    # A cell tagged raises-exception lets papermill go on, but its traceback must not be
-    # published either, hence the check of a "successful" notebook too.
-    result.failure = locate_failure(nb, exception) if nb is not None else None
-    if result.failure is None and exception is not None:
-        result.failure = CellFailure(None, "", type(exception).__name__, _exception_text(exception))
 
-    if result.failure is not None:
-        failed_copy.parent.mkdir(parents=True, exist_ok=True)
-        if nb is not None:
-            os.replace(executed, failed_copy)
-            result.failed_notebook = failed_copy
-        if published is not None and staging.exists():  # what the failed run wrote, for a look
-            failed_data = failed_copy.parent / f"{name}_data"
-            shutil.rmtree(failed_data, ignore_errors=True)
-            os.replace(staging, failed_data)
-        shutil.rmtree(scratch, ignore_errors=True)
-        progress.finish(result)
-        return result
+def _keep_failure(result, nb, executed, staging, paths):
+    """Move the executed notebook and the data of a failed run to ``build/failed/``, for a look."""
+    failed_copy = paths.build_dir / "failed" / f"{result.name}.ipynb"
+    failed_copy.parent.mkdir(parents=True, exist_ok=True)
+    if nb is not None:
+        os.replace(executed, failed_copy)
+        result.failed_notebook = failed_copy
+    if staging.exists():
+        failed_data = failed_copy.parent / f"{result.name}_data"
+        shutil.rmtree(failed_data, ignore_errors=True)
+        os.replace(staging, failed_data)
 
+
+def _publish_success(result, nb, staging, dataset_dir, paths):
+    """Swap the staged data in, write the report, and drop what older runs left."""
     result.status = "ok"
-    if published is not None:
-        atomic.swap_in_folder(staging, published)
+    if "output_dir" in result.parameters:
+        atomic.swap_in_folder(staging, paths.root / result.parameters["output_dir"])
     executed_dir = paths.build_dir / "executed" / dataset_dir.name
     result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root), executed_dir)
-    (dataset_dir / f"{name}.ipynb").unlink(missing_ok=True)  # an executed copy of an older layout
-    shutil.rmtree(scratch, ignore_errors=True)
-    failed_copy.unlink(missing_ok=True)  # an old failure would only mislead now
-    progress.finish(result)
-    return result
+    (dataset_dir / f"{result.name}.ipynb").unlink(missing_ok=True)  # an executed copy of an older layout
+    (paths.build_dir / "failed" / f"{result.name}.ipynb").unlink(missing_ok=True)  # an old failure would mislead
 
 
 class _Progress:
@@ -367,9 +390,15 @@ class _Progress:
         self.started = True
 
     def finish(self, result):
+        self._end(f"{result.status} in {result.wall_s:.1f} s")
+
+    def interrupted(self):
+        self._end("interrupted")
+
+    def _end(self, outcome):
         if self.label:
             opening = " " if self.started else f"{self.label} ... "
-            print(f"{opening}{result.status} in {result.wall_s:.1f} s", flush=True)
+            print(f"{opening}{outcome}", flush=True)
 
 
 def report_folder(parameters) -> str:
@@ -381,17 +410,23 @@ def report_folder(parameters) -> str:
 
 
 def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
-    """Run the selected notebooks (all by default) in name order; stop at the first failure.
+    """Run the selected notebooks (all when ``names`` is None) in name order; stop at the first
+    failure.
 
     ``overrides`` are command-line parameters, applied over the profile's
-    (:func:`motion_transition.study.profiles.notebook_parameters`). The index of each data set is
-    updated after every notebook. Returns the :class:`NotebookResult` of each notebook run;
-    only the last can have failed.
+    (:func:`motion_transition.study.profiles.notebook_parameters`) and checked first, against
+    the types of the selected notebooks' defaults (:func:`override_problems`: a
+    :class:`ParameterError` before any notebook runs). The index of each data set is updated
+    after every notebook. Returns the :class:`NotebookResult` of each notebook run; only the
+    last can have failed.
     """
     paths = paths or StudyPaths.default()
     notebooks = select_notebooks(discover_notebooks(paths.notebooks_dir), names)
     if not notebooks:
         raise ValueError(f"no notebooks ({NOTEBOOK_GLOB}) in {paths.notebooks_dir}")
+    problems = override_problems(notebooks, overrides or {})
+    if problems:
+        raise ParameterError(problems)
     check_kernel()
 
     results = []
@@ -402,9 +437,13 @@ def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
         parameters["output_dir"] = paths.for_notebook(dataset_dir / f"{name}_data")
 
         label = f"[{number}/{len(notebooks)}] {name}"
-        result = run_notebook(py_path, parameters, paths, profile, label=label)
-
-        update_index(dataset_dir, report_folder(parameters), result)
+        try:
+            result = run_notebook(py_path, parameters, paths, profile, label=label)
+        except Interrupted as stop:
+            stop.notebook = name
+            raise
+        with INTERRUPTIONS.deferred():  # the index follows the report just published
+            update_index(dataset_dir, report_folder(parameters), result)
         results.append(result)
         if not result.ok:
             skipped = [path.stem for path in notebooks[number:]]
@@ -450,8 +489,21 @@ def _overrides(args):
     return overrides
 
 
+def notebook_names(text):
+    """The names of ``--notebooks`` (None: the option was not given, so all); a ValueError when
+    it names none (``""`` or ``","``), which must not silently mean the whole study."""
+    if text is None:
+        return None
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise ValueError(f"--notebooks {text!r} names no notebook; give stems or numbers (00_data,01), "
+                         "or leave the option out to run them all")
+    return names
+
+
 def main(argv=None):
-    """Entry point; returns the exit status (0 ok, 1 a notebook failed, 2 bad usage)."""
+    """Entry point; returns the exit status (0 ok, 1 a notebook failed, 2 bad usage, 130 or 143
+    interrupted by SIGINT or SIGTERM)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.build_dir is not None:
@@ -471,12 +523,21 @@ def main(argv=None):
         return 0
 
     try:
-        overrides = _overrides(args)
-        names = [name.strip() for name in (args.notebooks or "").split(",") if name.strip()] or None
-        results = run_study(args.profile, names, overrides, paths)
+        with INTERRUPTIONS.handled():
+            results = run_study(args.profile, notebook_names(args.notebooks), _overrides(args), paths)
+    except ParameterError as error:
+        for problem in error.problems:
+            print(f"study: {problem}", file=sys.stderr)
+        return 2
     except (KeyError, ValueError, RuntimeError) as error:
         print(f"study: {error.args[0] if error.args else error}", file=sys.stderr)
         return 2
+    except Interrupted as stop:
+        print(f"study: {stop.message()}", file=sys.stderr)
+        return 128 + stop.signum
+    except KeyboardInterrupt:  # outside the handlers' reach (say, before they were installed)
+        print("study: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
 
     if results and not results[-1].ok:
         print(f"study: {results[-1].message()}", file=sys.stderr)

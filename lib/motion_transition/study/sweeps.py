@@ -60,6 +60,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+from motion_transition.models import checkpoints
 from motion_transition.study import reports as study_reports
 from motion_transition.study import runner as study
 from motion_transition.study.notebooks import parameter_defaults
@@ -138,14 +139,16 @@ def under_root(path, root=None):
 
 
 def input_fingerprint(parameters, root=None):
-    """What a run reads besides its parameters: the SHA-256 of the manifold checkpoint (None
-    if absent), so that a retrained manifold at the same path invalidates the variants."""
+    """What a run reads besides its parameters: the SHA-256 of the manifold checkpoint as first
+    written (None if absent; :func:`checkpoints.origin_sha256`: a file converted to the safe
+    format keeps its weights' name), so that a retrained manifold at the same path invalidates
+    the variants."""
     path = parameters.get("manifold_checkpoint")
     if not path:
         return {"manifold_sha256": None}
     try:
-        return {"manifold_sha256": atomic.file_sha256(under_root(path, root))}
-    except OSError:
+        return {"manifold_sha256": checkpoints.origin_sha256(under_root(path, root))}
+    except (OSError, checkpoints.CheckpointError):
         return {"manifold_sha256": None}
 
 

@@ -27,6 +27,9 @@ Speed (the paper trains on a GPU at batch 32; this study mostly has two CPU core
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
+import typing
 from dataclasses import dataclass, field
 
 from motion_transition.models.model import ManifoldConfig, SamplerConfig
@@ -88,6 +91,9 @@ class TrainConfig:
     # by its untrained value instead (the first recipe: there the rotation term effectively
     # weighed ~190x the FK position term).
     loss_units: str = "si"            # "si" | "cm" | "untrained"
+    # The sampler's L_foot (weight 0.5). Off for RTN as the paper's Table 1 retrains it; on for
+    # "RTN + skating loss" and for the method.
+    sampler_foot_loss: bool = True
     # optimiser
     lr: float = 1e-4                  # [paper] 1e-4 for the manifold, 1e-3 for the sampler
     lr_final: float = 1e-5            # [paper] manifold; the sampler keeps lr constant when equal
@@ -120,3 +126,158 @@ class TrainConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in self.model.items()})
 
 
+# --------------------------------------------------------------------------- validation
+#
+# What the command line checks before any work (:func:`config_from_fields`), so that a typo
+# costs one line of error, not a traceback minutes into a run.
+
+# Sizes, counts and periods for which zero or less is no run (a batch of 0, a log every 0 steps).
+POSITIVE_FIELDS = frozenset({"batch_size", "window", "window_offset", "sequence_length", "stage1_iterations",
+                             "iterations", "min_transition", "max_transition", "lr", "checkpoint_every",
+                             "log_every", "lr_reference_batch"})
+# Fields whose 0 means "none" or "off" (stage2_iterations 0: stage 1 only; threads 0: as is).
+NON_NEGATIVE_FIELDS = frozenset({"seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "kl_weight",
+                                 "kl_free_bits", "kl_warmup_epochs", "lr_final", "stage2_lr", "max_minutes",
+                                 "stop_at_step", "threads"})
+SEED_LIMIT = 2**32   # numpy's seeds are below it
+CHOICES = {
+    "kind": ("manifold", "sampler"),
+    "kl_normalisation": ("per_dimension", "untrained"),
+    "split": ("standard", "heldout-content"),
+    "loss_units": ("si", "cm", "untrained"),
+    "precision": ("auto", "float32", "bfloat16"),
+    "lr_batch_rule": tuple(LR_BATCH_POWER),
+}
+# The model's sizes (ManifoldConfig / SamplerConfig fields) for which zero or less is no network.
+POSITIVE_MODEL_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "encoder_hidden",
+                                   "encoding_size", "lstm_size", "time_embedding_size", "context_frames"})
+
+_KINDS_OF_VALUE = {int: "an integer", float: "a number", bool: "true or false", str: "a string",
+                   tuple: "a list", dict: "an object ({...})"}
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run; ``problems`` holds one :class:`FieldProblem` per mistake."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("; ".join(problem.text for problem in self.problems))
+
+
+@dataclass(frozen=True)
+class FieldProblem:
+    """One mistake: ``field`` is the field it names first (``model.lstm_size`` for a model field)
+    and ``text`` says it in one line (``batch_size = 0: expected a positive integer``)."""
+
+    field: str
+    text: str
+
+
+def _shown_value(value) -> str:
+    """``value`` as the user typed it (JSON), for a message."""
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def _type_mismatch(value, expected: type) -> str | None:
+    """What ``value`` should have been when it is not of the field type ``expected``; else None.
+    An integer will do for a float field, a bool never does for a number field."""
+    if expected is float:
+        fits = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        return None if fits else "a finite number"
+    if expected is int:
+        fits = isinstance(value, int) and not isinstance(value, bool)
+    elif expected is tuple:
+        fits = isinstance(value, (list, tuple))
+    else:
+        fits = isinstance(value, expected)
+    return None if fits else _KINDS_OF_VALUE.get(expected, expected.__name__)
+
+
+def _range_mismatch(name: str, value, expected: type, positive, non_negative) -> str | None:
+    """What a number of the field type ``expected`` should have been, by the field's range;
+    else None."""
+    what = "integer" if expected is int else "number"
+    if name in positive and value <= 0:
+        return f"a positive {what}"
+    if name in non_negative and value < 0:
+        return f"an {what} >= 0" if what == "integer" else f"a {what} >= 0"
+    if name == "seed" and value >= SEED_LIMIT:
+        return f"an integer below 2**32 ({SEED_LIMIT})"
+    return None
+
+
+def _field_problems(values: dict, config_class, prefix="", positive=frozenset(), non_negative=frozenset()):
+    """The :class:`FieldProblem` of each entry of ``values`` that is not a field of
+    ``config_class``, not of its field's type, or out of its range."""
+    hints = typing.get_type_hints(config_class)
+    unknown = sorted(set(values) - set(hints))
+    if unknown:
+        names = ", ".join(prefix + name for name in unknown)
+        yield FieldProblem(prefix + unknown[0], f"unknown {config_class.__name__} fields: {names}")
+    for name in sorted(set(values) & set(hints)):
+        value, shown = values[name], f"{prefix}{name} = {_shown_value(values[name])}"
+        expected = _type_mismatch(value, hints[name])
+        if expected is None and hints[name] in (int, float):
+            expected = _range_mismatch(name, value, hints[name], positive, non_negative)
+        if expected is None and name in CHOICES and not prefix and value not in CHOICES[name]:
+            expected = "one of " + ", ".join(CHOICES[name])
+        if expected is not None:
+            yield FieldProblem(prefix + name, f"{shown}: expected {expected}")
+
+
+def _list_problems(fields: dict):
+    """The list-valued fields' problems: their items' types."""
+    betas = fields.get("betas")
+    if isinstance(betas, (list, tuple)):
+        if len(betas) != 2 or any(_type_mismatch(b, float) or not 0 <= b < 1 for b in betas):
+            yield FieldProblem("betas", f"betas = {_shown_value(betas)}: expected two numbers in [0, 1), "
+                                        "as [0.5, 0.9]")
+    model = fields.get("model")
+    hidden = model.get("decoder_hidden") if isinstance(model, dict) else None
+    if isinstance(hidden, (list, tuple)) and any(_type_mismatch(size, int) or size <= 0 for size in hidden):
+        yield FieldProblem("model.decoder_hidden", f"model.decoder_hidden = {_shown_value(hidden)}: "
+                                                   "expected a list of positive integers")
+
+
+def _consistency_problems(config: TrainConfig):
+    """The problems between fields, each of which is fine alone."""
+    if config.min_transition > config.max_transition:
+        yield FieldProblem("min_transition", f"min_transition = {config.min_transition}: expected at most "
+                                             f"max_transition ({config.max_transition})")
+    if config.kind == "manifold" and 2 * config.sequence_length > config.window:
+        yield FieldProblem("sequence_length", f"sequence_length = {config.sequence_length}: expected at most "
+                                              f"half the window ({config.window} frames): a window holds two rollouts")
+    context = config.model.get("context_frames", SamplerConfig.context_frames)
+    if config.kind == "sampler" and context + config.max_transition + 1 > config.window:
+        yield FieldProblem("window", f"window = {config.window}: expected at least context_frames + "
+                                     f"max_transition + 1 = {context + config.max_transition + 1} frames")
+
+
+def config_problems(fields: dict) -> list[FieldProblem]:
+    """Every mistake in ``fields`` (TrainConfig fields as JSON gives them): unknown names, wrong
+    types, values out of range, fields that contradict each other. Empty when they can run."""
+    problems = list(_field_problems(fields, TrainConfig, positive=POSITIVE_FIELDS, non_negative=NON_NEGATIVE_FIELDS))
+    model = fields.get("model", {})
+    if isinstance(model, dict) and fields.get("kind", "manifold") in CHOICES["kind"]:
+        model_class = ManifoldConfig if fields.get("kind", "manifold") == "manifold" else SamplerConfig
+        problems += _field_problems(model, model_class, prefix="model.", positive=POSITIVE_MODEL_FIELDS)
+    problems += _list_problems(fields)
+    if not problems:
+        problems += _consistency_problems(_as_config(fields))
+    return problems
+
+
+def _as_config(fields: dict) -> TrainConfig:
+    """The :class:`TrainConfig` of valid ``fields`` (JSON lists become the tuples of the fields)."""
+    return TrainConfig(**{k: tuple(v) if k == "betas" else v for k, v in fields.items()})
+
+
+def config_from_fields(fields: dict) -> TrainConfig:
+    """The :class:`TrainConfig` of ``fields``, or a :class:`ConfigError` listing every mistake."""
+    problems = config_problems(fields)
+    if problems:
+        raise ConfigError(problems)
+    return _as_config(fields)

@@ -42,9 +42,11 @@ from torch.profiler import record_function
 
 from motion_transition.data.datasets import SPLITS, MotionData, load_motion_data, select_split
 from motion_transition.data.features import MotionFrames, next_hip_in_current_axes
-from motion_transition.models.checkpoints import load_manifold, record_release
+from motion_transition.models import checkpoints
+from motion_transition.models.checkpoints import load_manifold
 from motion_transition.models.model import (CharacterState, MotionManifold, TransitionSampler, blend_states,
                                             condition_inputs, state_positions)
+from motion_transition.training.checkpointing import CheckpointMixin
 from motion_transition.training.compiled import compiled_step
 from motion_transition.training.config import CENTIMETRES_PER_METRE, LR_BATCH_POWER, TrainConfig, TrainingError
 from motion_transition.training.log import append_log, log_fields, truncate_log
@@ -65,7 +67,7 @@ class _Objective(torch.nn.Module):
         return self._trainer[0].raw_losses(batch, n, stage, sampling_probability, generator)
 
 
-class Trainer:
+class Trainer(CheckpointMixin):
     """Trains one run; :meth:`run` resumes from ``run_dir/checkpoint.pt`` when it exists."""
 
     def __init__(self, config: TrainConfig, data: MotionData | None = None):
@@ -335,6 +337,8 @@ class Trainer:
         """What each raw term is multiplied by in the total: its weight over its scale."""
         weights = dict(self.WEIGHTS[self.config.kind])
         scales = dict(self.loss_scales)
+        if self.config.kind == "sampler" and not self.config.sampler_foot_loss:
+            weights["foot"] = 0.0  # still computed and logged: how much RTN skates as it trains
         if self.config.kind == "manifold":
             weights["kl"] = self.config.kl_weight * self.kl_ramp(self.step)
             if self.config.kl_normalisation == "per_dimension":
@@ -368,89 +372,6 @@ class Trainer:
             dist.all_reduce(values)
             terms = dict(zip(terms, (values / self.world).tolist()))
         self.loss_scales = {k: max(float(v), 1e-8) for k, v in terms.items()}
-
-    # --- checkpoints ---
-
-    def state_dict(self, inference_only: bool = False) -> dict:
-        model_state = {k: v for k, v in self.model.state_dict().items()
-                       if not (self.config.kind == "sampler" and k.startswith("manifold."))}
-        ckpt = {
-            "kind": self.config.kind,
-            "precision": self.precision,
-            "train_config": dataclasses.asdict(self.config),
-            "model_config": dataclasses.asdict(self.model.cfg),
-            "skeleton": self.skeleton.to_dict(),
-            "dataset": self.data.name,
-            "step": self.step,
-            "stage": self.stage,
-            "elapsed_seconds": self.elapsed,
-            "loss_scales": self.loss_scales,
-            "model": model_state,
-            "torch_version": torch.__version__,
-        }
-        if self.config.kind == "sampler":
-            ckpt["manifold"] = self.model.manifold.state_dict()
-            ckpt["manifold_config"] = dataclasses.asdict(self.model.manifold.cfg)
-        if not inference_only:
-            ckpt["optimizer"] = self.optimizer.state_dict()
-            ckpt["rng"] = {"torch": torch.get_rng_state(), "generator": self.generator.get_state(),
-                           "numpy": np.random.get_state(), "python": random.getstate()}
-        return ckpt
-
-    def save_checkpoint(self):
-        if self.is_main:
-            atomic.torch_save(self.state_dict(), self.checkpoint_path)
-        self._barrier()
-
-    # Fields that may change between a run and its resumption without changing what is trained.
-    # A run may move between machines (device, threads) and in or out of compilation (the same
-    # operations, fused), but not between precisions: that changes what is computed.
-    BOOKKEEPING = {"run_dir", "data_path", "max_minutes", "stop_at_step", "checkpoint_every", "log_every", "threads",
-                   "progress", "iterations", "manifold_checkpoint", "device", "compile_step"}
-    # The manifold's settings that only stage 2 reads: a checkpoint still in stage 1 may be
-    # resumed with others, so that two stage-2 recipes can share one stage 1.
-    STAGE2_ONLY = {"stage2_iterations", "stage2_lr", "warmup_epochs"}
-
-    def load_checkpoint(self):
-        ckpt = torch.load(self.checkpoint_path, weights_only=False, map_location=self.device)
-        if ckpt["kind"] != self.config.kind:
-            raise TrainingError(f"{self.checkpoint_path}: a {ckpt['kind']} checkpoint, not a {self.config.kind} one")
-        current = json.loads(json.dumps(dataclasses.asdict(self.config)))
-        stored = json.loads(json.dumps(ckpt["train_config"]))
-        # Model settings compare with their defaults filled in: {} and the defaults are the same run.
-        current["model"] = json.loads(json.dumps(dataclasses.asdict(self.config.model_config())))
-        stored["model"] = json.loads(json.dumps(ckpt["model_config"]))
-        # A model setting since removed (read by nothing) is not a difference either.
-        stored["model"] = {k: v for k, v in stored["model"].items() if k in current["model"]}
-        # A field the checkpoint does not know was added later, at its default: not a difference.
-        ignored = set(self.BOOKKEEPING)
-        if ckpt["kind"] == "manifold" and ckpt["step"] <= stored.get("stage1_iterations", 0):
-            ignored |= self.STAGE2_ONLY   # not yet used: stage 2 may start from here with other settings
-        differ = sorted(k for k in current if k not in ignored and k in stored and current[k] != stored[k])
-        if differ:
-            raise TrainingError(f"{self.checkpoint_path} was trained with other settings ({', '.join(differ)}); "
-                                f"use another run_dir or the same settings")
-        self.model.load_state_dict(ckpt["model"], strict=False)
-        if "manifold" in ckpt:
-            self.model.manifold.load_state_dict(ckpt["manifold"])
-        self.optimizer.load_state_dict(ckpt["optimizer"])
-        self.step, self.stage, self.elapsed = ckpt["step"], ckpt["stage"], ckpt["elapsed_seconds"]
-        self.loss_scales = ckpt["loss_scales"]
-        torch.set_rng_state(ckpt["rng"]["torch"].cpu())
-        self.generator.set_state(ckpt["rng"]["generator"].cpu())
-        np.random.set_state(ckpt["rng"]["numpy"])
-        random.setstate(ckpt["rng"]["python"])
-        if self.is_main:
-            self._truncate_log(self.step)
-
-    def export(self, path, inference_only: bool = True) -> str:
-        """Write a release checkpoint (weights, configs, statistics; no optimiser), enter it in
-        the ``SHA256SUMS`` beside it, and return its SHA-256."""
-        state = self.state_dict(inference_only=inference_only)
-        if self.device.type != "cpu":
-            state = _to_cpu(state)
-        atomic.torch_save(state, Path(path))
-        return record_release(path)
 
     # --- logging ---
 
@@ -510,7 +431,7 @@ class Trainer:
     def _stop(self, what: str, values: dict):
         last = " (none written yet)"
         if self.checkpoint_path.exists():
-            last = f" (step {torch.load(self.checkpoint_path, weights_only=False, map_location='cpu')['step']})"
+            last = f" (step {checkpoints.safe_load(self.checkpoint_path)['step']})"
         raise TrainingError(f"{what} of {self.config.run_dir} (terms: {values}); training stopped. "
                             f"The last good checkpoint is {self.checkpoint_path}{last}")
 
@@ -584,14 +505,6 @@ class Trainer:
     def _barrier(self):
         if self.world > 1:
             dist.barrier()
-
-
-def _to_cpu(obj):
-    if torch.is_tensor(obj):
-        return obj.cpu()
-    if isinstance(obj, dict):
-        return {k: _to_cpu(v) for k, v in obj.items()}
-    return obj
 
 
 def train(config: TrainConfig, data: MotionData | None = None) -> dict:

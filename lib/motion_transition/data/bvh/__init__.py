@@ -10,7 +10,9 @@ vectorised fast path; a slow line-by-line scan runs only when the fast path sees
 cannot vouch for, and either parses the file anyway (blank lines, odd number formats) or
 raises a :class:`BVHError` naming the file and line.
 
-Every failure raises :class:`BVHError`; its message starts with the source (the file) and,
+Every value must be finite, finite once cast to float32, and within ``±MAX_ABS_VALUE``
+(1e6: cm for OFFSETs and positions, degrees for rotations); the writer refuses what the reader
+would. Every failure raises :class:`BVHError`; its message starts with the source (the file) and,
 where one applies, the line number: ``"walk1_subject1.bvh, line 412: expected 69 values,
 found 68"``.
 

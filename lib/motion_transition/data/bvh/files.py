@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import zipfile
@@ -14,6 +15,7 @@ from motion_transition.data.bvh.format import BVH, fail
 from motion_transition.data.bvh.header import HeaderError, parse_skeleton
 from motion_transition.data.bvh.motion import (MOTION_LINE, line_number, parse_frame_header, parse_motion,
                                                read_header_line)
+from motion_transition.util.paths import is_symlink_loop
 
 
 def read_bvh_bytes(data: bytes, source: str = "<memory>") -> BVH:
@@ -64,6 +66,8 @@ def read_bvh(path) -> BVH:
     except IsADirectoryError:
         raise fail(str(path), "is a folder, not a BVH file (see list_bvh_sources)") from None
     except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise fail(str(path), "is a symbolic link loop (following it leads back to itself)") from None
         raise fail(str(path), f"cannot read: {e.strerror or e}") from None
     return read_bvh_bytes(data, str(path))
 
@@ -162,7 +166,8 @@ def list_bvh_sources(path) -> list[BVHSource]:
     """
     path = Path(path)
     if not path.exists():
-        raise fail(str(path), "no such file or folder")
+        raise fail(str(path), "is a symbolic link loop (following it leads back to itself)" if is_symlink_loop(path)
+                   else "no such file or folder")
     if path.is_dir():
         sources = []
         for p in path.rglob("*"):

@@ -42,6 +42,43 @@ _AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 CHANNEL_NAMES = frozenset(a + kind for a in "XYZ" for kind in ("position", "rotation"))
 
 
+# The largest magnitude a BVH value may have: 1e6 cm (10 km) for an OFFSET or a position
+# channel, 1e6 degrees (2,778 turns) for a rotation channel. No capture comes near either, so
+# a value beyond is a damaged or mis-scaled file; refusing it also keeps every value well
+# inside float32 (about 3.4e38), the precision the data sets and the models work in.
+MAX_ABS_VALUE = 1e6
+
+
+def channel_kind(channel: str) -> str:
+    """``"rotation"`` or ``"position"`` for a channel name ("Hips Xposition"); ``"value"`` for
+    anything else (a bare column number)."""
+    return next((kind for kind in ("rotation", "position") if channel.endswith(kind)), "value")
+
+
+def value_problem(value: float, token: str, where: str, kind: str = "value") -> str | None:
+    """What is wrong with one parsed value, or ``None``: not finite, not finite once cast to
+    float32, or beyond :data:`MAX_ABS_VALUE`. ``token`` is its text, ``where`` says where it
+    is ("OFFSET", "frame 2, channel Hips Xposition") and ``kind`` ("OFFSET", "position",
+    "rotation" or "value") names the bound's unit."""
+    if not np.isfinite(value):
+        return f"non-finite value {token!r} in {where}"
+    with np.errstate(over="ignore"):  # the overflow is what is being tested for
+        overflows = not np.isfinite(np.float32(value))
+    if overflows:
+        return f"value {token!r} in {where} overflows float32 (largest about 3.4e38)"
+    if abs(value) > MAX_ABS_VALUE:
+        unit = {"rotation": "degrees", "position": "cm (10 km)", "OFFSET": "cm (10 km)"}.get(kind, "cm or degrees")
+        return (f"value {token!r} in {where} is beyond ±{MAX_ABS_VALUE:,.0f} {unit}, the largest {kind} accepted "
+                f"(a damaged or mis-scaled file?)")
+    return None
+
+
+def all_plausible(values: np.ndarray) -> bool:
+    """Whether every value passes :func:`value_problem` (one vectorised pass: NaN fails both
+    comparisons, and the bound lies far inside float32)."""
+    return values.size == 0 or bool(values.max() <= MAX_ABS_VALUE and values.min() >= -MAX_ABS_VALUE)
+
+
 def fail(source: str, message: str, line: int | None = None) -> BVHError:
     """The error to raise, its message prefixed by the source and (if given) the 1-based line."""
     where = source if line is None else f"{source}, line {line}"

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion_transition.data.bvh.format import channel_list_problem
+from motion_transition.data.bvh.format import all_plausible, channel_list_problem, value_problem
 
 
 class HeaderError(Exception):
@@ -69,9 +69,9 @@ def _parse_floats(tokens: list[str], what: str, line: int) -> np.ndarray:
     except ValueError:
         bad = next(t for t in tokens if not is_float(t))
         raise HeaderError(f"non-numeric value {bad!r} in {what}", line) from None
-    if not np.isfinite(values).all():
-        bad = next(t for t, v in zip(tokens, values) if not np.isfinite(v))
-        raise HeaderError(f"non-finite value {bad!r} in {what}", line)
+    if not all_plausible(values):
+        problems = (value_problem(v, t, what, what) for t, v in zip(tokens, values))
+        raise HeaderError(next((p for p in problems if p), f"an implausible value in {what}"), line)
     return values
 
 

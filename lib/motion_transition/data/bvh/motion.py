@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 
-from motion_transition.data.bvh.format import fail
+from motion_transition.data.bvh.format import all_plausible, channel_kind, fail, value_problem
 from motion_transition.data.bvh.header import is_float
 
 MOTION_LINE = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE)
@@ -148,12 +148,23 @@ def _parse_any_numbers(block: bytes, frames: int, width: int) -> np.ndarray | No
     return values.reshape(frames, width)
 
 
+def _row_problem(row: list[float], tokens: list[str], frame: int, channel_names=None) -> str:
+    """The message for the first value of a frame's ``row`` (one that
+    :func:`~motion_transition.data.bvh.format.all_plausible` refused) that is not finite, or too
+    large, naming its frame and channel (its column without ``channel_names``)."""
+    channels = channel_names or [f"column {column + 1}" for column in range(len(row))]
+    problems = (value_problem(value, token, f"frame {frame}, channel {channel}", channel_kind(channel))
+                for value, token, channel in zip(row, tokens, channels))
+    return next((p for p in problems if p), f"an implausible value in frame {frame}")
+
+
 def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, source: str,
                        channel_names=None) -> np.ndarray:
-    """Slow, line-by-line parse of the motion block: raises a :class:`~motion_transition.data.bvh.format.BVHError` at the first
-    bad line (a non-finite value named by its frame and channel), or returns ``(frames, width)``
-    when the block is fine after all (blank lines between frames, number formats the fast paths
-    leave alone)."""
+    """Slow, line-by-line parse of the motion block: raises a
+    :class:`~motion_transition.data.bvh.format.BVHError` at the first bad line (a value that is
+    not finite, overflows float32 or is too large is named by its frame and channel), or returns
+    ``(frames, width)`` when the block is fine after all (blank lines between frames, number
+    formats the fast paths leave alone)."""
     rows = []
     last_line = first_line - 1  # the last non-blank line seen
     for line_no, line in enumerate(block.decode("utf-8", errors="replace").split("\n"), start=first_line):
@@ -170,10 +181,8 @@ def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, s
         except ValueError:
             bad = next(t for t in tokens if not is_float(t))
             raise fail(source, f"non-numeric value {bad!r} in motion", line_no) from None
-        if not np.isfinite(row).all():
-            column = int(np.flatnonzero(~np.isfinite(row))[0])
-            channel = channel_names[column] if channel_names else f"column {column + 1}"
-            raise fail(source, f"non-finite value {tokens[column]!r} in frame {len(rows)}, channel {channel}", line_no)
+        if not all_plausible(np.array(row)):
+            raise fail(source, _row_problem(row, tokens, len(rows), channel_names), line_no)
         rows.append(row)
     if len(rows) < frames:
         raise fail(
@@ -185,8 +194,10 @@ def _scan_motion_lines(block: bytes, frames: int, width: int, first_line: int, s
 
 
 def parse_motion(data: bytes, start: int, frames: int, width: int, source: str, channel_names=None) -> np.ndarray:
-    """Parse the motion block ``data[start:]`` into ``(frames, width)`` float64; a non-finite
-    value (nan, inf) is an error naming its line, frame and channel."""
+    """Parse the motion block ``data[start:]`` into ``(frames, width)`` float64; a value that
+    is not finite (nan, inf), overflows float32 or exceeds
+    :data:`~motion_transition.data.bvh.format.MAX_ABS_VALUE` is an error naming its line, frame
+    and channel."""
     if width == 0:
         # No channels: a frame is an empty line, which no one can count; trust Frames:.
         return np.zeros((frames, 0), dtype=np.float64)
@@ -195,10 +206,10 @@ def parse_motion(data: bytes, start: int, frames: int, width: int, source: str, 
     if frames > 0 and block:
         for fast_path in (_parse_fixed_decimals, _parse_any_numbers):
             values = fast_path(block, frames, width)
-            if values is not None and np.isfinite(values).all():
+            if values is not None and all_plausible(values):
                 return values
             if values is not None:
-                break  # the line scan below names the first non-finite value
+                break  # the line scan below names the first value that is not finite or too large
     first_line = line_number(data, start)
     return _scan_motion_lines(raw, frames, width, first_line, source, channel_names)
 

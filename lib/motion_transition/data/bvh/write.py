@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from motion_transition.data import rotations
-from motion_transition.data.bvh.format import BVH, channel_layout, channel_list_problem, fail
+from motion_transition.data.bvh.format import (MAX_ABS_VALUE, BVH, all_plausible, channel_layout,
+                                              channel_list_problem, fail)
 from motion_transition.util import atomic
 
 
@@ -32,13 +33,35 @@ def _depth_first_order(parents: np.ndarray) -> list[int]:
     return order
 
 
+def _unwritable_value(bvh: BVH) -> str | None:
+    """What in ``bvh`` the reader would refuse (a value that is not finite or beyond
+    :data:`~motion_transition.data.bvh.format.MAX_ABS_VALUE`), in one line; ``None`` when
+    nothing: so that a written file always reads back."""
+    motion = np.asarray(bvh.motion, dtype=np.float64)
+    if not all_plausible(motion):
+        refused = ~(np.abs(motion) <= MAX_ABS_VALUE)  # NaN compares False: refused too
+        frame, column = (int(i) for i in np.argwhere(refused)[0])
+        channels = [f"{name} {channel}" for name, names in zip(bvh.names, bvh.channels) for channel in names]
+        channel = channels[column] if column < len(channels) else f"column {column + 1}"
+        return (f"{int(refused.sum())} motion values are not finite or beyond ±{MAX_ABS_VALUE:,.0f}, "
+                f"the first {motion[frame, column]:g} in frame {frame}, channel {channel}")
+    for what, values in [("OFFSET", bvh.offsets)] + [("End Site OFFSET", v) for v in bvh.end_sites.values()]:
+        if not all_plausible(np.asarray(values, dtype=np.float64)):
+            return f"an {what} is not finite or beyond ±{MAX_ABS_VALUE:,.0f} cm"
+    return None
+
+
 def format_bvh(bvh: BVH) -> str:
     """The BVH text of ``bvh`` (tab indentation, End Site blocks, six decimals).
 
     Joints are written depth first; when ``bvh`` lists them in another (parents-first)
     order, the motion columns are permuted with them, so reading the text back gives the
-    joints in depth-first order.
+    joints in depth-first order. Values the reader refuses (not finite, beyond
+    :data:`~motion_transition.data.bvh.format.MAX_ABS_VALUE`) raise a ``BVHError`` instead.
     """
+    problem = _unwritable_value(bvh)
+    if problem:
+        raise fail(bvh.source, f"refusing to write a file the reader would refuse: {problem}")
     parents = np.asarray(bvh.parents)
     if int((parents < 0).sum()) != 1:
         raise fail(bvh.source, f"expected exactly one root joint, found {int((parents < 0).sum())}")
