@@ -12,6 +12,9 @@ The command line is :mod:`motion_transition.inference.cli`.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
+
 import numpy as np
 import torch
 
@@ -35,24 +38,75 @@ def continue_signs(quats, previous_quats=None):
     return rot.quat_fix_sign(torch.cat((previous, quats), dim=1), 1)[:, 1:]
 
 
+def trained_lengths(path) -> tuple[int, int] | None:
+    """The shortest and longest transitions (frames) the sampler of checkpoint ``path`` was
+    trained on, from its ``train_config``; ``None`` where the file does not say.
+
+    Read memory-mapped and weights-only: only the small dictionaries are read, not the weights
+    (which :func:`~motion_transition.models.checkpoints.load_sampler` has already checked)."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+        config = ckpt.get("train_config") or {}
+        lengths = int(config["min_transition"]), int(config["max_transition"])
+    except Exception:  # an older or foreign layout: the lengths are unknown, nothing more
+        return None
+    return lengths if 1 <= lengths[0] <= lengths[1] else None
+
+
+@contextlib.contextmanager
+def counting_steps(sampler: TransitionSampler, on_step):
+    """Call ``on_step()`` after every step of ``sampler`` in the ``with`` block.
+
+    The rollout has no per-step callback; its LSTM cell runs exactly once a step (warm-up and
+    generation alike), so a forward hook on it counts the steps without touching the model.
+    """
+    handle = sampler.lstm.register_forward_hook(lambda *_: on_step())
+    try:
+        yield
+    finally:
+        handle.remove()
+
+
 class TransitionGenerator:
     """The eager sampler as a transition generator, on ``device`` (``"auto"``: CUDA when present;
-    inputs and outputs are NumPy arrays on the host either way)."""
+    inputs and outputs are NumPy arrays on the host either way). ``lengths``: the (shortest,
+    longest) transitions it was trained on, when known (:func:`trained_lengths`)."""
 
-    def __init__(self, sampler: TransitionSampler, device: str = "cpu"):
+    def __init__(self, sampler: TransitionSampler, device: str = "cpu", lengths: tuple[int, int] | None = None):
         from motion_transition.util.hardware import resolve_device
 
         self.device = resolve_device(device)
         self.sampler = sampler.eval().to(self.device)
         self.skeleton: Skeleton = sampler.skeleton
+        self.trained_lengths = lengths
 
     @classmethod
     def from_checkpoint(cls, path, device: str = "cpu") -> "TransitionGenerator":
-        return cls(load_sampler(path), device)
+        return cls(load_sampler(path), device, trained_lengths(path))
 
     @property
     def context_frames(self) -> int:
         return self.sampler.cfg.context_frames
+
+    def range_warning(self, n_frames: int) -> str | None:
+        """Why a transition of ``n_frames`` lies outside what the sampler was trained for, in
+        one line, or ``None`` when it lies inside: outside the trained lengths (when known), or
+        longer than the time-embedding clamp (beyond it every frame's time to arrival looks
+        alike to the network, so nothing steers it home in time)."""
+        cfg = self.sampler.cfg
+        clamp = float(cfg.time_embedding_clamp or 0.0) if cfg.time_embedding else 0.0
+        lengths = self.trained_lengths
+        outside_lengths = lengths is not None and not lengths[0] <= n_frames <= lengths[1]
+        beyond_clamp = clamp > 0 and n_frames > clamp
+        if not (outside_lengths or beyond_clamp):
+            return None
+        reasons = []
+        if lengths is not None:
+            reasons.append(f"trained on transitions of {lengths[0]}-{lengths[1]} frames")
+        if clamp > 0:
+            reasons.append(f"its time-to-arrival embedding is clamped at {clamp:g} frames")
+        return (f"{n_frames} is outside what the sampler was trained for ({'; '.join(reasons)}): "
+                f"expect drift, such as the hips rising off the ground or the target missed")
 
     def _check(self, context_quats, target_quats, n_frames):
         J = self.skeleton.num_joints
@@ -65,7 +119,7 @@ class TransitionGenerator:
             raise TransitionError(f"the sampler needs {self.context_frames} context frames, got {context_quats.shape[-3]}")
 
     @torch.no_grad()
-    def generate_transition(self, context, target, n_frames: int, seed: int | None = None):
+    def generate_transition(self, context, target, n_frames: int, seed: int | None = None, progress=None):
         """Generate ``n_frames`` frames between ``context`` and ``target``.
 
         context : (local_quats (B, C, J, 4), root_positions (B, C, 3)), C >= context frames;
@@ -75,6 +129,8 @@ class TransitionGenerator:
         seed    : None (the evaluation setting: no target noise, deterministic) or an int, which
                   draws the scheduled target noise ``z_target`` from that seed, giving one of
                   many plausible transitions.
+        progress: None or ``progress(done, total)``, called after every generated frame
+                  (``total = n_frames``), e.g. :class:`~motion_transition.util.progress.Progress`.
         Returns a dict of NumPy arrays: ``local_quats`` (B, n, J, 4) w-first, ``root_positions``
         (B, n, 3) and ``global_positions`` (B, n, J, 3), in cm.
         """
@@ -93,7 +149,15 @@ class TransitionGenerator:
         noise = None
         if seed is not None:
             noise = self.sampler.draw_noise(quats.shape[0], torch.Generator().manual_seed(seed)).to(self.device)
-        states = self.sampler.rollout(frames, n_frames, C + n_frames, noise=noise, include_target=False)
+        steps = itertools.count(1 - (C - 2))  # the first C - 2 steps warm up on the context
+
+        def frame_done():
+            done = next(steps)
+            if done > 0:
+                progress(done, n_frames)
+
+        with counting_steps(self.sampler, frame_done) if progress is not None else contextlib.nullcontext():
+            states = self.sampler.rollout(frames, n_frames, C + n_frames, noise=noise, include_target=False)
         out = self.states_to_arrays(states, previous_quats=cq[:, -1].cpu().numpy())
         if unbatched:
             out = {k: v[0] for k, v in out.items()}
