@@ -45,6 +45,8 @@ batch_size = None
 manifold_checkpoint = None
 # True: run (or resume) the sweep first; False: only gather what earlier runs left.
 run_sweeps = True
+# Simulated null comparisons behind each threshold of the effect rule.
+rule_draws = 20000
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -56,7 +58,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_effects, sweep_results
+from motion_transition.study import sweep_claims, sweep_effects, sweep_results
 from motion_transition.study.sweep_variants import HELDOUT_TAG
 
 SWEEP = "z_target"
@@ -209,25 +211,39 @@ display(Markdown(setup.budget_line() + " L2P / Interpolation of the paper's sett
                              for group, row in ratio.iterrows()) + "."))
 
 # %% [markdown]
-# ## Which differences exceed the seed spread
+# ## Which differences are effects
 #
-# Each group's mean against the paper's schedule (`paper`), on the benchmark (L2P, foot skate)
-# and the robustness checks. A difference counts only if it is larger than the seed spread
-# (the larger range over seeds of `paper` and of the group). With a single seed of `paper`
-# (the tiny budget's default) nothing can be judged, and the text says so.
+# Each group against the paper's schedule (`paper`) on the benchmark (L2P, foot skate) and the
+# robustness checks, judged by the study's effect rule (`study.effect_rule`): a difference is
+# divided by the seed-to-seed standard deviation of that figure (pooled over every
+# configuration of the study trained with several seeds at this size: the *null*), scaled by
+# the seed counts of both sides, and compared with a threshold that holds the chance of any
+# false effect among the comparison's figures to 5 %. A **finding** needs that and two seeds
+# or more on each side (and, for a variant whose seed 0 suggested it, agreement of the seeds
+# trained to replicate it); one seed gives a **lead**, as does a figure beyond the
+# single-figure 5 % threshold only. The rule's false-positive rates, measured on comparisons
+# of a seed against the other seeds of its own configuration, are in
+# `reports/<dataset>/ablations/effect_rule.json` and below.
 
 # %%
-# The figures every comparison below judges; the paper-size and held-out-content checks test the same ones.
-COMPARED = (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["foot_skate", "last_frame_to_target_cm"]),
-            ("changed_duration", ["foot_skate", "last_frame_to_target_cm"]))
-# One measurement, one effect: the unchanged case (1x) of the robustness sections is the
-# benchmark's 30-frame transition again, and is counted once.
-comparison = sweep_effects.compare_sections(table, COMPARED)
-comparison.to_csv(out / "comparison_to_paper.csv", index=False)
-text = [setup.budget_line()]
-for section, part in comparison.groupby("section", sort=False):
-    text.append(f"\n**{section}**\n\n" + sweep_effects.describe_comparison(part.drop(columns="section")))
-display(Markdown("\n".join(text)))
+# The figures every comparison below judges; the paper-size check tests the same ones.
+COMPARED = sweep_claims.COMPARED[SWEEP]
+pooled = sweep_claims.study_table(dataset, reports_dir)
+judged, text = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), draws=rule_draws)
+judged.to_csv(out / "effects.csv", index=False)
+display(Markdown(setup.budget_line() + "\n\n" + text))
+if not judged.empty:
+    sweep_claims.plot_forest(judged, title="z_target variants against the paper's schedule (LSTM 512)")
+    plt.show()
+
+# %% [markdown]
+# How often the rule calls an effect where there is none, measured on the study's own seeds (each
+# seed of a configuration against its other seeds, the null refitted without that
+# configuration), beside the old rule (a difference beyond the larger seed range):
+
+# %%
+rates = sweep_claims.rates_section(dataset, reports_dir, SWEEP, draws=rule_draws)
+display(Markdown(rates) if isinstance(rates, str) else rates)
 
 # %% [markdown]
 # ## Does the paper-size sampler agree?
@@ -243,7 +259,7 @@ display(Markdown("\n".join(text)))
 # %%
 check = sweep_effects.scale_check_sections(table, COMPARED)
 check.to_csv(out / "scale_check.csv", index=False)
-display(Markdown(sweep_effects.describe_scale_check(check)))
+display(Markdown(sweep_claims.describe_checks(pooled, SWEEP, check, "1024", "at the paper's size", draws=rule_draws)))
 check.round(4)
 
 # %% [markdown]
@@ -262,7 +278,8 @@ check.round(4)
 # %%
 heldout_check = sweep_effects.scale_check_sections(everything, COMPARED, tag=HELDOUT_TAG)
 heldout_check.to_csv(out / "heldout_check.csv", index=False)
-display(Markdown(sweep_effects.describe_scale_check(heldout_check, "on the held-out content", "held-out-content checks")))
+display(Markdown(sweep_claims.describe_checks(pooled, SWEEP, heldout_check, HELDOUT_TAG, "on the held-out content",
+                                             draws=rule_draws)))
 heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (everything["section"] == "benchmark")
                      & everything["metric"].isin(["L2P", "foot_skate"])]
 (heldout.pivot_table(index=["group", "method"], columns=["metric", "length"], values="value", aggfunc="mean").round(4)

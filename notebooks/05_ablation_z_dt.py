@@ -45,6 +45,8 @@ batch_size = None
 manifold_checkpoint = None
 # True: run (or resume) the sweep first; False: only gather what earlier runs left.
 run_sweeps = True
+# Simulated null comparisons behind each threshold of the effect rule.
+rule_draws = 20000
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -56,7 +58,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_effects, sweep_results
+from motion_transition.study import sweep_claims, sweep_effects, sweep_results
 from motion_transition.models.model import SamplerConfig
 
 SWEEP = "z_dt"
@@ -177,25 +179,40 @@ for x in ("step", "seconds"):   # against iterations, then against wall-clock ti
     plt.show()
 
 # %% [markdown]
-# ## Which differences exceed the seed spread
+# ## Which differences are effects
 #
-# Each group's mean against the paper's embedding (`paper`): benchmark L2P and foot skate,
-# and the arrival error and foot skate of the changed durations. A difference counts only if
-# it is larger than the seed spread (the larger range over seeds of `paper` and of the group);
-# with a single seed of `paper` nothing is judged.
+# Each group against the paper's embedding (`paper`) on the benchmark (L2P, foot skate) and the
+# changed durations (arrival error, frames late, foot skate), judged by the study's effect rule
+# (`study.effect_rule`): a difference is
+# divided by the seed-to-seed standard deviation of that figure (pooled over every
+# configuration of the study trained with several seeds at this size: the *null*), scaled by
+# the seed counts of both sides, and compared with a threshold that holds the chance of any
+# false effect among the comparison's figures to 5 %. A **finding** needs that and two seeds
+# or more on each side (and, for a variant whose seed 0 suggested it, agreement of the seeds
+# trained to replicate it); one seed gives a **lead**, as does a figure beyond the
+# single-figure 5 % threshold only. The rule's false-positive rates, measured on comparisons
+# of a seed against the other seeds of its own configuration, are in
+# `reports/<dataset>/ablations/effect_rule.json` and below.
 
 # %%
 # The figures every comparison below judges; the paper-size check tests the same ones.
-COMPARED = (("benchmark", ["L2P", "foot_skate"]),
-            ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"]))
-# One measurement, one effect: the unchanged case (1x) of the robustness sections is the
-# benchmark's 30-frame transition again, and is counted once.
-comparison = sweep_effects.compare_sections(table, COMPARED)
-comparison.to_csv(out / "comparison_to_paper.csv", index=False)
-text = [setup.budget_line()]
-for section, part in comparison.groupby("section", sort=False):
-    text.append(f"\n**{section}**\n\n" + sweep_effects.describe_comparison(part.drop(columns="section")))
-display(Markdown("\n".join(text)))
+COMPARED = sweep_claims.COMPARED[SWEEP]
+pooled = sweep_claims.study_table(dataset, reports_dir)
+judged, text = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), draws=rule_draws)
+judged.to_csv(out / "effects.csv", index=False)
+display(Markdown(setup.budget_line() + "\n\n" + text))
+if not judged.empty:
+    sweep_claims.plot_forest(judged, title="z_dt variants against the paper's embedding (LSTM 512)")
+    plt.show()
+
+# %% [markdown]
+# How often the rule calls an effect where there is none, measured on the study's own seeds (each
+# seed of a configuration against its other seeds, the null refitted without that
+# configuration), beside the old rule (a difference beyond the larger seed range):
+
+# %%
+rates = sweep_claims.rates_section(dataset, reports_dir, SWEEP, draws=rule_draws)
+display(Markdown(rates) if isinstance(rates, str) else rates)
 
 # %% [markdown]
 # ## Does the paper-size sampler agree?
@@ -210,5 +227,5 @@ display(Markdown("\n".join(text)))
 # %%
 check = sweep_effects.scale_check_sections(table, COMPARED)
 check.to_csv(out / "scale_check.csv", index=False)
-display(Markdown(sweep_effects.describe_scale_check(check)))
+display(Markdown(sweep_claims.describe_checks(pooled, SWEEP, check, "1024", "at the paper's size", draws=rule_draws)))
 check.round(4)

@@ -35,6 +35,8 @@ iterations = None
 batch_size = None
 manifold_checkpoint = None
 run_sweeps = True
+# Simulated null comparisons behind each threshold of the effect rule.
+rule_draws = 20000
 # The per-frame budget a game team would hold the sampler to (ms, one character, one thread).
 budget_ms = 1.0
 # The latencies timed here: rounds over the variants in turn, each turn 20 transitions of 30 frames.
@@ -46,9 +48,10 @@ from motion_transition.util.repository import enter_root
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
 import matplotlib.pyplot as plt
+import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_effects, sweep_results
+from motion_transition.study import sweep_claims, sweep_results
 
 # Each variant trains in build/runs/<dataset>/ablations/lstm_size/<variant>/ and publishes its
 # own report (the full notebook 02) in reports/<dataset>/ablations/lstm_size/; a finished one is
@@ -104,26 +107,31 @@ plt.show()
 frontier.round(4)
 
 # %% [markdown]
-# ## What the smaller samplers cost, against the seed spread
+# ## What the smaller samplers cost
 #
-# Each size's mean against the paper's (`paper`), and against LSTM 512 (`lstm=512`, the scale
-# notebooks 04 and 05 run their sweeps at, so the size a reader of those notebooks holds); a
-# difference counts only where it exceeds the seed spread (the larger range over seeds of the
-# two groups), and with a single seed of the reference nothing is judged.
+# Each size against the paper's (`paper`), and against LSTM 512 (`lstm=512`, the scale notebooks
+# 04 and 05 run their sweeps at), on the benchmark's L2P, foot skate and arrival, judged by the
+# study's effect rule (`study.effect_rule`, explained in notebook 04): each difference in
+# seed-to-seed standard deviations of the two sizes' seeds, against a threshold that holds a
+# false effect among a comparison's figures to 5 %; a finding needs two seeds or more a side.
 
 # %%
-metrics = ["L2P", "foot_skate", "arrival_cm"]
-comparison = sweep_effects.compare_to_reference(table, "paper", "benchmark", "model", metrics)
-comparison.to_csv(out / "comparison_to_paper.csv", index=False)
-comparison_512 = sweep_effects.compare_to_reference(table, "lstm=512", "benchmark", "model", metrics)
-comparison_512.to_csv(out / "comparison_to_lstm512.csv", index=False)
-lines = [sweep.budget_line(), "",
-         sweep_effects.describe_comparison(comparison),
-         "",
-         sweep_effects.describe_comparison(comparison_512, reference="lstm=512"),
-         "",
-         sweep_results.budget_text(frontier, budget_ms)]
-display(Markdown("\n".join(lines)))
+SWEEP = "lstm_size"
+pooled = sweep_claims.study_table(dataset, reports_dir)
+judged, text = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), draws=rule_draws)
+judged_512, text_512 = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), reference="lstm=512",
+                                                 draws=rule_draws)
+judged.to_csv(out / "effects_against_paper.csv", index=False)
+judged_512.to_csv(out / "effects_against_lstm512.csv", index=False)
+display(Markdown("\n".join([sweep.budget_line(), "", text, "", text_512, "", sweep_results.budget_text(frontier, budget_ms)])))
+both = pd.concat([judged, judged_512], ignore_index=True)
+if not both.empty:
+    sweep_claims.plot_forest(both, title="Sampler sizes against each other (benchmark figures)")
+    plt.show()
+
+# %%
+rates = sweep_claims.rates_section(dataset, reports_dir, SWEEP, draws=rule_draws)
+display(Markdown(rates) if isinstance(rates, str) else rates)
 
 # %%
 losses = sweep.losses()

@@ -1,0 +1,254 @@
+"""The study's claims from its sweeps, judged by the effect rule (:mod:`effect_rule`): which
+figures each sweep compares, every committed seed pooled into the null, each sweep's
+comparisons judged and described, their forest plots, and the rule's measured false-positive
+rates written beside the sweeps (``reports/<dataset>/ablations/effect_rule.json``). What
+notebooks 04, 05 and 07 show of their comparisons comes from here."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from motion_transition.study.effect_rule import (FINDING, LEAD, NOTHING, NullModel, describe, describe_agreement,
+                                                 domains, false_positive_rates, figures_of, fit_null, judge,
+                                                 pool_sweeps, strongest)
+
+
+# The figures each sweep's comparisons report (its family, corrected for together); the
+# paper-size and held-out-content checks report the same ones.
+COMPARED = {
+    "z_target": (("benchmark", ["L2P", "foot_skate"]), ("far_targets", ["foot_skate", "last_frame_to_target_cm"]),
+                 ("changed_duration", ["foot_skate", "last_frame_to_target_cm"])),
+    "z_dt": (("benchmark", ["L2P", "foot_skate"]),
+             ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"])),
+    "lstm_size": (("benchmark", ["L2P", "foot_skate", "arrival_cm"]),),
+}
+RATES_FILE = "effect_rule.json"
+
+
+def study_table(dataset: str, reports_dir="reports", sweeps=None) -> pd.DataFrame:
+    """Every committed variant of every sweep (``sweep_results.collect_sweep``), pooled
+    (:func:`pool_sweeps`): the seeds the null is built from."""
+    from motion_transition.study.sweep_results import collect_sweep
+
+    sweeps = list(COMPARED) if sweeps is None else sweeps
+    tables = {sweep: collect_sweep(sweep, dataset, reports_dir) for sweep in sweeps}
+    return pool_sweeps({sweep: table for sweep, table in tables.items() if not table.empty})
+
+
+def sweep_figures(pooled: pd.DataFrame, sweep: str) -> list[tuple]:
+    """The figures of ``sweep``'s family (:data:`COMPARED`), each measurement once."""
+    own = pooled[pooled["group"].str.startswith(f"{sweep}:")]
+    return figures_of(own, COMPARED[sweep])
+
+
+def replication_seeds_of(pooled: pd.DataFrame, group: str) -> list[str] | None:
+    """The variants that replicate a lead: a group whose seed 0 carries its bare name (the run
+    that suggested it, chosen among the sweep's one-seed variants) and whose other seeds were
+    trained to confirm it. None for a group planned with seeds from the start."""
+    variants = list(dict.fromkeys(pooled.loc[pooled["group"] == group, "variant"]))
+    if group in variants and len(variants) > 1:
+        return [v for v in variants if v != group]
+    return None
+
+
+def judge_sweep(pooled: pd.DataFrame, sweep: str, groups, reference: str = "paper", null: NullModel | None = None,
+                draws: int = 20000, alpha: float = 0.05) -> pd.DataFrame:
+    """Each of ``groups`` (names within ``sweep``) against ``reference``, judged by the rule on
+    the sweep's family of figures with the null of the reference's domain; one long table with
+    ``group`` and ``reference`` columns (bare names) and ``domain``."""
+    figures = sweep_figures(pooled, sweep)
+    reference_id = f"{sweep}:{reference}"
+    where = domains(pooled)
+    parts, nulls = [], {}
+    for group in groups:
+        group_id = f"{sweep}:{group}"
+        if group_id not in set(pooled["group"]):
+            continue
+        # A comparison within one domain uses its null; one across two (LSTM 256 against the
+        # paper's size) the seeds of both.
+        domain = " + ".join(sorted({where[reference_id], where[group_id]}))
+        if null is None and domain not in nulls:
+            nulls[domain] = fit_null(pooled, figures, domain=set(domain.split(" + ")), draws=draws)
+        group_null = null or nulls[domain]
+        judged = judge(pooled, group_id, reference_id, group_null, figures,
+                       replication_seeds=replication_seeds_of(pooled, group_id), alpha=alpha)
+        parts.append(judged.assign(group=group, reference=reference, domain=domain,
+                                   null_degrees_of_freedom=group_null.degrees_of_freedom))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+def describe_sweep(judged: pd.DataFrame) -> str:
+    """Markdown: one sentence per comparison (:func:`describe`), and a line on the null."""
+    if judged.empty:
+        return "No comparison among the results yet."
+    lines = [describe(rows, group, rows["reference"].iloc[0]) for group, rows in judged.groupby("group", sort=False)]
+    nulls = judged.drop_duplicates("domain")
+    made_of = "; ".join(f"`{r['domain']}`, {int(r['null_degrees_of_freedom'])} degrees of freedom"
+                        for _, r in nulls.iterrows())
+    lines.append(f"\n*The rule*: a figure is beyond the null when its |t| exceeds the family-wise threshold over "
+                 f"the {judged.groupby('group').size().iloc[0]} figures (5 % per comparison); the null ({made_of}) "
+                 f"is the seed-to-seed variation of the study's configurations trained with several seeds. A "
+                 f"finding needs two seeds or more on each side; one seed gives a lead.")
+    return "\n".join(lines)
+
+
+def plot_forest(judged: pd.DataFrame, groups=None, ncols: int = 3, title: str = ""):
+    """A forest plot per comparison (a group and its reference): each figure's difference in null standard deviations,
+    with its family-wise 95 % interval, the threshold marked (an interval clear of zero is
+    beyond the null); findings filled, leads hollow, the rest grey. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    pairs = list(dict.fromkeys(zip(judged["group"], judged["reference"])))
+    if groups is not None:
+        pairs = [p for p in pairs if p[0] in set(groups)]
+    if not pairs:
+        fig, ax = plt.subplots(figsize=(6, 1.5))
+        ax.text(0.5, 0.5, "no comparison yet", ha="center", va="center")
+        ax.axis("off")
+        return fig
+    ncols = min(ncols, len(pairs))
+    nrows = math.ceil(len(pairs) / ncols)
+    first = judged[judged["group"] == pairs[0][0]]
+    height = 0.24 * len(first) + 1.2
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, height * nrows), sharey=True, squeeze=False)
+    colours = {FINDING: "#c0392b", LEAD: "#e67e22", NOTHING: "#7f8c8d"}
+    for ax, (group, reference) in zip(axes.flat, pairs):
+        rows = judged[(judged["group"] == group) & (judged["reference"] == reference)].reset_index(drop=True)
+        y = np.arange(len(rows))[::-1]
+        threshold = float(rows["family_threshold"].iloc[0]) * math.sqrt(1 / rows["n_seeds"].iloc[0]
+                                                                      + 1 / rows["reference_seeds"].iloc[0])
+        ax.axvspan(-threshold, threshold, color="#ecf0f1", zorder=0)
+        ax.axvline(0, color="#2c3e50", lw=0.8)
+        for k, r in rows.iterrows():
+            colour = colours[r["strength"]]
+            ax.errorbar(r["effect"], y[k], xerr=r["half_width"], fmt="o", color=colour, ecolor=colour, elinewidth=1.2,
+                        capsize=2, markersize=5, markerfacecolor=colour if r["strength"] == FINDING else "white")
+        ax.set_yticks(y)
+        ax.set_yticklabels(rows["figure"], fontsize=8)
+        n_a, n_b = int(rows["n_seeds"].iloc[0]), int(rows["reference_seeds"].iloc[0])
+        ax.set_title(f"{group} ({n_a}) vs {reference} ({n_b}): {strongest(rows)}", fontsize=9)
+        ax.set_xlabel("difference / null SD (shaded: within the threshold)", fontsize=8)
+        ax.grid(axis="x", alpha=0.3)
+    for ax in list(axes.flat)[len(pairs):]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def study_rates(pooled: pd.DataFrame, draws: int = 20000) -> dict:
+    """The rule's measured false-positive rates for each sweep's family of figures, in each
+    domain that has null comparisons to measure them on, with the null's make-up and the
+    thresholds at the seed counts the study uses."""
+    out = {"rule": "max-statistic over a comparison's figures, studentised by the pooled within-configuration "
+                   "seed SD; parametric simulation with the scales re-estimated from the null's degrees of freedom",
+           "alpha": 0.05, "families": {}}
+    where = domains(pooled)
+    for sweep in COMPARED:
+        if not pooled["group"].str.startswith(f"{sweep}:").any():
+            continue
+        figures = sweep_figures(pooled, sweep)
+        family = {}
+        for domain in sorted(set(where.values())):
+            try:
+                null = fit_null(pooled, figures, domain=domain, draws=draws)
+            except ValueError:
+                continue
+            rates = false_positive_rates(pooled, figures, domain=domain, draws=draws)
+            family_threshold, _ = null.thresholds(1, 3)
+            family[domain] = {"null_groups": null.groups, "degrees_of_freedom": null.degrees_of_freedom,
+                              "figures": len(null.figures), "family_threshold_abs_t": round(family_threshold, 3),
+                              **{k: v for k, v in rates.items() if k not in ("figures", "domain", "alpha", "draws")}}
+        out["families"][sweep] = family
+    return out
+
+
+def write_study_rates(dataset: str, reports_dir="reports", draws: int = 20000) -> Path:
+    """Measure :func:`study_rates` on the committed sweeps and write them as JSON beside them
+    (``reports/<dataset>/ablations/effect_rule.json``); returns the path."""
+    import json
+
+    from motion_transition.util import atomic
+
+    path = Path(reports_dir) / dataset / "ablations" / RATES_FILE
+    rates = study_rates(study_table(dataset, reports_dir), draws=draws)
+    atomic.write_text(path, json.dumps(rates, indent=1, default=_plain) + "\n")
+    return path
+
+
+def _plain(value):
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    return str(value)
+
+
+def rates_table(path, sweep: str) -> pd.DataFrame:
+    """The measured false-positive rates of ``sweep``'s family (the JSON of
+    :func:`write_study_rates`) as a readable table, one row per domain."""
+    import json
+
+    family = json.loads(Path(path).read_text()).get("families", {}).get(sweep, {})
+    def rate(entry):
+        low, high = entry["ci95"]
+        return f"{entry['flagged']} of {entry['of']} ({100 * entry['rate']:.1f} %; 95 % CI {100 * low:.0f}-{100 * high:.0f} %)" \
+            if entry["of"] else "none to measure"
+    rows = [{"domain": domain, "null configurations": len(d["null_groups"]), "degrees of freedom": d["degrees_of_freedom"],
+             "threshold |t| (1 vs 3 seeds)": d["family_threshold_abs_t"],
+             "comparisons flagged": rate(d["per_comparison"]), "figures flagged": rate(d["per_figure"]),
+             "figures flagged, single-figure threshold": rate(d["per_figure_single_threshold"]),
+             "old rule: comparisons flagged": rate(d["old_rule_per_comparison"]),
+             "old rule: figures flagged": rate(d["old_rule_per_figure"])} for domain, d in family.items()]
+    return pd.DataFrame(rows).set_index("domain") if rows else pd.DataFrame()
+
+
+def describe_checks(pooled: pd.DataFrame, sweep: str, check: pd.DataFrame, tag: str, under: str,
+                    draws: int = 20000) -> str:
+    """Markdown, per group a check ran (``<group>@<tag>``, from ``sweep_effects.scale_check``'s
+    table ``check``): how many of its effects point the same way in the sweep and under the
+    check, against what a fair coin gives, and the check's own comparison with ``paper@<tag>``
+    judged by the rule with the null of the check's domain."""
+    if check.empty:
+        return f"No check {under} among the results yet."
+    lines = []
+    for group, rows in check.groupby("group", sort=False):
+        same = int(rows["same_direction"].sum())
+        line = f"- **{group}**: " + describe_agreement(same, len(rows), under)
+        try:
+            judged = judge_sweep(pooled, sweep, [f"{group}@{tag}"], reference=f"paper@{tag}", draws=draws)
+        except ValueError as no_null:
+            line += f". Not judged {under}: {no_null}"
+        else:
+            if not judged.empty:
+                line += ". Judged by the rule " + describe(judged, f"{group}@{tag}", f"paper@{tag}")[2:]
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def sweep_section(pooled: pd.DataFrame, sweep: str, groups, reference: str = "paper",
+                  draws: int = 20000) -> tuple[pd.DataFrame, str]:
+    """What a sweep notebook shows of its comparisons: (the judged table, its Markdown). A
+    study that has no configuration with two seeds yet (the tiny budget) is not judged, and the
+    text says why."""
+    try:
+        # Checks (``none@1024``) are compared with the reference at their own size, by describe_checks.
+        judged = judge_sweep(pooled, sweep, [g for g in groups if g != reference and "@" not in g],
+                             reference=reference, draws=draws)
+    except ValueError as no_null:
+        return pd.DataFrame(), f"Not judged: {no_null}."
+    return judged, describe_sweep(judged)
+
+
+def rates_section(dataset: str, reports_dir, sweep: str, draws: int = 20000):
+    """Measure and write the rule's false-positive rates (:func:`write_study_rates`) and return
+    ``sweep``'s as a table, or a sentence saying why there are none yet."""
+    try:
+        return rates_table(write_study_rates(dataset, reports_dir, draws=draws), sweep)
+    except ValueError as no_null:
+        return f"Not measured: {no_null}."
