@@ -63,6 +63,11 @@ time_embedding = True
 time_embedding_size = 256
 time_embedding_clamp = 30.0
 context_frames = 10
+# "manifold": the method; "direct": RTN (Harvey et al. 2020 as the paper retrains it, its
+# adversarial terms left out): the decoder predicts the next frame itself, legs by FK.
+next_frame = "manifold"
+# The sampler's L_foot term (RTN: off; "RTN + skating loss": on).
+sampler_foot_loss = True
 min_transition = 5
 max_transition = 30
 # What to do after training.
@@ -145,14 +150,15 @@ sampler_fields = dict(lstm_size=lstm_size, encoder_hidden=encoder_hidden, encodi
                       target_noise=target_noise, target_noise_std=target_noise_std,
                       t_zero=t_zero, t_period=t_period, noise_decay=noise_decay, noise_on=list(noise_on),
                       time_embedding=time_embedding, time_embedding_size=time_embedding_size,
-                      time_embedding_clamp=time_embedding_clamp, context_frames=context_frames)
+                      time_embedding_clamp=time_embedding_clamp, context_frames=context_frames,
+                      next_frame=next_frame)
 config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_dir=run_dir, seed=seed, split=split,
                      batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
                      threads=threads, progress=False, device=device, precision=precision, lr_batch_rule=lr_batch_rule,
                      lr_reference_batch=lr_reference_batch, fused_step=fused_step, compile_step=compile_step,
-                     loss_units=loss_units,
+                     loss_units=loss_units, sampler_foot_loss=sampler_foot_loss,
                      mirror=mirror, model=sampler_fields)
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "
@@ -321,7 +327,9 @@ if evaluate:
 # the sampler's own transitions.
 
 # %%
-if evaluate:
+if evaluate and next_frame != "manifold":
+    display(Markdown("RTN drives no manifold and chooses no `z`: nothing to override."))
+elif evaluate:
     torch.manual_seed(seed)
     overrides = {"sampler z": None, "z = 0": "zeros", "z ~ N(0, I)": "prior"}
     latent_methods = {name: benchmark_method(ckpt_for_eval, device=str(trainer.device), latent_override=o,
@@ -353,7 +361,9 @@ if evaluate:
 # comparison of inference paths is `benchmarks/bench_inference.py`.
 
 # %%
-if realtime_latency:
+if realtime_latency and next_frame != "manifold":
+    display(Markdown("Not timed: the compact int8 path implements the method's manifold step, not RTN's."))
+elif realtime_latency:
     summary["realtime"] = {**evaluation.realtime_latency(ckpt_for_eval, bench), "processor": hardware["processor"]}
     display(pd.Series(summary["realtime"]).to_frame("value"))
 

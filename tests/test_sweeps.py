@@ -774,3 +774,21 @@ def test_one_configuration_per_group_and_the_robustness_table_in_the_groups_orde
     assert wide.loc["paper", ("far_targets", "foot_skate", "target 2x")] == pytest.approx(0.5)  # the seeds' mean
     assert wide.loc["none", ("changed_duration", "foot_skate", "8 frames")] == pytest.approx(1.5)
     assert np.isnan(wide.loc["paper", ("changed_duration", "foot_skate", "8 frames")])
+
+
+def test_the_paper_tables_rows_are_configurations_of_the_one_sampler():
+    """RTN and RTN + skating loss differ from the method only in what the decoder drives and in
+    the foot term; the method's seeds 0-2 at the sweeps' scale are the z_target sweep's paper
+    setting (so they are copied, not retrained); five seeds of the headline pair."""
+    rows = {v.name: v for v in sweeps.profile_variants("paper_tables", "full")}
+    z_target = {v.name: v for v in sweeps.profile_variants("z_target", "full")}
+    defaults = sweeps.sampler_defaults(SAMPLER_PY.parent)
+    for seed in range(3):
+        assert sweeps._effective(rows[f"paper-s{seed}"].parameters, defaults) == \
+            sweeps._effective(z_target[f"paper-s{seed}"].parameters, defaults)
+    method, rtn, skate = rows["paper-s0"].parameters, rows["rtn-s0"].parameters, rows["rtn_skate-s0"].parameters
+    assert {k for k in set(rtn) | set(method) if rtn.get(k) != method.get(k)} == {"next_frame", "sampler_foot_loss"}
+    assert rtn["next_frame"] == "direct" and rtn["sampler_foot_loss"] is False and skate["sampler_foot_loss"] is True
+    assert sum(name.startswith("rtn-s") for name in rows) == 5 and sum(name.startswith("paper-s") for name in rows) == 5
+    assert sum(name.startswith("rtn_skate-s") for name in rows) == 3
+    assert {"rtn@1024-s0", "rtn@1024-s1", "rtn@heldout-s2", "paper@heldout-s0"} <= set(rows)

@@ -55,7 +55,8 @@ import torch.nn.functional as F
 from motion_transition.data.skeleton import depth_levels
 from motion_transition.inference.export import keep_step_inputs, onnx_session
 from motion_transition.inference.stepper import STEP_INPUTS, STEP_OUTPUTS, example_inputs
-from motion_transition.models.model import PLU, TransitionSampler, require_implemented, time_embedding_table
+from motion_transition.models.model import (PLU, TransitionSampler, require_implemented, require_manifold_path,
+                                            time_embedding_table)
 from motion_transition.util import atomic
 
 Tensor = torch.Tensor
@@ -77,7 +78,7 @@ MIN_QUANTIZED_WEIGHTS = 16_384
 IMPLEMENTED_SAMPLER_FIELDS = frozenset({
     "encoder_hidden", "encoding_size", "lstm_size", "decoder_hidden", "z_scale", "time_embedding",
     "time_embedding_size", "time_embedding_clamp", "context_frames",
-    "target_noise", "target_noise_std", "t_zero", "t_period", "noise_decay", "noise_on"})
+    "target_noise", "target_noise_std", "t_zero", "t_period", "noise_decay", "noise_on", "next_frame"})
 IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend"})
 
 
@@ -103,6 +104,7 @@ class CompactStepper(nn.Module):
         cfg, man, sk = sampler.cfg, sampler.manifold, sampler.skeleton
         require_implemented(cfg, IMPLEMENTED_SAMPLER_FIELDS, "CompactStepper")
         require_implemented(man.cfg, IMPLEMENTED_MANIFOLD_FIELDS, "CompactStepper")
+        require_manifold_path(cfg, "CompactStepper")
         self.skeleton = sk
         J, U = sk.num_joints, len(sk.upper)
         n, n_lower = len(sk.lower_positional), len(sk.lower)

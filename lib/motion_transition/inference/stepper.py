@@ -65,7 +65,8 @@ import torch.nn.functional as F
 from motion_transition.data import rotations as rot
 from motion_transition.data.skeleton import depth_levels
 from motion_transition.models.model import (PLU, CharacterState, ExpertLayer, TransitionSampler, noise_mask,
-                                            noise_schedule, require_implemented, time_embedding_table)
+                                            noise_schedule, require_implemented, require_manifold_path,
+                                            time_embedding_table)
 
 Tensor = torch.Tensor
 
@@ -79,7 +80,7 @@ STEP_OUTPUTS = tuple("next_" + f for f in STATE_FIELDS) + ("next_h", "next_c", "
 IMPLEMENTED_SAMPLER_FIELDS = frozenset({
     "encoder_hidden", "encoding_size", "lstm_size", "decoder_hidden", "z_scale", "time_embedding",
     "time_embedding_size", "time_embedding_clamp", "target_noise", "target_noise_std", "t_zero", "t_period",
-    "noise_decay", "noise_on", "context_frames"})
+    "noise_decay", "noise_on", "context_frames", "next_frame"})
 IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend"})
 
 
@@ -148,6 +149,7 @@ class FastStepper(nn.Module):
         cfg, man = sampler.cfg, sampler.manifold
         require_implemented(cfg, IMPLEMENTED_SAMPLER_FIELDS, "FastStepper")
         require_implemented(man.cfg, IMPLEMENTED_MANIFOLD_FIELDS, "FastStepper")
+        require_manifold_path(cfg, "FastStepper")
         sk = sampler.skeleton
         self.skeleton = sk
         self.sampler_config = cfg

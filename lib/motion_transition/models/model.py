@@ -61,6 +61,11 @@ class SamplerConfig:
     noise_decay: bool = True        # False: constant noise (lambda = 1) at every dt
     noise_on: tuple = ("target", "offset")  # [paper] the encodings that receive it
     context_frames: int = 10        # [open] the LSTM is warmed on these
+    # What the parse decoder's outputs drive: "manifold" (the method: z and v_h through the
+    # frozen manifold decoder) or "direct" (RTN, Harvey et al. 2020, as the paper's Table 1
+    # retrains it: the decoder predicts the hip velocity and every joint's rotation change
+    # itself, and the leg positions follow by forward kinematics).
+    next_frame: str = "manifold"
 
 
 # --- small pieces ----------------------------------------------------------------------------
@@ -167,6 +172,14 @@ def require_implemented(config, implemented, stepper: str) -> None:
     unknown = sorted({f.name for f in fields(config)} - set(implemented))
     if unknown:
         raise ValueError(f"{stepper} does not implement {type(config).__name__} field(s) {', '.join(unknown)}")
+
+
+def require_manifold_path(config, stepper: str) -> None:
+    """Refuse a sampler whose decoder drives no manifold (RTN, ``next_frame="direct"``): the fast
+    steppers implement the method's step only; RTN runs in the eager model."""
+    if getattr(config, "next_frame", "manifold") != "manifold":
+        raise ValueError(f"{stepper} implements the method's manifold step, not next_frame={config.next_frame!r} "
+                         f"(RTN): use the eager TransitionSampler")
 
 
 # --- the character state ---------------------------------------------------------------------
@@ -409,14 +422,20 @@ class TransitionSampler(nn.Module):
         self.lstm = nn.LSTMCell(3 * e, cfg.lstm_size)
         sizes = (cfg.lstm_size, *cfg.decoder_hidden)
         self.decoder = nn.Sequential(*[m for a, b in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(a, b), nn.ELU())])
-        self.latent_size = manifold.cfg.latent_size
+        if cfg.next_frame not in ("manifold", "direct"):
+            raise ValueError(f"next_frame must be 'manifold' or 'direct', not {cfg.next_frame!r}")
+        self.direct = cfg.next_frame == "direct"
+        # RTN chooses no z: its decoder outputs the leg rotations the manifold would.
+        self.latent_size = 0 if self.direct else manifold.cfg.latent_size
         self.n_upper = n_u
-        self.head = nn.Linear(sizes[-1], self.latent_size + 3 + 6 * n_u + 6)
+        self.n_lower = len(skeleton.lower)
+        frame_size = 3 + 6 * n_u + 6 + (6 * self.n_lower if self.direct else 0)
+        self.head = nn.Linear(sizes[-1], self.latent_size + frame_size)
         self.state_norm = Standardizer(state_size)
         self.target_norm = Standardizer(target_size)
         self.offset_norm = Standardizer(target_size)
         self.lower_position_norm = Standardizer(3 * n_p)
-        self.out_norm = Standardizer(3 + 6 * n_u + 6)
+        self.out_norm = Standardizer(frame_size)
         # An analysis knob, not a model setting: "zeros" or "prior" (N(0, I) draws from torch's
         # global generator) replaces the z the sampler chooses, to show what its z does.
         self.latent_override: str | None = None
@@ -489,22 +508,38 @@ class TransitionSampler(nn.Module):
             return teacher, (h, c), None
         with record_function("sampler.parse_decoder"):
             out = self.head(self.decoder(h))
-            z = torch.tanh(out[:, : self.latent_size]) * self.cfg.z_scale
-            if self.latent_override == "zeros":
+            z = None if self.direct else torch.tanh(out[:, : self.latent_size]) * self.cfg.z_scale
+            if self.direct:
+                pass
+            elif self.latent_override == "zeros":
                 z = torch.zeros_like(z)
             elif self.latent_override == "prior":
                 z = torch.randn_like(z)
             rest = self.out_norm.inverse(out[:, self.latent_size:])
         hip_velocity_c = rest[:, :3]
         upper_delta = rest[:, 3: 3 + 6 * self.n_upper].reshape(-1, self.n_upper, 6)
-        hip_rot_delta = rest[:, 3 + 6 * self.n_upper:]
+        hip_rot_delta = rest[:, 3 + 6 * self.n_upper: 3 + 6 * self.n_upper + 6]
         if teacher is not None:
             return teacher, (h, c), z
+        hip_rot6_c = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi)) + hip_rot_delta
+        upper = state.rot6[:, self.skeleton.upper] + upper_delta
+        if self.direct:
+            lower_delta = rest[:, 3 + 6 * self.n_upper + 6:].reshape(-1, self.n_lower, 6)
+            return self.direct_next(state, psi, hip_velocity_c, hip_rot6_c, lower_delta, upper), (h, c), z
         with record_function("sampler.frozen_decoder"):
-            hip_rot6_c = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi)) + hip_rot_delta
-            upper = state.rot6[:, self.skeleton.upper] + upper_delta
             nxt = self.manifold.decode_next(state, hip_velocity_c, hip_rot6_c, z, upper)
         return nxt, (h, c), z
+
+    def direct_next(self, state: CharacterState, psi, hip_velocity_c, hip_rot6_c, lower_delta, upper_rot6):
+        """RTN's next frame: the predicted hip and rotations, the leg positions by forward
+        kinematics of them (hip-relative, world axes, as :class:`CharacterState` holds them)."""
+        sk = self.skeleton
+        lower_rot6 = state.rot6[:, sk.lower] + lower_delta
+        placeholder = torch.zeros_like(state.lower_velocity)
+        nxt = advance(state, psi, sk, hip_velocity_c, hip_rot6_c, placeholder, lower_rot6, upper_rot6)
+        lower_positions = state_positions(nxt, sk)[:, sk.lower_positional] - nxt.hip_position[:, None]
+        return CharacterState(nxt.hip_position, nxt.hip_rotation, nxt.rot6, lower_positions, nxt.hip_velocity,
+                              lower_positions - state.lower_positions)
 
     def encodings(self, state: CharacterState, target: CharacterState, dt, noise):
         """The three encodings of a step, ``z_dt`` and ``z_target`` added, with ``dt`` and ``ψ_i``."""

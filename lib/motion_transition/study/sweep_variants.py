@@ -130,7 +130,23 @@ LSTM_SIZE_VARIANTS = (
       for size, sizes in ((512, scaled_sizes(512)), (256, scaled_sizes(256))) for seed in (1, 2)),
 )
 
-SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS}
+# The rows of the paper's Table 1 that are configurations of the sampler (spec section 5): the
+# method against RTN (Harvey et al. 2020, retrained as the paper did; its adversarial terms left
+# out) and RTN with the method's foot-skating loss. RTN and the method are the headline pair,
+# five seeds each; the method is the group ``paper`` as in every sweep, and its seeds 0-2 are the
+# z_target sweep's paper-s0..s2 (the same configuration, copied). The manifold variants (auto-encoder, no hip condition, full body,
+# rotation-based legs) each need a manifold of their own first.
+METHOD = {**_noise(), **_embedding()}
+RTN = {**METHOD, "next_frame": "direct", "sampler_foot_loss": False}
+PAPER_TABLE_VARIANTS = (
+    *_seeded("paper", METHOD, "the paper's method: the sampler driving the frozen manifold", seeds=range(5)),
+    *_seeded("rtn", RTN, "RTN: the decoder predicts the next frame itself (legs by FK), no foot loss", seeds=range(5)),
+    *_seeded("rtn_skate", {**RTN, "sampler_foot_loss": True}, "RTN with the method's foot-skating loss (0.5 L_foot)",
+             seeds=range(3)),
+)
+
+SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS,
+          "paper_tables": PAPER_TABLE_VARIANTS}
 
 
 def at_scale(variant: Variant, lstm_size: int) -> Variant:
@@ -195,14 +211,14 @@ SWEEP_PROFILES = {
     "tiny": {
         "description": "synthetic data, 10 iterations of batch 4 per variant: checks that a sweep runs (~1 min a variant)",
         "dataset": "synthetic",
-        "scale": {"z_target": 512, "z_dt": 512},
+        "scale": {"z_target": 512, "z_dt": 512, "paper_tables": 512},
         "jobs": 2,
         "parameters": {"manifold_checkpoint": "{build}/runs/{dataset}/manifold/checkpoint.pt", "cache_dir": "{build}/cache",
                        "iterations": 10, "threads": 1, "evaluation_threads": 1,
                        "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 0, "n_samples": 2, "seed": 0},
         "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"],
-                     "lstm_size": ["paper-s0", "lstm=256"]},
+                     "lstm_size": ["paper-s0", "lstm=256"], "paper_tables": ["paper-s0", "rtn-s0"]},
     },
     # The recipe of the full profile's sampler (batch 128, the square-root learning-rate rule,
     # the fused step; not compiled: its gain was not measurable in the released run, and each
@@ -218,20 +234,24 @@ SWEEP_PROFILES = {
         "description": ("Bandai-Namco-2, the full sampler recipe at LSTM 512 (paper-size checks of the key variants), "
                         "two variants at a time"),
         "dataset": "bandai-namco-2",
-        "scale": {"z_target": 512, "z_dt": 512},
+        "scale": {"z_target": 512, "z_dt": 512, "paper_tables": 512},
         # Two seeds of the z_target check: on its first the feet skated less without noise, the
         # opposite of the LSTM-512 sweep's one effect, and one seed has no spread to judge it by.
         "paper_size_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1"],
-                              "z_dt": ["paper-s0", "none-s0"]},
+                              "z_dt": ["paper-s0", "none-s0"],
+                              # RTN against the method at the paper's size, beside paper@1024-s0..s1.
+                              "paper_tables": ["paper-s0", "paper-s1", "rtn-s0", "rtn-s1"]},
         # Three seeds: on one, no noise skated less on the held-out content, the opposite of the
         # sweep's one effect beyond its spread, and only seeds can say whether that is noise.
-        "heldout_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1", "paper-s2", "none-s2"]},
+        "heldout_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1", "paper-s2", "none-s2"],
+                           # Does the manifold help most on motion it has not seen?
+                           "paper_tables": ["paper-s0", "paper-s1", "paper-s2", "rtn-s0", "rtn-s1", "rtn-s2"]},
         "jobs": 2,
         "parameters": {"manifold_checkpoint": "checkpoints/{dataset}/manifold.pt", "cache_dir": "{build}/cache",
                        "iterations": 2000, "batch_size": 128, "threads": 1, "evaluation_threads": 1, **_SWEEP_RECIPE,
                        "max_minutes": 0.0, "checkpoint_every": 25, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 0, "n_samples": 3, "seed": 0},
-        "variants": {"z_target": None, "z_dt": None, "lstm_size": None},
+        "variants": {"z_target": None, "z_dt": None, "lstm_size": None, "paper_tables": None},
     },
 }
 

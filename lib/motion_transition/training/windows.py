@@ -84,7 +84,10 @@ def sampler_statistics(model: TransitionSampler, frames: MotionFrames, generator
         v_h, r6_next = next_hip_in_current_axes(cur, nxt, sk)
         r6_cur = rot.matrix_to_sixd(rotation_to_character(cur.hip_rotation, psi))
         du = (nxt.rot6[:, sk.upper] - cur.rot6[:, sk.upper]).flatten(1)
-        out = torch.cat((v_h, du, r6_next - r6_cur), -1)
+        parts = [v_h, du, r6_next - r6_cur]
+        if getattr(model, "direct", False):  # RTN predicts the leg rotations' change too
+            parts.append((nxt.rot6[:, sk.lower] - cur.rot6[:, sk.lower]).flatten(1))
+        out = torch.cat(parts, -1)
         model.out_norm.set(out.mean(0), out.std(0))
 
 
