@@ -198,12 +198,8 @@ for x in ("step", "seconds"):   # against iterations, then against wall-clock ti
 # The figures every comparison below judges; the paper-size check tests the same ones.
 COMPARED = sweep_claims.COMPARED[SWEEP]
 pooled = sweep_claims.study_table(dataset, reports_dir)
-judged, text = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), draws=rule_draws)
-judged.to_csv(out / "effects.csv", index=False)
-display(Markdown(setup.budget_line() + "\n\n" + text))
-if not judged.empty:
-    sweep_claims.plot_forest(judged, title="z_dt variants against the paper's embedding (LSTM 512)")
-    plt.show()
+judged = sweep_claims.effects_section(pooled, SWEEP, table["group"], out, setup.budget_line(), draws=rule_draws,
+                                     title="z_dt variants against the paper's embedding (LSTM 512)")
 
 # %% [markdown]
 # How often the rule calls an effect where there is none, measured on the study's own seeds (each

@@ -118,16 +118,10 @@ frontier.round(4)
 # %%
 SWEEP = "lstm_size"
 pooled = sweep_claims.study_table(dataset, reports_dir)
-judged, text = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), draws=rule_draws)
-judged_512, text_512 = sweep_claims.sweep_section(pooled, SWEEP, dict.fromkeys(table["group"]), reference="lstm=512",
-                                                 draws=rule_draws)
-judged.to_csv(out / "effects_against_paper.csv", index=False)
-judged_512.to_csv(out / "effects_against_lstm512.csv", index=False)
-display(Markdown("\n".join([sweep.budget_line(), "", text, "", text_512, "", sweep_results.budget_text(frontier, budget_ms)])))
-both = pd.concat([judged, judged_512], ignore_index=True)
-if not both.empty:
-    sweep_claims.plot_forest(both, title="Sampler sizes against each other (benchmark figures)")
-    plt.show()
+display(Markdown(sweep.budget_line() + "\n\n" + sweep_results.budget_text(frontier, budget_ms)))
+for reference, name in (("paper", "effects_against_paper.csv"), ("lstm=512", "effects_against_lstm512.csv")):
+    sweep_claims.effects_section(pooled, SWEEP, table["group"], out, reference=reference, draws=rule_draws,
+                                 csv_name=name, title=f"Sampler sizes against {reference} (benchmark figures)")
 
 # %%
 rates = sweep_claims.rates_section(dataset, reports_dir, SWEEP, draws=rule_draws)

@@ -792,3 +792,25 @@ def test_the_paper_tables_rows_are_configurations_of_the_one_sampler():
     assert sum(name.startswith("rtn-s") for name in rows) == 5 and sum(name.startswith("paper-s") for name in rows) == 5
     assert sum(name.startswith("rtn_skate-s") for name in rows) == 3
     assert {"rtn@1024-s0", "rtn@1024-s1", "rtn@heldout-s2", "paper@heldout-s0"} <= set(rows)
+
+
+def test_a_variant_finished_in_a_worktree_lands_with_its_row_and_an_unfinished_one_is_refused(tmp_path):
+    source, target = tmp_path / "worktree" / "reports", tmp_path / "main" / "reports"
+    folder = source / "synthetic" / "ablations" / "z_target"
+    (folder / "done-s1_data").mkdir(parents=True)
+    (folder / "done-s1_data" / sweeps.DONE_MARKER).write_text("{}")
+    (folder / "done-s1_data" / "summary.json").write_text('{"seed": 1}')
+    (folder / "done-s1.html").write_text("<html>done</html>")
+    (folder / "half-s1_data").mkdir()
+    row = {"status": "ok", "wall_s": 12.0}
+    (folder / "index.json").write_text(json.dumps({"dataset": "x", "notebooks": {"done-s1": row,
+                                                                                  "half-s1": {"status": "failed"}}}))
+    with pytest.raises(ValueError, match="half-s1 has not finished"):
+        sweeps.land_variants("z_target", ["done-s1", "half-s1"], "synthetic", source, target)
+    assert not (target / "synthetic" / "ablations" / "z_target").exists()  # nothing landed
+    assert sweeps.land_variants("z_target", ["done-s1"], "synthetic", source, target) == ["done-s1"]
+    landed = target / "synthetic" / "ablations" / "z_target"
+    assert (landed / "done-s1.html").read_text() == "<html>done</html>"
+    assert json.loads((landed / "done-s1_data" / "summary.json").read_text()) == {"seed": 1}
+    assert json.loads((landed / "index.json").read_text())["notebooks"] == {"done-s1": row}
+    assert (landed / "index.html").is_file() and not list(landed.glob(".*landing"))

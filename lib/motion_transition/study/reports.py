@@ -145,6 +145,15 @@ def _write_index(dataset_dir, index):
     atomic.write_text(Path(dataset_dir) / "index.html", render_index(index, further_reports(dataset_dir)))
 
 
+def add_to_index(dataset_dir, rows: dict):
+    """Enter ``rows`` (``{name: row}``, as another run's index holds them) in
+    ``dataset_dir/index.json``, replacing rows of the same names, and rewrite ``index.html``."""
+    index = load_index(dataset_dir)
+    index.setdefault("notebooks", {}).update(rows)
+    index["notebooks"] = dict(sorted(index["notebooks"].items()))
+    _write_index(dataset_dir, index)
+
+
 def drop_from_index(dataset_dir, names):
     """Remove the rows of ``names`` from ``dataset_dir/index.json`` and rewrite ``index.html``
     (the reports themselves are the caller's to delete). Returns the names that had a row."""

@@ -252,3 +252,56 @@ def rates_section(dataset: str, reports_dir, sweep: str, draws: int = 20000):
         return rates_table(write_study_rates(dataset, reports_dir, draws=draws), sweep)
     except ValueError as no_null:
         return f"Not measured: {no_null}."
+
+
+def effects_section(pooled: pd.DataFrame, sweep: str, groups, out, heading: str = "", reference: str = "paper",
+                    draws: int = 20000, csv_name: str = "effects.csv", title: str = "") -> pd.DataFrame:
+    """What a sweep notebook shows of its comparisons, in one call: judged (:func:`sweep_section`)
+    and written to ``out/csv_name``; ``heading`` and the sentences shown, then the forest plot
+    (when there is anything to draw). Returns the judged table."""
+    import matplotlib.pyplot as plt
+    from IPython.display import Markdown, display
+
+    judged, text = sweep_section(pooled, sweep, dict.fromkeys(groups), reference=reference, draws=draws)
+    judged.to_csv(Path(out) / csv_name, index=False)
+    display(Markdown(f"{heading}\n\n{text}" if heading else text))
+    if not judged.empty:
+        plot_forest(judged, title=title)
+        plt.show()
+    return judged
+
+
+def readme_claims(dataset: str, reports_dir="reports") -> str:
+    """The README's list of what the sweeps claim, from the committed artifacts alone (the
+    ``effects*.csv`` notebooks 04, 05 and 07 wrote, and ``effect_rule.json``): per comparison its
+    strength, seed counts and the figures behind it; a test keeps the README equal to it."""
+    import json
+
+    root = Path(reports_dir) / dataset
+    sources = (("z_target", "04_ablation_z_target_data", ("effects.csv",)),
+               ("z_dt", "05_ablation_z_dt_data", ("effects.csv",)),
+               ("lstm_size", "07_size_sweep_data", ("effects_against_lstm512.csv", "effects_against_paper.csv")))
+    lines = []
+    rates = json.loads((root / "ablations" / RATES_FILE).read_text())
+    for sweep, folder, files in sources:
+        for name in files:
+            path = root / folder / name
+            if not path.is_file():
+                continue
+            judged = pd.read_csv(path, keep_default_na=False, na_values=[""])
+            if judged.empty:
+                continue
+            lines.append(f"`{sweep}` (`{folder[:-5]}`):")
+            for (group, reference), rows in judged.groupby(["group", "reference"], sort=False):
+                lines.append(describe(rows, group, reference))
+            lines.append("")
+    family = rates["families"].get("z_target", {}).get("standard@512")
+    if family:
+        c, f = family["per_comparison"], family["per_figure"]
+        old_c = family["old_rule_per_comparison"]
+        lines.append(f"Measured on {c['of']} null comparisons of the z_target family (a seed of a configuration "
+                     f"against its other seeds, the null refitted without it): the rule flagged {c['flagged']} "
+                     f"comparisons ({100 * c['rate']:.0f} %, 95 % CI up to {100 * c['ci95'][1]:.0f} %) and "
+                     f"{f['flagged']} of {f['of']} figures; the old rule (a difference beyond the larger seed "
+                     f"range) flagged {old_c['flagged']} of the {old_c['of']} comparisons.")
+    return "\n".join(lines).strip() + "\n"

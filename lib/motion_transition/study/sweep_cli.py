@@ -12,9 +12,9 @@ from pathlib import Path
 
 from motion_transition.study import runner as study
 from motion_transition.study.sweep_results import collect_sweep
-from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, profile_jobs,
-                                            profile_variants, retire_variants, run_sweep, select_variants,
-                                            sweep_dir)
+from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, land_variants,
+                                            profile_jobs, profile_variants, retire_variants, run_sweep,
+                                            select_variants, sweep_dir)
 from motion_transition.util import repository
 
 # --------------------------------------------------------------------------- command line
@@ -37,6 +37,8 @@ def build_parser():
     add("--build-dir", default=None, help=f"default: ${repository.BUILD_DIR_ENV} or build/")
     add("--force", action="store_true", help="rerun variants from scratch even when done")
     add("--list", action="store_true", help="only list the sweep's variants")
+    add("--land-from", metavar="REPORTS_DIR", help="copy the --only variants, finished in another reports folder "
+        "(a worktree's), into --reports-dir with their index rows, then stop")
     add("--retire", metavar="NAMES", help="comma-separated variants whose rendered reports a changed recipe "
         "superseded: delete them and their index rows (their run folders stay), then stop")
     return parser
@@ -53,6 +55,19 @@ def main(argv=None):
             mark = "*" if variant.name in default else " "
             print(f"{mark} {variant.name:12s} {json.dumps(variant.parameters)}  {variant.description}")
         print(f"(* = run by default under --profile {args.profile})")
+        return 0
+    if args.land_from:
+        dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
+        names = [n.strip() for n in (args.only or "").split(",") if n.strip()]
+        if not names:
+            print("sweeps: --land-from needs --only NAMES", file=sys.stderr)
+            return 2
+        try:
+            for name in land_variants(args.sweep, names, dataset, args.land_from, args.reports_dir):
+                print(f"landed {args.sweep}/{name}")
+        except ValueError as err:
+            print(f"sweeps: {err}", file=sys.stderr)
+            return 2
         return 0
     if args.retire:
         dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]

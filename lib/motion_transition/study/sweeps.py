@@ -293,6 +293,29 @@ def retire_variants(sweep_name, names, dataset, reports_dir="reports"):
     return [name for name in names if name in retired]
 
 
+def land_variants(sweep_name, names, dataset, source_reports_dir, reports_dir="reports"):
+    """Copy the finished variants ``names`` of a sweep from another reports folder (a worktree's,
+    another machine's) into ``reports_dir``: each one's page, data folder and index row. A
+    variant that is not finished there (no done-marker, or its row not ``ok``) is refused
+    before anything is copied. Returns the names landed."""
+    source = sweep_dir(sweep_name, dataset, source_reports_dir)
+    target = sweep_dir(sweep_name, dataset, reports_dir)
+    rows = study_reports.load_index(source).get("notebooks", {})
+    for name in names:
+        if rows.get(name, {}).get("status") != "ok" or not (source / f"{name}_data" / DONE_MARKER).is_file():
+            raise ValueError(f"{source}: {name} has not finished there (no ok row and done-marker); nothing landed")
+    target.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        staging = target / f".{name}_data.landing"
+        if staging.exists():
+            shutil.rmtree(staging)
+        shutil.copytree(source / f"{name}_data", staging)
+        atomic.swap_in_folder(staging, target / f"{name}_data")
+        atomic.write_bytes(target / f"{name}.html", (source / f"{name}.html").read_bytes())
+    study_reports.add_to_index(target, {name: rows[name] for name in names})
+    return list(names)
+
+
 def _variant_source(sampler_py, target):
     """Copy the sampler notebook to ``target`` (the name the runner publishes under)."""
     target.parent.mkdir(parents=True, exist_ok=True)
