@@ -98,3 +98,11 @@ def test_the_inference_table_is_the_committed_benchmark():
         key = next(key for prefix, key in names.items() if path.startswith(prefix + " ") or path == prefix)
         median, p99 = re.fullmatch(r"([\d.]+) \(([\d.]+)\)", row["ms per frame"]).groups()
         assert (median, p99) == (f"{latency[key]['median_ms']:.2f}", f"{latency[key]['p99_ms']:.2f}"), path
+
+
+def test_the_claims_are_the_committed_effects():
+    """The README's list of what the ablations claim is what the committed effects files say."""
+    from motion_transition.study.sweep_claims import readme_claims
+
+    block = README.split("<!-- claims -->\n", 1)[1].split("<!-- /claims -->", 1)[0]
+    assert block == readme_claims("bandai-namco-2", ROOT / "reports")
