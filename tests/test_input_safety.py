@@ -267,3 +267,18 @@ def test_the_benchmark_checks_its_json_and_cache_folder_before_any_work(tmp_path
         assert benchmark_main(base + list(option)) == 1, option
         assert message in one_error_line(capsys), option
     assert not data_path.exists()
+
+
+def test_a_build_or_reports_folder_that_is_a_link_loop_is_one_line(tmp_path, capsys):
+    from motion_transition.study import runner, sweep_cli
+
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    (tmp_path / "file").write_text("x")
+    assert runner.main(["--build-dir", str(tmp_path / "a"), "--notebooks", "00"]) == 2
+    assert capsys.readouterr().err.strip() == f"study: --build-dir {tmp_path / 'a'} is a symbolic link loop " \
+                                              f"(following it leads back to itself)"
+    assert runner.main(["--reports-dir", str(tmp_path / "file"), "--notebooks", "00"]) == 2
+    assert "is not a folder" in capsys.readouterr().err
+    assert sweep_cli.main(["--sweep", "z_target", "--build-dir", str(tmp_path / "a"), "--list"]) == 2
+    assert "symbolic link loop" in capsys.readouterr().err

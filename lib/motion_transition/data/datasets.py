@@ -343,8 +343,9 @@ def check_cache_dir(cache_dir) -> None:
             if not place.is_dir():
                 what = "a symlink loop or broken link" if place.is_symlink() and not place.exists() else "not a folder"
                 raise DataError(f"the cache folder {cache_dir} cannot be used: {place} is {what}")
-            if not os.access(place, os.W_OK | os.X_OK):
-                raise DataError(f"the cache folder {cache_dir} cannot be written: {place} is not writable")
+            problem = atomic.creation_problem(place)  # root passes os.access, not a read-only mount
+            if problem:
+                raise DataError(f"the cache folder {cache_dir} cannot be written: {place} ({problem})")
             return
 
 

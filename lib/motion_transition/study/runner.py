@@ -56,6 +56,7 @@ from motion_transition.study.profiles import DEFAULT_PROFILE, notebook_parameter
 from motion_transition.study.overrides import ParameterError, override_problems, parse_override
 from motion_transition.study.reports import now_utc, publish, update_index
 from motion_transition.util import atomic, repository
+from motion_transition.util import paths as paths_check
 from motion_transition.util.repository import BUILD_DIR_ENV
 from motion_transition.util.repository import build_dir as build_dir_setting
 
@@ -506,6 +507,13 @@ def main(argv=None):
     interrupted by SIGINT or SIGTERM)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        for option, folder in (("--build-dir", args.build_dir), ("--reports-dir", args.reports_dir)):
+            if folder is not None:
+                paths_check.check_folder_option(folder, option)
+    except paths_check.PathProblem as err:
+        print(f"study: {err}", file=sys.stderr)
+        return 2
     if args.build_dir is not None:
         # Through the environment, the profiles' "{build}" paths and the notebooks' kernels
         # (and the sweeps they run) use the same folder.

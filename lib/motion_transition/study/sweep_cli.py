@@ -15,7 +15,7 @@ from motion_transition.study.sweep_results import collect_sweep
 from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, land_variants,
                                             profile_jobs, profile_variants, retire_variants, run_sweep,
                                             select_variants, sweep_dir)
-from motion_transition.util import repository
+from motion_transition.util import paths, repository
 
 # --------------------------------------------------------------------------- command line
 
@@ -46,6 +46,13 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    try:
+        for option, folder in (("--build-dir", args.build_dir), ("--reports-dir", args.reports_dir)):
+            if folder is not None:
+                paths.check_folder_option(folder, option)
+    except paths.PathProblem as err:
+        print(f"sweeps: {err}", file=sys.stderr)
+        return 2
     if args.build_dir is not None:
         os.environ[repository.BUILD_DIR_ENV] = str(Path(args.build_dir).resolve())
     if args.list:

@@ -29,6 +29,15 @@ def is_symlink_loop(path) -> bool:
     return False
 
 
+def check_folder_option(path, option: str) -> None:
+    """Refuse a folder option (``--build-dir``, ``--reports-dir``) that is a symbolic link loop,
+    or a path that exists and is not a folder, in one line naming the option."""
+    if is_symlink_loop(path):
+        raise PathProblem(f"{option} {path} is a symbolic link loop (following it leads back to itself)")
+    if os.path.lexists(path) and not os.path.isdir(path):
+        raise PathProblem(f"{option} {path} is not a folder")
+
+
 def check_input(path, option: str) -> None:
     """Refuse an input that is a symbolic link loop (the readers name the other problems:
     a missing file, a folder, bytes they cannot parse)."""
