@@ -135,9 +135,15 @@ def plot_forest(judged: pd.DataFrame, groups=None, ncols: int = 3, title: str = 
         ax.grid(axis="x", alpha=0.3)
     for ax in list(axes.flat)[len(pairs):]:
         ax.axis("off")
+    from matplotlib.lines import Line2D
+
+    keys = [Line2D([], [], marker="o", linestyle="", color=colours[s], markerfacecolor=colours[s] if s == FINDING else "white",
+                   label=s) for s in (FINDING, LEAD, NOTHING)]
+    fig.legend(handles=keys, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    top = 1 - (0.35 / fig.get_figheight() if title else 0)  # the title above the panels' own
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.3 / fig.get_figheight(), 1, top))
     return fig
 
 
