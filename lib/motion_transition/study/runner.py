@@ -508,9 +508,7 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        for option, folder in (("--build-dir", args.build_dir), ("--reports-dir", args.reports_dir)):
-            if folder is not None:
-                paths_check.check_folder_option(folder, option)
+        paths_check.check_folder_options({"--build-dir": args.build_dir, "--reports-dir": args.reports_dir})
     except paths_check.PathProblem as err:
         print(f"study: {err}", file=sys.stderr)
         return 2

@@ -47,9 +47,7 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
-        for option, folder in (("--build-dir", args.build_dir), ("--reports-dir", args.reports_dir)):
-            if folder is not None:
-                paths.check_folder_option(folder, option)
+        paths.check_folder_options({"--build-dir": args.build_dir, "--reports-dir": args.reports_dir})
     except paths.PathProblem as err:
         print(f"sweeps: {err}", file=sys.stderr)
         return 2

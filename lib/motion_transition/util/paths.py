@@ -38,6 +38,13 @@ def check_folder_option(path, option: str) -> None:
         raise PathProblem(f"{option} {path} is not a folder")
 
 
+def check_folder_options(folders: dict) -> None:
+    """:func:`check_folder_option` for each ``{option: path}`` given (None: not given)."""
+    for option, folder in folders.items():
+        if folder is not None:
+            check_folder_option(folder, option)
+
+
 def check_input(path, option: str) -> None:
     """Refuse an input that is a symbolic link loop (the readers name the other problems:
     a missing file, a folder, bytes they cannot parse)."""
