@@ -144,3 +144,14 @@ def test_false_positive_rates_are_measured_on_groups_left_out_of_the_null():
     assert rates["per_comparison"]["rate"] <= 0.2
     # The old rule (beyond the larger seed range), one seed against two, fires far more often.
     assert rates["old_rule_per_figure"]["rate"] > rates["per_figure"]["rate"]
+
+
+def test_a_sweep_without_its_reference_or_without_seeds_is_not_judged_and_says_why():
+    from motion_transition.study import sweep_claims
+
+    rng = np.random.default_rng(5)
+    table = sweep_claims.pool_sweeps({"lstm_size": _table({"paper": (1, 0.0), "lstm=256": (1, 0.0)}, rng)})
+    judged, text = sweep_claims.sweep_section(table, "lstm_size", ["paper", "lstm=256"], reference="lstm=512")
+    assert judged.empty and text == "Not judged: no run of `lstm=512` among the results."
+    judged, text = sweep_claims.sweep_section(table, "lstm_size", ["paper", "lstm=256"])
+    assert judged.empty and "has two or more seeds yet" in text

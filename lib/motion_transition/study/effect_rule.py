@@ -223,7 +223,8 @@ def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude
         groups.append(group)
         dof += n - 1
     if not residuals:
-        raise ValueError(f"no group of the {domain} domain has two or more seeds: the null cannot be built")
+        raise ValueError(f"no configuration of {' + '.join(sorted(wanted))} has two or more seeds yet: the null "
+                         f"cannot be built")
     pool = np.concatenate(residuals)
     scale = np.sqrt(squares / dof)  # the pooled variance: squared deviations over degrees of freedom
     floors = np.array([QUANTUM.get(f[1], 0.0) / math.sqrt(12) for f in wide.columns])

@@ -63,6 +63,8 @@ def judge_sweep(pooled: pd.DataFrame, sweep: str, groups, reference: str = "pape
     figures = sweep_figures(pooled, sweep)
     reference_id = f"{sweep}:{reference}"
     where = domains(pooled)
+    if reference_id not in where:
+        raise ValueError(f"no run of `{reference}` among the results")
     parts, nulls = [], {}
     for group in groups:
         group_id = f"{sweep}:{group}"
