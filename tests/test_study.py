@@ -494,3 +494,32 @@ def test_an_empty_notebook_selection_is_refused_not_taken_for_all(tmp_path, caps
     assert not (tmp_path / "reports").exists()
     with pytest.raises(ValueError, match="empty"):
         study_notebooks.select_notebooks(study_notebooks.discover_notebooks(FIXTURES), [])
+
+
+def test_a_kernel_that_dies_while_starting_is_started_again(tmp_path, monkeypatch, capsys):
+    """Kernels started side by side can race for a port and die before any cell: the notebook
+    is run again (no cell had run), up to KERNEL_START_ATTEMPTS times; any other error is not."""
+    real = study.papermill.execute_notebook
+    calls = []
+
+    def flaky(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise RuntimeError(f"{study.KERNEL_DIED_AT_START}")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(study.papermill, "execute_notebook", flaky)
+    monkeypatch.setattr(study.time, "sleep", lambda seconds: None)
+    paths = study.StudyPaths.default(notebooks_dir=FIXTURES, reports_dir=tmp_path / "reports", build_dir=tmp_path / "build")
+    (result,) = study.run_study("tiny", names=["00"], paths=paths)
+    assert result.ok and len(calls) == 2
+    assert "its kernel died while starting" in capsys.readouterr().err
+
+    def broken(*args, **kwargs):
+        calls.append(1)
+        raise RuntimeError("something else")
+
+    calls.clear()
+    monkeypatch.setattr(study.papermill, "execute_notebook", broken)
+    (result,) = study.run_study("tiny", names=["00"], paths=paths)
+    assert not result.ok and len(calls) == 1

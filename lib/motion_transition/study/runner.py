@@ -64,6 +64,9 @@ from motion_transition.util.repository import build_dir as build_dir_setting
 
 
 REPO_ROOT = repository.ROOT
+# jupyter_client's words for a kernel that exited before answering its first request.
+KERNEL_DIED_AT_START = "Kernel died before replying to kernel_info"
+KERNEL_START_ATTEMPTS = 3
 
 
 # --------------------------------------------------------------------------- paths and results
@@ -339,19 +342,30 @@ def _execute(py_path, parameters, paths, result, executed, staging, progress):
         staging.mkdir()
         run_parameters["output_dir"] = paths.for_notebook(staging)
     progress.start()  # after the warnings, which would otherwise split the line
-    with INTERRUPTIONS.watching():
-        papermill.execute_notebook(
-            str(source),
-            str(executed),
-            parameters=run_parameters,
-            kernel_name=KERNEL_NAME,
-            language="python",
-            cwd=str(paths.root),
-            progress_bar=False,
-            extra_arguments=KERNEL_ARGUMENTS,
-            kernel_manager_class=StudyKernelManager,
-            on_cell_start=INTERRUPTIONS.stop_before_cell,
-        )
+    for attempt in range(KERNEL_START_ATTEMPTS):
+        try:
+            with INTERRUPTIONS.watching():
+                papermill.execute_notebook(
+                    str(source),
+                    str(executed),
+                    parameters=run_parameters,
+                    kernel_name=KERNEL_NAME,
+                    language="python",
+                    cwd=str(paths.root),
+                    progress_bar=False,
+                    extra_arguments=KERNEL_ARGUMENTS,
+                    kernel_manager_class=StudyKernelManager,
+                    on_cell_start=INTERRUPTIONS.stop_before_cell,
+                )
+            return
+        except RuntimeError as error:
+            # A kernel is given ports that it binds only once it runs, so kernels started side
+            # by side (a sweep's variants) can race for one ("Address already in use") and die
+            # before any cell ran: nothing has happened yet, so it is started again.
+            if KERNEL_DIED_AT_START not in str(error) or attempt == KERNEL_START_ATTEMPTS - 1:
+                raise
+            _warn(f"{name}: its kernel died while starting ({error}); starting another")
+            time.sleep(1.0 + attempt)
 
 
 def _keep_failure(result, nb, executed, staging, paths):
