@@ -204,7 +204,7 @@ judged = sweep_claims.effects_section(pooled, SWEEP, table["group"], out, setup.
 # %% [markdown]
 # How often the rule calls an effect where there is none, measured on the study's own seeds (each
 # seed of a configuration against its other seeds, the null refitted without that
-# configuration), beside the old rule (a difference beyond the larger seed range):
+# seed but with the others, as a real comparison holds both sides), beside the old rule (a difference beyond the larger seed range):
 
 # %%
 rates = sweep_claims.rates_section(dataset, reports_dir, SWEEP, draws=rule_draws)

@@ -40,6 +40,7 @@ rule_draws = 20000
 # The per-frame budget a game team would hold the sampler to (ms, one character, one thread).
 budget_ms = 1.0
 # The latencies timed here: rounds over the variants in turn, each turn 20 transitions of 30 frames.
+# 0 while other runs train: keep the latencies an earlier, quiet run of this notebook timed.
 latency_rounds = 10
 
 # %%
@@ -80,7 +81,7 @@ from motion_transition.data.datasets import load_motion_data
 from motion_transition.evaluation.benchmark import load_benchmark
 
 bench = load_benchmark(load_motion_data(dataset, data_path, cache_dir=sweep.base.get("cache_dir") or "build/cache"))
-table = sweep.retime(table, bench, rounds=latency_rounds)
+table = sweep.retime(table, bench, rounds=latency_rounds, previous=out / f"{sweep.sweep}_table.csv")
 table.to_csv(out / f"{sweep.sweep}_table.csv", index=False)
 timed = table[table["section"] == "realtime"]
 timed[timed["metric"].isin(["ms_per_frame_median", "ms_per_frame_p90", *sweep_results.ROUND_LATENCIES])][

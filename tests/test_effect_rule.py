@@ -107,6 +107,12 @@ def test_the_null_scale_is_the_pooled_standard_deviation_and_copies_count_once()
     # By hand: squared deviations 1 + 1 (a) and 4 + 4 + 0 (b) over 1 + 2 degrees of freedom.
     assert null.degrees_of_freedom == 3
     assert null.scale[0] == pytest.approx(np.sqrt(10 / 3))
+    # Leaving out b-s0 leaves out its copy too: b keeps 14 and 12 (deviations 1 and 1), and the
+    # copy group is left with one run, no degree of freedom.
+    held = rule.fit_null(table, [("benchmark", "L2P", 30, "")], domain="standard", draws=100,
+                         exclude_variants=["b-s0"])
+    assert held.degrees_of_freedom == 2
+    assert held.scale[0] == pytest.approx(np.sqrt(4 / 2))
 
 
 def test_an_integer_figure_whose_seeds_agree_has_a_floor_not_a_zero_scale():
@@ -135,7 +141,7 @@ def test_clopper_pearson_matches_the_beta_quantiles():
     assert low == pytest.approx(stats.beta.ppf(0.025, 3, 18)) and high == pytest.approx(stats.beta.ppf(0.975, 4, 17))
 
 
-def test_false_positive_rates_are_measured_on_groups_left_out_of_the_null():
+def test_false_positive_rates_are_measured_on_seeds_left_out_of_the_null():
     rng = np.random.default_rng(4)
     table = _table({f"config{k}": (3, 0.0) for k in range(5)}, rng)
     rates = rule.false_positive_rates(table, FIGURES, draws=2000)
@@ -155,3 +161,38 @@ def test_a_sweep_without_its_reference_or_without_seeds_is_not_judged_and_says_w
     assert judged.empty and text == "Not judged: no run of `lstm=512` among the results."
     judged, text = sweep_claims.sweep_section(table, "lstm_size", ["paper", "lstm=256"])
     assert judged.empty and "has two or more seeds yet" in text
+
+
+def test_the_prior_degrees_of_freedom_recover_a_known_spread_of_variances():
+    rng = np.random.default_rng(7)
+    groups, figures, dof, prior = 1000, 6, 4, 8.0
+    # Each configuration's true variance: a scaled inverse chi-square of 8 degrees of freedom;
+    # its estimate from five seeds: that variance times chi-square(4) / 4. (From the study's
+    # three seeds the log variances are so noisy that a few configurations say little: the
+    # estimate is consistent, not precise.)
+    true = prior / rng.chisquare(prior, (groups, figures))
+    estimated = true * rng.chisquare(dof, (groups, figures)) / dof
+    assert rule.prior_degrees_of_freedom(estimated, np.full(groups, dof)) == pytest.approx(prior, rel=0.25)
+    # Configurations that vary alike: the log variances spread as sampling alone makes them.
+    alike = rng.chisquare(dof, (groups, figures)) / dof
+    assert rule.prior_degrees_of_freedom(alike, np.full(groups, dof)) > 50
+
+
+def test_a_configuration_whose_seeds_vary_more_is_not_judged_by_the_others_spread():
+    rng = np.random.default_rng(8)
+    # Four quiet configurations and one whose seeds vary five times as much on every figure.
+    groups = {f"quiet{k}": (3, 0.0) for k in range(4)}
+    table = _table(groups, rng, scale=1.0)
+    noisy = _table({"noisy": (4, 0.0)}, rng, scale=5.0)
+    table = pd.concat([table, noisy], ignore_index=True)
+    null = rule.fit_null(table, FIGURES, draws=2000)
+    assert np.isfinite(null.prior_dof).any()  # the variances disagree more than sampling explains
+    # Two seeds of the noisy configuration against its other two: with the moderated variances
+    # the statistic is about a t, not five times one.
+    wide = rule._wide(table, FIGURES)
+    values = wide.xs("noisy", level="group").to_numpy(float)
+    moderated = np.abs(null.t(values[:2], values[2:]))
+    pooled = rule.fit_null(table, FIGURES, draws=2000, prior_by_metric=False)
+    assert moderated.max() < np.abs(pooled.t(values[:2], values[2:])).max()
+    family, _ = null.thresholds(2, 2)
+    assert family > pooled.thresholds(2, 2)[0]  # heavier tails, a higher bar

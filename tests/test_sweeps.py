@@ -814,3 +814,26 @@ def test_a_variant_finished_in_a_worktree_lands_with_its_row_and_an_unfinished_o
     assert json.loads((landed / "done-s1_data" / "summary.json").read_text()) == {"seed": 1}
     assert json.loads((landed / "index.json").read_text())["notebooks"] == {"done-s1": row}
     assert (landed / "index.html").is_file() and not list(landed.glob(".*landing"))
+
+
+def test_a_retime_of_zero_rounds_keeps_the_latencies_an_earlier_quiet_run_timed(tmp_path):
+    import pandas as pd
+
+    from motion_transition.study.sweep_results import ROUND_LATENCIES, SweepNotebook
+
+    def row(variant, metric, value, timed=""):
+        return {"variant": variant, "group": variant, "seed": 0, "section": "realtime", "method": "model",
+                "metric": metric, "length": None, "condition": None, "value": value, "timed": timed}
+    table = pd.DataFrame([row("a", "ms_per_frame_median", 9.0), row("b", "ms_per_frame_median", 8.0)])
+    earlier = pd.DataFrame([row("a", "ms_per_frame_median", 1.5, "here, alone, 10 interleaved rounds"),
+                            row("a", ROUND_LATENCIES[0], 1.4, "here, alone, 10 interleaved rounds"),
+                            row("b", "ms_per_frame_median", 7.0, "in its report")])
+    earlier.to_csv(tmp_path / "t.csv", index=False)
+    sweep = SweepNotebook.__new__(SweepNotebook)
+    kept = sweep.retime(table.drop(columns="timed"), bench=None, rounds=0, previous=tmp_path / "t.csv")
+    a = kept[(kept["variant"] == "a") & (kept["metric"] == "ms_per_frame_median")].iloc[0]
+    assert a["value"] == 1.5 and a["timed"].startswith("here") and "kept from" in a["timed"]
+    assert ((kept["variant"] == "a") & (kept["metric"] == ROUND_LATENCIES[0])).sum() == 1
+    # b's earlier figure was its report's, not a quiet timing: its own report's figure stays.
+    b = kept[(kept["variant"] == "b")].iloc[0]
+    assert b["value"] == 8.0 and b["timed"] == "in its report"

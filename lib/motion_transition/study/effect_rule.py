@@ -12,14 +12,16 @@ instead:
    is the pooled within-group standard deviation. Identical runs (a variant copied into another
    sweep) count once. The held-out-content split is its own domain: other windows, another
    variance.
-2. **Studentises a difference by the seed counts:** ``t = (mean_a - mean_b) / (scale *
-   sqrt(1/n_a + 1/n_b))``.
+2. **Lets configurations vary unalike.** A sampler without ``z_dt`` or an RTN scatters over
+   seeds more than the method does; how much configurations' variances disagree is estimated
+   per metric (empirical Bayes, :class:`NullModel`), and each side of a comparison is
+   studentised by its own seeds' variance moderated toward the null scale:
+   ``t = (mean_a - mean_b) / sqrt(v_a / n_a + v_b / n_b)``.
 3. **Corrects for the family of figures a comparison reports** with a max-statistic
-   resampling (Westfall & Young's single step): the threshold is the 95th percentile of
-   ``max_f |t_f|`` over many null comparisons of ``n_a`` against ``n_b`` residual vectors drawn
-   from the pool, which keeps the correlation between figures (foot skate at 15 and 30 frames
-   move together). A figure whose ``|t|`` exceeds it is beyond the null with a family-wise
-   error of at most 5 %.
+   threshold (Westfall & Young's single step): the 95th percentile of ``max_f |t_f|`` over
+   simulated null comparisons of ``n_a`` against ``n_b`` seeds, which keeps the correlation
+   between figures (foot skate at 15 and 30 frames move together). A figure whose ``|t|``
+   exceeds it is beyond the null with a family-wise error of at most 5 %.
 
 Strength, per figure and per comparison (its strongest figure):
 
@@ -31,7 +33,7 @@ Strength, per figure and per comparison (its strongest figure):
 - **nothing measurable**: neither.
 
 :func:`false_positive_rates` measures the rule on null comparisons it was not fitted on (one
-seed of a configuration against its other seeds, the null refitted without that group).
+or two seeds of a configuration against its other seeds, the null refitted without them).
 """
 
 from __future__ import annotations
@@ -128,14 +130,24 @@ def domains(table: pd.DataFrame) -> dict:
 
 @dataclass
 class NullModel:
-    """The seed-to-seed variation of one domain: per-figure scales, their correlation, and how
-    many degrees of freedom estimated them.
+    """The seed-to-seed variation of one domain: per-figure scales, how much that variation
+    itself differs between configurations, the figures' correlation, and how many degrees of
+    freedom estimated them.
 
-    The thresholds come from a parametric max-statistic simulation: a null comparison draws
-    the two sides' means from a normal with the figures' correlation *and* a new estimate of
-    the scales from as many degrees of freedom as the study has, so that a threshold allows for
-    the scales being estimated from few seeds (an empirical resampling of so few residuals
-    underestimates the tails: one seed outside the pool is more extreme than the pool)."""
+    Configurations do not all vary alike over seeds (a sampler without ``z_dt`` arrives at a
+    different frame on every seed; one with it, within a frame), so a pooled scale alone judges
+    a noisy configuration's seeds as effects. The model is therefore empirical Bayes (Smyth
+    2004's moderated statistics): a configuration's seed variance on a figure is the typical one,
+    ``scale**2``, times a factor drawn from a scaled inverse chi-square of ``prior_dof`` degrees
+    of freedom, estimated per metric from how much the configurations' variances disagree
+    (infinite where they agree as sampling alone would make them). Each side of a comparison is
+    studentised by its moderated variance, ``(prior_dof * scale**2 + d * s**2) / (prior_dof + d)``
+    from its own ``d + 1`` seeds (the typical one for a single seed).
+
+    The thresholds come from simulating that model: a null comparison draws one variance factor
+    for both sides (no effect: the variant is the reference), the two means with the figures'
+    correlation, each side's own variance from its seeds, and a new estimate of the typical
+    scale from as many degrees of freedom as the study has."""
 
     figures: list
     scale: np.ndarray            # (F,) pooled within-configuration standard deviation
@@ -145,7 +157,15 @@ class NullModel:
     correlation_shrinkage: float = 0.3
     draws: int = 20000
     seed: int = 0
+    prior_dof: np.ndarray | None = None   # (F,) inf where configurations vary alike
+    floor: np.ndarray | None = None       # (F,) the smallest standard deviation a figure can show
     _thresholds: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        if self.prior_dof is None:
+            self.prior_dof = np.full(len(self.figures), np.inf)
+        if self.floor is None:
+            self.floor = np.zeros(len(self.figures))
 
     def correlation(self, columns=None) -> np.ndarray:
         """The figures' correlation over the residuals, shrunk toward the identity by
@@ -159,32 +179,96 @@ class NullModel:
         shrink = self.correlation_shrinkage
         return (1 - shrink) * raw + shrink * np.eye(len(columns))
 
+    def standard_error(self, own_a, n_a: int, own_b, n_b: int, columns=None, scale=None) -> np.ndarray:
+        """The difference's standard error from each side's moderated variance. ``own_a``,
+        ``own_b``: ``(F',)`` the sides' own seed variances (ignored for one seed); ``scale``: the
+        typical scale to moderate toward (the model's unless a simulation passes its own)."""
+        columns = np.arange(len(self.figures)) if columns is None else np.asarray(columns)
+        typical = (self.scale[columns] if scale is None else scale) ** 2
+        prior = self.prior_dof[columns]
+        floor = self.floor[columns] ** 2
+        def moderated(own, n):
+            if n < 2:
+                return typical
+            own = np.maximum(own, floor)
+            with np.errstate(invalid="ignore"):
+                mixed = (prior * typical + (n - 1) * own) / (prior + n - 1)
+            return np.where(np.isinf(prior), typical, mixed)
+        return np.sqrt(moderated(own_a, n_a) / n_a + moderated(own_b, n_b) / n_b)
+
     def null_statistics(self, n_a: int, n_b: int, columns=None) -> np.ndarray:
-        """``(draws, F')`` |t| of simulated null comparisons of ``n_a`` seeds against ``n_b``, the
-        scales re-estimated in each draw from :attr:`degrees_of_freedom` residuals."""
+        """``(draws, F')`` |t| of simulated null comparisons of ``n_a`` seeds against ``n_b``."""
         columns = np.arange(len(self.figures)) if columns is None else np.asarray(columns)
         factor = np.linalg.cholesky(self.correlation(columns))
+        prior = self.prior_dof[columns]
         rng = np.random.default_rng(self.seed)
         out = np.empty((self.draws, len(columns)))
         chunk = 2000
         for start in range(0, self.draws, chunk):
             n = min(chunk, self.draws - start)
+            shape = (n, len(columns))
+            # In units of the typical scale: this comparison's configuration's variance factor,
+            finite = np.isfinite(prior)
+            variance = np.ones(shape)
+            if finite.any():
+                variance[:, finite] = prior[finite] / rng.chisquare(np.broadcast_to(prior[finite], (n, finite.sum())))
+            # the typical scale as the study's seeds estimate it,
             pool = rng.standard_normal((n, self.degrees_of_freedom, len(columns))) @ factor.T
-            scale_hat = np.sqrt((pool ** 2).mean(1))
-            difference = rng.standard_normal((n, len(columns))) @ factor.T   # (mean_a - mean_b) / (σ √(1/n_a + 1/n_b))
-            out[start:start + n] = np.abs(difference) / scale_hat
+            scale_hat = np.sqrt((pool ** 2).mean(1)) * self.scale[columns]
+            # the two sides' means and their own seed variances.
+            difference = np.sqrt(variance * (1.0 / n_a + 1.0 / n_b)) * (rng.standard_normal(shape) @ factor.T)
+            def own(count):
+                if count < 2:
+                    return np.zeros(shape)
+                return variance * rng.chisquare(count - 1, shape) / (count - 1)
+            units = self.scale[columns]
+            error = self.standard_error(own(n_a) * units ** 2, n_a, own(n_b) * units ** 2, n_b, columns,
+                                        scale=scale_hat)
+            out[start:start + n] = np.abs(difference * units) / error
         return out
 
     def thresholds(self, n_a: int, n_b: int, columns=None, alpha: float = 0.05) -> tuple[float, np.ndarray]:
         """(the family-wise threshold on max |t| over the figures ``columns``, each figure's own
-        single-figure threshold), both at level ``alpha``. The statistic is studentised, so
-        the thresholds depend on the seed counts only through the degrees of freedom."""
-        key = (None if columns is None else tuple(columns), alpha)
+        single-figure threshold), both at level ``alpha``, for ``n_a`` seeds against ``n_b``."""
+        key = (n_a, n_b, None if columns is None else tuple(columns), alpha)
         if key not in self._thresholds:
             stats = self.null_statistics(n_a, n_b, columns)
             self._thresholds[key] = (float(np.quantile(stats.max(axis=1), 1 - alpha)),
                                      np.quantile(stats, 1 - alpha, axis=0))
         return self._thresholds[key]
+
+    def error_of(self, a: np.ndarray, b: np.ndarray, columns=None) -> np.ndarray:
+        """The standard error of the difference of seeds ``a`` ``(n_a, F')`` and ``b``
+        ``(n_b, F')``, each side's variance moderated (:meth:`standard_error`)."""
+        own_a = a.var(0, ddof=1) if len(a) > 1 else np.zeros(a.shape[1])
+        own_b = b.var(0, ddof=1) if len(b) > 1 else np.zeros(b.shape[1])
+        return self.standard_error(own_a, len(a), own_b, len(b), columns)
+
+    def t(self, a: np.ndarray, b: np.ndarray, columns=None) -> np.ndarray:
+        """The studentised differences of seeds ``a`` ``(n_a, F')`` against ``b`` ``(n_b, F')``."""
+        return (a.mean(0) - b.mean(0)) / self.error_of(a, b, columns)
+
+
+def prior_degrees_of_freedom(variances: np.ndarray, dof: np.ndarray) -> float:
+    """The prior degrees of freedom of the configurations' variances on a set of figures
+    (Smyth 2004, section 6.2, by moments of the log variances): ``variances`` ``(G, F)`` each
+    configuration's seed variance on each figure, ``dof`` ``(G,)`` its seeds less one. Infinite
+    when the log variances spread no more than sampling with those degrees of freedom makes
+    them, that is when the configurations vary alike."""
+    from scipy.optimize import brentq
+    from scipy.special import digamma, polygamma
+
+    if len(variances) < 2:
+        return math.inf
+    half = dof[:, None] / 2.0
+    centred = np.log(variances) - digamma(half) + np.log(half)
+    centred = centred - centred.mean(0)
+    spread = float((centred ** 2).sum(0).mean() / (len(variances) - 1))
+    excess = spread - float(polygamma(1, dof / 2.0).mean())
+    if excess <= 0:
+        return math.inf
+    # trigamma falls from +inf to 0 over (0, inf): its inverse at ``excess``, as twice the argument.
+    return 2.0 * brentq(lambda x: float(polygamma(1, x)) - excess, 1e-6, 1e8)
 
 
 def _distinct_runs(wide: pd.DataFrame) -> pd.DataFrame:
@@ -201,18 +285,26 @@ def _distinct_runs(wide: pd.DataFrame) -> pd.DataFrame:
 
 
 def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude=(), draws: int = 20000,
-             seed: int = 0, correlation_shrinkage: float = 0.3) -> NullModel:
+             seed: int = 0, correlation_shrinkage: float = 0.3, exclude_variants=(),
+             prior_by_metric: bool = True) -> NullModel:
     """The null of ``domain`` (:func:`domains`; a set of them pools their seeds, for a
     comparison across two) from every group of ``table`` (the long table
     of one or more sweeps, ``group`` naming one configuration) with two or more distinct seeds,
-    less the groups in ``exclude``. Groups of different sweeps that share a name are different
-    configurations: give each sweep's rows a distinct group (:func:`pool_sweeps` does)."""
+    less the groups in ``exclude`` and the runs in ``exclude_variants`` (and their copies in
+    other sweeps, recognised by their values). Groups of different sweeps that share a name are
+    different configurations: give each sweep's rows a distinct group (:func:`pool_sweeps`
+    does). ``prior_by_metric``: estimate how much configurations' variances differ, per metric
+    (:func:`prior_degrees_of_freedom`); False assumes they vary alike (one pooled scale)."""
     where = domains(table)
     wanted = {domain} if isinstance(domain, str) else set(domain)
-    wide = _wide(table, figures)
+    wide = _wide(table, figures).dropna(axis=0, how="any")
+    if len(exclude_variants):
+        left_out = {tuple(v) for v in wide[wide.index.get_level_values("variant").isin(list(exclude_variants))]
+                    .round(10).to_numpy()}
+        wide = wide[[tuple(v) not in left_out for v in wide.round(10).to_numpy()]]
     wide = wide[[where.get(g) in wanted and g not in set(exclude) for g in wide.index.get_level_values("group")]]
-    wide = _distinct_runs(wide.dropna(axis=0, how="any"))
-    residuals, groups, dof, squares = [], [], 0, 0.0
+    wide = _distinct_runs(wide)
+    residuals, groups, dof, squares, own_variances, own_dof = [], [], 0, 0.0, [], []
     for group, rows in wide.groupby(level="group", sort=False):
         n = len(rows)
         if n < 2:
@@ -220,6 +312,8 @@ def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude
         deviations = rows.to_numpy(float) - rows.to_numpy(float).mean(0)
         residuals.append(deviations * math.sqrt(n / (n - 1)))
         squares = squares + (deviations ** 2).sum(0)
+        own_variances.append((deviations ** 2).sum(0) / (n - 1))
+        own_dof.append(n - 1)
         groups.append(group)
         dof += n - 1
     if not residuals:
@@ -227,9 +321,17 @@ def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude
                          f"cannot be built")
     pool = np.concatenate(residuals)
     scale = np.sqrt(squares / dof)  # the pooled variance: squared deviations over degrees of freedom
-    floors = np.array([QUANTUM.get(f[1], 0.0) / math.sqrt(12) for f in wide.columns])
-    scale = np.maximum(scale, np.maximum(floors, 1e-12))
-    return NullModel(list(wide.columns), scale, pool, groups, dof, correlation_shrinkage, draws=draws, seed=seed)
+    floors = np.maximum(np.array([QUANTUM.get(f[1], 0.0) / math.sqrt(12) for f in wide.columns]), 1e-12)
+    scale = np.maximum(scale, floors)
+    own = np.maximum(np.array(own_variances), floors ** 2)
+    metrics = np.array([f[1] for f in wide.columns])
+    prior = np.full(len(metrics), np.inf)
+    if prior_by_metric:
+        for metric in dict.fromkeys(metrics):
+            columns = metrics == metric
+            prior[columns] = prior_degrees_of_freedom(own[:, columns], np.array(own_dof, float))
+    return NullModel(list(wide.columns), scale, pool, groups, dof, correlation_shrinkage, draws=draws, seed=seed,
+                     prior_dof=prior, floor=floors)
 
 
 def pool_sweeps(tables: dict) -> pd.DataFrame:
@@ -274,14 +376,14 @@ def judge(table: pd.DataFrame, group: str, reference: str, null: NullModel, figu
     family, single = null.thresholds(n_a, n_b, columns, alpha)
     scale = null.scale[columns]
     difference = a.mean(0) - b.mean(0)
-    standard_error = scale * math.sqrt(1.0 / n_a + 1.0 / n_b)
+    standard_error = null.error_of(a, b, columns)
     t = difference / standard_error
     replicated = None
     if replication_seeds:
         r = _group_values(wide, group, replication_seeds)
         if len(r):
             _, single_r = null.thresholds(len(r), n_b, columns, alpha)
-            t_r = (r.mean(0) - b.mean(0)) / (scale * math.sqrt(1.0 / len(r) + 1.0 / n_b))
+            t_r = null.t(r, b, columns)
             replicated = (np.sign(t_r) == np.sign(t)) & (np.abs(t_r) > single_r)
     rows = []
     for k, figure in enumerate(figures):
@@ -297,7 +399,7 @@ def judge(table: pd.DataFrame, group: str, reference: str, null: NullModel, figu
         rows.append({"figure": figure_name(figure), **dict(zip(FIGURE_KEYS, figure)), "mean": a[:, k].mean(),
                      "reference_mean": b[:, k].mean(), "difference": difference[k], "null_scale": scale[k],
                      "effect": difference[k] / scale[k], "t": t[k],
-                     "half_width": family * math.sqrt(1.0 / n_a + 1.0 / n_b), "family_threshold": family,
+                     "half_width": family * standard_error[k] / scale[k], "family_threshold": family,
                      "single_threshold": single[k], "n_seeds": n_a, "reference_seeds": n_b,
                      "beyond_family": beyond_family, "beyond_single": beyond_single, "replicated": confirmed,
                      "strength": strength})
@@ -367,54 +469,78 @@ def describe_agreement(same: int, total: int, what: str = "at both sizes") -> st
 # --------------------------------------------------------------------------- measuring the rule
 
 
-def null_comparisons(table: pd.DataFrame, figures, domain: str = "standard@512"):
+def null_comparisons(table: pd.DataFrame, figures, domain: str = "standard@512", split_sizes=(1, 2)):
     """Every null comparison the study's seeds allow: for each group with two or more distinct
-    seeds, each seed against the group's other seeds. Yields ``(group, seed_variant,
-    other_variants)``."""
+    seeds, each set of ``k`` of its seeds (``k`` in ``split_sizes``) against the group's other
+    seeds, where those are at least ``k`` too, so that a two-seed split (a comparison that could
+    give a finding) needs four seeds; an even split once, not also the other way round. Yields
+    ``(group, held_variants, other_variants)``."""
+    from itertools import combinations
+
     where = domains(table)
     wide = _distinct_runs(_wide(table, figures).dropna(axis=0, how="any"))
     for group, rows in wide.groupby(level="group", sort=False):
         if where.get(group) != domain or len(rows) < 2:
             continue
         variants = list(rows.index.get_level_values("variant"))
-        for held in variants:
-            yield group, held, [v for v in variants if v != held]
+        for k in split_sizes:
+            if len(variants) - k < k:
+                continue
+            for held in combinations(variants, k):
+                others = [v for v in variants if v not in held]
+                if len(others) == k and others < list(held):
+                    continue  # the same comparison the other way round, with the same null
+                yield group, list(held), others
 
 
 def false_positive_rates(table: pd.DataFrame, figures, domain: str = "standard@512", alpha: float = 0.05,
-                         draws: int = 20000) -> dict:
-    """The rule's false-positive rates on null comparisons it was not fitted on: each seed of a
-    configuration against that configuration's other seeds, the null refitted without the
-    configuration. Per comparison (any figure beyond the family-wise threshold), per figure,
-    and for the single-figure threshold; beside them, the old rule's (a difference beyond the
-    larger seed range) on the same comparisons. With 95 % Clopper-Pearson intervals, since the
-    comparisons are few."""
+                         draws: int = 20000, null_domain=None, split_sizes=(1, 2)) -> dict:
+    """The rule's false-positive rates on null comparisons it was not fitted on: seeds of a
+    configuration (one, and two where it has four or more) against that configuration's other
+    seeds, the null refitted without the held-out seeds (and their copies), as the rule is used:
+    a real comparison's null holds both sides' seeds, so the held-out seeds' group keeps its
+    other seeds in the null. (Leaving the whole group out, as this function first did, judges a
+    configuration whose seeds vary more than the others' by the others' spread alone, a test
+    harsher than any the rule is put to.) ``null_domain``: the domains whose seeds make the null
+    (``domain`` alone by default; a domain of one configuration is judged, as the sweeps judge
+    it, with the paper's size pooled in).
+
+    Per comparison (any figure beyond the family-wise threshold), per figure, and for the
+    single-figure threshold; ``per_comparison_two_seeds``: the comparisons with two seeds or more
+    on each side, the only ones that can give a finding; beside them, the old rule's (a
+    difference beyond the larger seed range) on the same comparisons. With 95 % Clopper-Pearson
+    intervals, since the comparisons are few."""
+    null_domain = domain if null_domain is None else null_domain
     wide = _distinct_runs(_wide(table, figures).dropna(axis=0, how="any"))
     counts = {"comparisons": 0, "comparisons_flagged": 0, "figure_tests": 0, "figures_flagged": 0,
-              "figures_flagged_single": 0, "old_rule_comparisons_flagged": 0, "old_rule_figures_flagged": 0}
+              "figures_flagged_single": 0, "old_rule_comparisons_flagged": 0, "old_rule_figures_flagged": 0,
+              "two_seed_comparisons": 0, "two_seed_comparisons_flagged": 0}
     per_group = []
-    for group, held, others in null_comparisons(table, figures, domain):
+    for group, held, others in null_comparisons(table, figures, domain, split_sizes):
         try:
-            null = fit_null(table, figures, domain, exclude=[group], draws=draws)
+            null = fit_null(table, figures, null_domain, exclude_variants=held, draws=draws)
         except ValueError:
             continue
         columns = [null.figures.index(_key(f)) for f in figures if _key(f) in null.figures]
         rows = wide.xs(group, level="group")
-        a = rows.loc[[held]].to_numpy(float)[:, columns]
+        a = rows.loc[held].to_numpy(float)[:, columns]
         b = rows.loc[others].to_numpy(float)[:, columns]
         family, single = null.thresholds(len(a), len(b), columns, alpha)
-        t = (a.mean(0) - b.mean(0)) / (null.scale[columns] * math.sqrt(1 / len(a) + 1 / len(b)))
+        t = null.t(a, b, columns)
         flagged = np.abs(t) > family
         old = np.abs(a.mean(0) - b.mean(0)) > np.maximum(np.ptp(a, 0), np.ptp(b, 0))
         counts["comparisons"] += 1
         counts["comparisons_flagged"] += int(flagged.any())
+        if len(a) >= 2 and len(b) >= 2:
+            counts["two_seed_comparisons"] += 1
+            counts["two_seed_comparisons_flagged"] += int(flagged.any())
         counts["figure_tests"] += len(columns)
         counts["figures_flagged"] += int(flagged.sum())
         counts["figures_flagged_single"] += int((np.abs(t) > single).sum())
         counts["old_rule_comparisons_flagged"] += int(old.any())
         counts["old_rule_figures_flagged"] += int(old.sum())
-        per_group.append({"group": group, "held_out_seed": held, "against": len(b), "figures": len(columns),
-                          "max_abs_t": float(np.abs(t).max()), "family_threshold": family,
+        per_group.append({"group": group, "held_out_seed": " + ".join(held), "held_out": len(a), "against": len(b),
+                          "figures": len(columns), "max_abs_t": float(np.abs(t).max()), "family_threshold": family,
                           "flagged": int(flagged.sum()), "old_rule_flagged": int(old.sum())})
     def rate(flagged, total):
         low, high = clopper_pearson(flagged, total)
@@ -422,6 +548,7 @@ def false_positive_rates(table: pd.DataFrame, figures, domain: str = "standard@5
     return {
         "domain": domain, "alpha": alpha, "draws": draws, "figures": [figure_name(f) for f in figures],
         "per_comparison": rate(counts["comparisons_flagged"], counts["comparisons"]),
+        "per_comparison_two_seeds": rate(counts["two_seed_comparisons_flagged"], counts["two_seed_comparisons"]),
         "per_figure": rate(counts["figures_flagged"], counts["figure_tests"]),
         "per_figure_single_threshold": rate(counts["figures_flagged_single"], counts["figure_tests"]),
         "old_rule_per_comparison": rate(counts["old_rule_comparisons_flagged"], counts["comparisons"]),

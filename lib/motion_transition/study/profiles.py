@@ -41,6 +41,7 @@ NOTEBOOKS = (
     "05_ablation_z_dt",
     "06_training_speed",
     "07_size_sweep",
+    "08_paper_tables",
 )
 
 # Run folders and released checkpoints are per data set; "{dataset}" in a string value is
@@ -83,6 +84,7 @@ PROFILES = {
             "04_ablation_z_target": {"profile_budget": "tiny"},
             "05_ablation_z_dt": {"profile_budget": "tiny"},
             "07_size_sweep": {"profile_budget": "tiny"},
+            "08_paper_tables": {"profile_budget": "tiny"},
             "06_training_speed": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt",
                                   "run_root": f"{_RUNS}/speed", "minutes_per_run": 0.05,
                                   "reference": {"batch_size": 4, "threads": 1, "precision": "float32",
@@ -125,6 +127,7 @@ PROFILES = {
             "04_ablation_z_target": {"profile_budget": "full"},
             "05_ablation_z_dt": {"profile_budget": "full"},
             "07_size_sweep": {"profile_budget": "full"},
+            "08_paper_tables": {"profile_budget": "full"},
             # 9 min per run: the reference, and the fast settings at batch 32, 128 and 256 with the
             # square-root rule (at 3 min per run the linear rule was the worst of the three).
             "06_training_speed": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_root": f"{_RUNS}/speed",
@@ -189,12 +192,12 @@ POSITIVE_PARAMETERS = frozenset({
     "batch_size", "iterations", "stage1_iterations", "checkpoint_every", "lr", "lr_reference_batch",
     "min_transition", "max_transition", "latent_size", "experts", "lstm_size", "encoder_hidden", "encoding_size",
     "time_embedding_size", "context_frames", "n_samples", "slow_windows", "timing_repeats", "inference_batch",
-    "latency_rounds", "eval_sequence_length", "minutes_per_run", "budget_ms",
+    "eval_sequence_length", "minutes_per_run", "budget_ms",
 })
 NON_NEGATIVE_PARAMETERS = frozenset({
     "seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "lr_final", "stage2_lr", "max_minutes", "threads",
     "kl_weight", "kl_free_bits", "kl_warmup_epochs", "target_noise_std", "t_zero", "time_embedding_clamp",
-    "n_examples", "slow_factor", "evaluation_threads",
+    "n_examples", "slow_factor", "evaluation_threads", "latency_rounds",
 })
 
 # Set by the runner or by notebook_parameters, never taken from a profile.

@@ -25,8 +25,13 @@ COMPARED = {
     "z_dt": (("benchmark", ["L2P", "foot_skate"]),
              ("changed_duration", ["last_frame_to_target_cm", "frames_late", "foot_skate"])),
     "lstm_size": (("benchmark", ["L2P", "foot_skate", "arrival_cm"]),),
+    # The paper's Tables 1 and 7: accuracy, NPSS and foot skate on the benchmark, foot skate and
+    # end-to-target when the duration changes.
+    "paper_tables": (("benchmark", ["L2P", "NPSS", "foot_skate"]),
+                     ("changed_duration", ["foot_skate", "last_frame_to_target_cm"])),
 }
 RATES_FILE = "effect_rule.json"
+MAIN_DOMAIN = "standard@512"  # the sweeps' size and split
 
 
 def study_table(dataset: str, reports_dir="reports", sweeps=None) -> pd.DataFrame:
@@ -93,15 +98,17 @@ def describe_sweep(judged: pd.DataFrame) -> str:
                         for _, r in nulls.iterrows())
     lines.append(f"\n*The rule*: a figure is beyond the null when its |t| exceeds the family-wise threshold over "
                  f"the {judged.groupby('group').size().iloc[0]} figures (5 % per comparison); the null ({made_of}) "
-                 f"is the seed-to-seed variation of the study's configurations trained with several seeds. A "
-                 f"finding needs two seeds or more on each side; one seed gives a lead.")
+                 f"is the seed-to-seed variation of the study's configurations trained with several seeds, and each "
+                 f"side's own seeds moderate it (configurations do not all vary alike). A finding needs two "
+                 f"seeds or more on each side; one seed gives a lead.")
     return "\n".join(lines)
 
 
 def plot_forest(judged: pd.DataFrame, groups=None, ncols: int = 3, title: str = ""):
-    """A forest plot per comparison (a group and its reference): each figure's difference in null standard deviations,
-    with its family-wise 95 % interval, the threshold marked (an interval clear of zero is
-    beyond the null); findings filled, leads hollow, the rest grey. Returns the figure."""
+    """A forest plot per comparison (a group and its reference): each figure's difference in null
+    standard deviations, with its family-wise 95 % interval and, shaded behind it, the band its
+    difference must leave to be beyond the null (an interval clear of zero is); findings filled,
+    leads hollow, the rest grey. Returns the figure."""
     import matplotlib.pyplot as plt
 
     pairs = list(dict.fromkeys(zip(judged["group"], judged["reference"])))
@@ -121,9 +128,8 @@ def plot_forest(judged: pd.DataFrame, groups=None, ncols: int = 3, title: str = 
     for ax, (group, reference) in zip(axes.flat, pairs):
         rows = judged[(judged["group"] == group) & (judged["reference"] == reference)].reset_index(drop=True)
         y = np.arange(len(rows))[::-1]
-        threshold = float(rows["family_threshold"].iloc[0]) * math.sqrt(1 / rows["n_seeds"].iloc[0]
-                                                                      + 1 / rows["reference_seeds"].iloc[0])
-        ax.axvspan(-threshold, threshold, color="#ecf0f1", zorder=0)
+        # Each figure's own band: its standard error differs with its sides' moderated variances.
+        ax.barh(y, 2 * rows["half_width"], left=-rows["half_width"], height=0.7, color="#ecf0f1", zorder=0)
         ax.axvline(0, color="#2c3e50", lw=0.8)
         for k, r in rows.iterrows():
             colour = colours[r["strength"]]
@@ -153,8 +159,9 @@ def study_rates(pooled: pd.DataFrame, draws: int = 20000) -> dict:
     """The rule's measured false-positive rates for each sweep's family of figures, in each
     domain that has null comparisons to measure them on, with the null's make-up and the
     thresholds at the seed counts the study uses."""
-    out = {"rule": "max-statistic over a comparison's figures, studentised by the pooled within-configuration "
-                   "seed SD; parametric simulation with the scales re-estimated from the null's degrees of freedom",
+    out = {"rule": "max-statistic over a comparison's figures; each side studentised by its seed variance "
+                   "moderated toward the pooled within-configuration one (empirical Bayes, prior degrees of "
+                   "freedom per metric); thresholds by simulating that model",
            "alpha": 0.05, "families": {}}
     where = domains(pooled)
     for sweep in COMPARED:
@@ -163,16 +170,41 @@ def study_rates(pooled: pd.DataFrame, draws: int = 20000) -> dict:
         figures = sweep_figures(pooled, sweep)
         family = {}
         for domain in sorted(set(where.values())):
+            null_domain = {domain}
             try:
-                null = fit_null(pooled, figures, domain=domain, draws=draws)
+                null = fit_null(pooled, figures, domain=null_domain, draws=draws)
+                if len(null.groups) < 2 and domain != MAIN_DOMAIN:
+                    # One configuration at this size: its comparisons are across sizes, judged
+                    # with the paper's size pooled in (as judge_sweep does).
+                    null_domain = {domain, MAIN_DOMAIN}
+                    null = fit_null(pooled, figures, domain=null_domain, draws=draws)
             except ValueError:
                 continue
-            rates = false_positive_rates(pooled, figures, domain=domain, draws=draws)
+            rates = false_positive_rates(pooled, figures, domain=domain, draws=draws, null_domain=null_domain)
             family_threshold, _ = null.thresholds(1, 3)
-            family[domain] = {"null_groups": null.groups, "degrees_of_freedom": null.degrees_of_freedom,
+            family[domain] = {"null_domains": sorted(null_domain), "null_groups": null.groups,
+                              "degrees_of_freedom": null.degrees_of_freedom,
+                              # null: the configurations vary alike on that metric (an infinite prior)
+                              "prior_dof": {f[1]: (round(float(d), 2) if np.isfinite(d) else None)
+                                            for f, d in zip(null.figures, null.prior_dof)},
                               "figures": len(null.figures), "family_threshold_abs_t": round(family_threshold, 3),
                               **{k: v for k, v in rates.items() if k not in ("figures", "domain", "alpha", "draws")}}
         out["families"][sweep] = family
+        out.setdefault("overall", {})[sweep] = _overall(family)
+    return out
+
+
+def _overall(family: dict) -> dict:
+    """A family's rates over all its domains together: every null comparison the study has for
+    those figures, whatever split or size it ran at."""
+    from motion_transition.study.effect_rule import clopper_pearson
+
+    out = {}
+    for key in ("per_comparison", "per_comparison_two_seeds", "per_figure"):
+        flagged = sum(d[key]["flagged"] for d in family.values())
+        total = sum(d[key]["of"] for d in family.values())
+        low, high = clopper_pearson(flagged, total)
+        out[key] = {"rate": flagged / total if total else None, "flagged": flagged, "of": total, "ci95": [low, high]}
     return out
 
 
@@ -202,17 +234,24 @@ def rates_table(path, sweep: str) -> pd.DataFrame:
     :func:`write_study_rates`) as a readable table, one row per domain."""
     import json
 
-    family = json.loads(Path(path).read_text()).get("families", {}).get(sweep, {})
+    rates = json.loads(Path(path).read_text())
+    family = rates.get("families", {}).get(sweep, {})
     def rate(entry):
         low, high = entry["ci95"]
         return f"{entry['flagged']} of {entry['of']} ({100 * entry['rate']:.1f} %; 95 % CI {100 * low:.0f}-{100 * high:.0f} %)" \
             if entry["of"] else "none to measure"
     rows = [{"domain": domain, "null configurations": len(d["null_groups"]), "degrees of freedom": d["degrees_of_freedom"],
              "threshold |t| (1 vs 3 seeds)": d["family_threshold_abs_t"],
-             "comparisons flagged": rate(d["per_comparison"]), "figures flagged": rate(d["per_figure"]),
+             "comparisons flagged": rate(d["per_comparison"]),
+             "two seeds or more a side": rate(d["per_comparison_two_seeds"]), "figures flagged": rate(d["per_figure"]),
              "figures flagged, single-figure threshold": rate(d["per_figure_single_threshold"]),
              "old rule: comparisons flagged": rate(d["old_rule_per_comparison"]),
              "old rule: figures flagged": rate(d["old_rule_per_figure"])} for domain, d in family.items()]
+    overall = rates.get("overall", {}).get(sweep)
+    if rows and overall:
+        rows.append({"domain": "all domains", "comparisons flagged": rate(overall["per_comparison"]),
+                     "two seeds or more a side": rate(overall["per_comparison_two_seeds"]),
+                     "figures flagged": rate(overall["per_figure"])})
     return pd.DataFrame(rows).set_index("domain") if rows else pd.DataFrame()
 
 
@@ -303,13 +342,14 @@ def readme_claims(dataset: str, reports_dir="reports") -> str:
             for (group, reference), rows in judged.groupby(["group", "reference"], sort=False):
                 lines.append(describe(rows, group, reference))
             lines.append("")
-    family = rates["families"].get("z_target", {}).get("standard@512")
-    if family:
-        c, f = family["per_comparison"], family["per_figure"]
-        old_c = family["old_rule_per_comparison"]
-        lines.append(f"Measured on {c['of']} null comparisons of the z_target family (a seed of a configuration "
-                     f"against its other seeds, the null refitted without it): the rule flagged {c['flagged']} "
-                     f"comparisons ({100 * c['rate']:.0f} %, 95 % CI up to {100 * c['ci95'][1]:.0f} %) and "
-                     f"{f['flagged']} of {f['of']} figures; the old rule (a difference beyond the larger seed "
-                     f"range) flagged {old_c['flagged']} of the {old_c['of']} comparisons.")
+    overall = rates.get("overall", {})
+    if overall:
+        parts = []
+        for sweep, entry in overall.items():
+            c = entry["per_comparison"]
+            if c["of"]:
+                parts.append(f"{sweep} {c['flagged']} of {c['of']} ({100 * c['rate']:.0f} %, 95 % CI up to "
+                             f"{100 * c['ci95'][1]:.0f} %)")
+        lines.append("Measured on null comparisons (a seed of a configuration against its other seeds, the null "
+                     "refitted without it), the rule flagged, per family of figures: " + "; ".join(parts) + ".")
     return "\n".join(lines).strip() + "\n"

@@ -492,7 +492,7 @@ class SweepNotebook:
                     return f"{sweep_name}/{marker['variant']}", weights
         return None
 
-    def retime(self, table: pd.DataFrame, bench, rounds: int = 10, repeats: int = 20) -> pd.DataFrame:
+    def retime(self, table: pd.DataFrame, bench, rounds: int = 10, repeats: int = 20, previous=None) -> pd.DataFrame:
         """``table`` with each variant's real-time latency measured again here, on one thread
         (meant for a quiet machine): the variants train two at a time, so the figure a report
         measured may have shared the cores with another run. The variants are timed in turn,
@@ -501,9 +501,15 @@ class SweepNotebook:
         variant alike instead of on whichever ran then; rows :data:`ROUND_LATENCIES` give the
         fastest and slowest round's median. A variant whose run folder is gone is timed on the
         weights of a stand-in of the same sizes (:meth:`stand_in_of`), and keeps its report's
-        figure only when there is none; column ``timed`` says which is which."""
+        figure only when there is none; column ``timed`` says which is which.
+
+        ``rounds`` 0 times nothing (the host is busy): each variant keeps the latencies an
+        earlier run of this notebook timed here, read from ``previous`` (the table it wrote), and
+        its report's figure where there are none."""
         table = table.copy()
         table["timed"] = np.where(table["section"] == "realtime", "in its report", "")
+        if rounds == 0:
+            return self._kept_timing(table, previous)
         timed = {}
         for name in self.names:
             if not (table["variant"] == name).any():
@@ -535,6 +541,25 @@ class SweepNotebook:
                               "method": "model", "metric": metric, "length": np.nan, "condition": np.nan,
                               "value": value, "timed": how})
         return pd.concat([table, pd.DataFrame(added, columns=table.columns)], ignore_index=True) if added else table
+
+    def _kept_timing(self, table: pd.DataFrame, previous) -> pd.DataFrame:
+        if previous is None or not Path(previous).is_file():
+            return table
+        earlier = pd.read_csv(previous, keep_default_na=False, na_values=[""])
+        if "timed" not in earlier.columns:
+            return table
+        earlier = earlier[(earlier["section"] == "realtime") & earlier["timed"].astype(str).str.startswith("here")]
+        earlier = earlier[earlier["variant"].isin(set(table["variant"]))]
+        if earlier.empty:
+            return table
+        note = " (kept from an earlier quiet run of this notebook)"
+        for _, row in earlier.iterrows():
+            rows = (table["variant"] == row["variant"]) & (table["section"] == "realtime") & \
+                   (table["metric"] == row["metric"])
+            if rows.any():
+                table.loc[rows, ["value", "timed"]] = [row["value"], str(row["timed"]) + note]
+        added = earlier[earlier["metric"].isin(ROUND_LATENCIES)].assign(timed=lambda f: f["timed"].astype(str) + note)
+        return pd.concat([table, added[table.columns]], ignore_index=True) if len(added) else table
 
     def budget_line(self) -> str:
         iterations, batch = int(self.base["iterations"]), int(self.base["batch_size"])
