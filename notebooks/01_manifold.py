@@ -50,6 +50,10 @@ kl_warmup_epochs = 0.0
 mirror = True
 latent_size = 32
 experts = 6
+# The paper's Table 1 variants of the manifold: False trains the auto-encoder row (z = mu, no
+# L_kl), or the VAE whose experts are not fed the next hip velocity (notebook 08 compares them).
+variational = True
+hip_condition = True
 # Empty: do not export; else a path such as checkpoints/bandai-namco-2/manifold.pt.
 release_checkpoint = ""
 # Frames per test sequence for the reconstruction checks: 27 gives horizons 1..25 (frame 0
@@ -145,7 +149,9 @@ config = TrainConfig(
     max_minutes=max_minutes or 0.0, threads=threads, progress=False, device=device, precision=precision,
     kl_weight=kl_weight, kl_normalisation=kl_normalisation, kl_free_bits=kl_free_bits,
     kl_warmup_epochs=kl_warmup_epochs, mirror=mirror,
-    model={"latent_size": latent_size, "experts": experts},
+    model={"latent_size": latent_size, "experts": experts,
+           # only where changed, so that the released run's recorded fields stay as they were
+           **({} if variational else {"variational": False}), **({} if hip_condition else {"hip_condition": False})},
 )
 
 # Trainer resumes from run_dir/checkpoint.pt (or returns at once when that run is finished);

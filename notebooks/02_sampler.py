@@ -106,7 +106,7 @@ from motion_transition.study import plots
 from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.util.hardware import hardware_record
 from motion_transition.data.datasets import load_motion_data, select_split
-from motion_transition.models.model import target_noise_scale
+from motion_transition.models.model import StepperRefusal, target_noise_scale
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS, TrainConfig
 from motion_transition.training.trainer import Trainer
 from motion_transition.inference.transition import TransitionGenerator
@@ -361,11 +361,12 @@ elif evaluate:
 # comparison of inference paths is `benchmarks/bench_inference.py`.
 
 # %%
-if realtime_latency and next_frame != "manifold":
-    display(Markdown("Not timed: the compact int8 path implements the method's manifold step, not RTN's."))
-elif realtime_latency:
-    summary["realtime"] = {**evaluation.realtime_latency(ckpt_for_eval, bench), "processor": hardware["processor"]}
-    display(pd.Series(summary["realtime"]).to_frame("value"))
+if realtime_latency:
+    try:
+        summary["realtime"] = {**evaluation.realtime_latency(ckpt_for_eval, bench), "processor": hardware["processor"]}
+        display(pd.Series(summary["realtime"]).to_frame("value"))
+    except StepperRefusal as refused:  # RTN, or a manifold row the compact path does not implement
+        display(Markdown(f"Not timed: {refused}."))
 
 # %%
 if release_checkpoint:

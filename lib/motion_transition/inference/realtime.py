@@ -79,7 +79,8 @@ IMPLEMENTED_SAMPLER_FIELDS = frozenset({
     "encoder_hidden", "encoding_size", "lstm_size", "decoder_hidden", "z_scale", "time_embedding",
     "time_embedding_size", "time_embedding_clamp", "context_frames",
     "target_noise", "target_noise_std", "t_zero", "t_period", "noise_decay", "noise_on", "next_frame"})
-IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend"})
+IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend",
+                                         "variational", "hip_condition"})  # hip_condition False refused
 
 
 def _affine(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
@@ -104,7 +105,7 @@ class CompactStepper(nn.Module):
         cfg, man, sk = sampler.cfg, sampler.manifold, sampler.skeleton
         require_implemented(cfg, IMPLEMENTED_SAMPLER_FIELDS, "CompactStepper")
         require_implemented(man.cfg, IMPLEMENTED_MANIFOLD_FIELDS, "CompactStepper")
-        require_manifold_path(cfg, "CompactStepper")
+        require_manifold_path(cfg, "CompactStepper", man.cfg)
         self.skeleton = sk
         J, U = sk.num_joints, len(sk.upper)
         n, n_lower = len(sk.lower_positional), len(sk.lower)

@@ -81,7 +81,8 @@ IMPLEMENTED_SAMPLER_FIELDS = frozenset({
     "encoder_hidden", "encoding_size", "lstm_size", "decoder_hidden", "z_scale", "time_embedding",
     "time_embedding_size", "time_embedding_clamp", "target_noise", "target_noise_std", "t_zero", "t_period",
     "noise_decay", "noise_on", "context_frames", "next_frame"})
-IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend"})
+IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend",
+                                         "variational", "hip_condition"})  # hip_condition False refused
 
 
 # --- the operations of the eager model, on plain tensors -------------------------------------
@@ -149,7 +150,7 @@ class FastStepper(nn.Module):
         cfg, man = sampler.cfg, sampler.manifold
         require_implemented(cfg, IMPLEMENTED_SAMPLER_FIELDS, "FastStepper")
         require_implemented(man.cfg, IMPLEMENTED_MANIFOLD_FIELDS, "FastStepper")
-        require_manifold_path(cfg, "FastStepper")
+        require_manifold_path(cfg, "FastStepper", man.cfg)
         sk = sampler.skeleton
         self.skeleton = sk
         self.sampler_config = cfg

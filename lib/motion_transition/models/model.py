@@ -40,6 +40,11 @@ class ManifoldConfig:
     gate_hidden: int = 256         # [open]
     gate_input: str = "full"       # [open] "full": the whole decoder input; "condition": c^i only
     blend: str = "outputs"         # [open] "outputs" (the paper's wording) or "weights" (MANN-style)
+    # The paper's Table 1 variants of the manifold. variational False: the auto-encoder row
+    # (z = μ, no sampling and no L_kl). hip_condition False: the VAE row without the hip
+    # condition (v_h^{i+1} not fed to the experts, so z alone must carry where the hip goes).
+    variational: bool = True       # [paper] a conditional VAE
+    hip_condition: bool = True     # [paper] v_h^{i+1} fed to every expert layer
 
 
 @dataclass
@@ -166,20 +171,30 @@ def noise_schedule(cfg: "SamplerConfig") -> tuple[bool, bool, float, float]:
     return bool(cfg.target_noise), bool(cfg.noise_decay), float(cfg.t_zero), float(cfg.t_period)
 
 
+class StepperRefusal(ValueError):
+    """A fast stepper does not implement this model (RTN, a manifold without the hip condition,
+    a config field it does not know): run the eager model instead."""
+
+
 def require_implemented(config, implemented, stepper: str) -> None:
     """Refuse a config with a field ``stepper`` does not implement (a knob added to a config
     class must be implemented, or explicitly declared irrelevant, by every stepper)."""
     unknown = sorted({f.name for f in fields(config)} - set(implemented))
     if unknown:
-        raise ValueError(f"{stepper} does not implement {type(config).__name__} field(s) {', '.join(unknown)}")
+        raise StepperRefusal(f"{stepper} does not implement {type(config).__name__} field(s) {', '.join(unknown)}")
 
 
-def require_manifold_path(config, stepper: str) -> None:
-    """Refuse a sampler whose decoder drives no manifold (RTN, ``next_frame="direct"``): the fast
-    steppers implement the method's step only; RTN runs in the eager model."""
+def require_manifold_path(config, stepper: str, manifold_config=None) -> None:
+    """Refuse a sampler whose decoder drives no manifold (RTN, ``next_frame="direct"``), or drives
+    one whose experts are not fed the hip (``hip_condition`` False): the fast steppers implement
+    the method's step only; the paper's other rows run in the eager model. (An auto-encoder
+    manifold steps as the VAE does: a step decodes the sampler's ``z`` either way.)"""
     if getattr(config, "next_frame", "manifold") != "manifold":
-        raise ValueError(f"{stepper} implements the method's manifold step, not next_frame={config.next_frame!r} "
+        raise StepperRefusal(f"{stepper} implements the method's manifold step, not next_frame={config.next_frame!r} "
                          f"(RTN): use the eager TransitionSampler")
+    if manifold_config is not None and not getattr(manifold_config, "hip_condition", True):
+        raise StepperRefusal(f"{stepper} implements the manifold whose experts are fed the hip, not hip_condition=False: "
+                         f"use the eager TransitionSampler")
 
 
 # --- the character state ---------------------------------------------------------------------
@@ -317,7 +332,7 @@ class MixtureDecoder(nn.Module):
 
     def __init__(self, cond: int, latent: int, out: int, cfg: ManifoldConfig):
         super().__init__()
-        extra = latent + 3
+        extra = latent + (3 if cfg.hip_condition else 0)
         self.cfg = cfg
         h = cfg.hidden_size
         self.layers = nn.ModuleList([ExpertLayer(cfg.experts, cond + extra, h), ExpertLayer(cfg.experts, h + extra, h),
@@ -331,7 +346,7 @@ class MixtureDecoder(nn.Module):
         return torch.softmax(self.gate(gate_in), dim=-1)
 
     def forward(self, cond, hip_velocity_next, z, return_gate: bool = False):
-        extra = torch.cat((z, hip_velocity_next), dim=-1)
+        extra = torch.cat((z, hip_velocity_next), dim=-1) if self.cfg.hip_condition else z
         gate = self.gate_weights(cond, extra)
         if self.cfg.blend == "weights":
             x = cond

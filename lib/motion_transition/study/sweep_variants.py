@@ -28,6 +28,9 @@ class Variant:
     name: str
     parameters: dict = field(default_factory=dict)
     description: str = ""
+    # ManifoldConfig fields of a manifold of the variant's own, trained first with the recipe of
+    # the one it replaces (study.sweep_manifolds) into its ``manifold_checkpoint``; {}: none.
+    manifold: dict = field(default_factory=dict)
 
     @property
     def group(self):
@@ -51,9 +54,10 @@ def _embedding(on=SamplerConfig.time_embedding, size=SamplerConfig.time_embeddin
     return {"time_embedding": on, "time_embedding_size": size, "time_embedding_clamp": clamp}
 
 
-def _seeded(group: str, parameters: dict, description: str, seeds=(0, 1, 2)) -> tuple:
+def _seeded(group: str, parameters: dict, description: str, seeds=(0, 1, 2), manifold=None) -> tuple:
     """The variants ``<group>-s<k>``: one configuration under each seed."""
-    return tuple(Variant(f"{group}-s{k}", {**parameters, "seed": k}, f"{description} (seed {k})") for k in seeds)
+    return tuple(Variant(f"{group}-s{k}", {**parameters, "seed": k}, f"{description} (seed {k})", dict(manifold or {}))
+                 for k in seeds)
 
 
 def _replicated(variant: Variant, seeds=(1, 2)) -> tuple:
@@ -135,14 +139,26 @@ LSTM_SIZE_VARIANTS = (
 # out) and RTN with the method's foot-skating loss. RTN and the method are the headline pair,
 # five seeds each; the method is the group ``paper`` as in every sweep, and its seeds 0-2 are the
 # z_target sweep's paper-s0..s2 (the same configuration, copied). The manifold variants (auto-encoder, no hip condition, full body,
-# rotation-based legs) each need a manifold of their own first.
+# rotation-based legs) each need a manifold of their own first: trained once, with the released
+# manifold's recipe and budget, into build/runs/<dataset>/manifolds/<row>/, its three samplers on it.
 METHOD = {**_noise(), **_embedding()}
 RTN = {**METHOD, "next_frame": "direct", "sampler_foot_loss": False}
+
+
+def manifold_row(group: str, manifold: dict, description: str, seeds=(0, 1, 2)) -> tuple:
+    """The method's sampler on a manifold variant of its own (``ManifoldConfig`` fields
+    ``manifold``), one variant per seed, all on the one manifold."""
+    checkpoint = "{build}/runs/{dataset}/manifolds/" + group + "/checkpoint.pt"
+    return _seeded(group, {**METHOD, "manifold_checkpoint": checkpoint}, description, seeds, manifold)
+
+
 PAPER_TABLE_VARIANTS = (
     *_seeded("paper", METHOD, "the paper's method: the sampler driving the frozen manifold", seeds=range(5)),
     *_seeded("rtn", RTN, "RTN: the decoder predicts the next frame itself (legs by FK), no foot loss", seeds=range(5)),
     *_seeded("rtn_skate", {**RTN, "sampler_foot_loss": True}, "RTN with the method's foot-skating loss (0.5 L_foot)",
              seeds=range(3)),
+    *manifold_row("ae", {"variational": False}, "the method on an auto-encoder manifold (z = mu, no KL)"),
+    *manifold_row("no_hip", {"hip_condition": False}, "the method on a VAE manifold without the hip condition"),
 )
 
 SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS,
@@ -162,7 +178,7 @@ def at_scale(variant: Variant, lstm_size: int) -> Variant:
         name = re.sub(r"^d=\d+", f"d={sizes['time_embedding_size']}", name)
     description = (f"{variant.description} [LSTM {lstm_size}, encoders {sizes['encoder_hidden']} -> "
                    f"{sizes['encoding_size']}]")
-    return Variant(name, parameters, description)
+    return Variant(name, parameters, description, variant.manifold)
 
 
 def _check(variant: Variant, tag: str, parameters: dict, what: str) -> Variant:

@@ -410,6 +410,8 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         records.append(record)
         label = f"[{number}/{len(chosen)}] {sweep_name}/{variant.name}"
         html_path = target_dir / f"{variant.name}.html"
+        if variant.manifold and real_runner:
+            _manifold_first(variant, base_parameters, parameters, dataset, root, label)
         inputs = input_fingerprint(parameters, root)
         if not force and is_done(data_dir, parameters, inputs):
             marker = read_json(data_dir / DONE_MARKER)
@@ -473,6 +475,18 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
         for job in to_train:
             train(job)
     return records
+
+
+def _manifold_first(variant, base_parameters, parameters, dataset, root, label):
+    """Train (or find) the manifold of a Table 1 row that changes the manifold, with the recipe of
+    the sweep's own manifold, before its samplers (:mod:`sweep_manifolds`)."""
+    from motion_transition.study.sweep_manifolds import ensure_manifold
+
+    base = expand_paths(dict(base_parameters), dataset).get("manifold_checkpoint")
+    target = under_root(parameters["manifold_checkpoint"], root)
+    if not target.is_file():
+        print(f"{label}: training its manifold ({variant.manifold}) in {target.parent} first ...", flush=True)
+    ensure_manifold(under_root(base, root), variant.manifold, target, threads=parameters.get("threads") or None)
 
 
 def failures(records):

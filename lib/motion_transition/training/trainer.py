@@ -253,6 +253,7 @@ class Trainer(CheckpointMixin):
         terms = {"rec": 0.0, "kl": 0.0, "foot": 0.0, "bone": 0.0}
         steps = T - 2
         cfg = self.config
+        variational = model.cfg.variational
         B = frames.hip_position.shape[0]
         # The ground truth's c^{i+1} of every step in one call (windows first, frames 1 .. T-1).
         truth_conditions = condition_inputs(states_at(frames, torch.arange(1, T)), sk)[0].view(B, T - 1, -1)
@@ -261,13 +262,17 @@ class Trainer(CheckpointMixin):
             # The encoder sees the c^i the decoder is given: under scheduled sampling, the fed-back frame.
             condition = condition_inputs(state, sk)
             mu, logvar = model.encode(condition[0], truth_conditions[:, i])
-            z = mu + self.randn(mu.shape[-1], generator=generator).to(mu.dtype) * torch.exp(0.5 * logvar)
+            if variational:
+                z = mu + self.randn(mu.shape[-1], generator=generator).to(mu.dtype) * torch.exp(0.5 * logvar)
+            else:
+                z = mu  # the auto-encoder of Table 1: a deterministic code
             v_h, r6_h = next_hip_in_current_axes(state, true_next, sk)
             pred = model.decode_next(state, v_h, r6_h, z, condition=condition)
             rec = (pred.lower_positions - true_next.lower_positions).pow(2).mean() + \
                   (pred.rot6[:, sk.lower] - true_next.rot6[:, sk.lower]).pow(2).mean()
             terms["rec"] = terms["rec"] + rec / steps
-            terms["kl"] = terms["kl"] + kl_loss(mu, logvar, cfg.kl_normalisation, cfg.kl_free_bits) / steps
+            if variational:
+                terms["kl"] = terms["kl"] + kl_loss(mu, logvar, cfg.kl_normalisation, cfg.kl_free_bits) / steps
             if stage >= 2 or not self.loss_scales:
                 terms["foot"] = terms["foot"] + foot_loss(pred, frames.contacts[:, i + 1], self.contact_count(i + 1)) / steps
                 terms["bone"] = terms["bone"] + bone_loss(pred, true_next.hip_rotation, sk) / steps
@@ -275,6 +280,8 @@ class Trainer(CheckpointMixin):
             state = blend_states(pred, true_next, use_pred)
         if stage < 2 and self.loss_scales:
             terms.pop("foot"), terms.pop("bone")
+        if not variational:
+            terms.pop("kl")
         return terms
 
     def _sampler_losses(self, frames: MotionFrames, n: int, generator):
