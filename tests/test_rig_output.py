@@ -334,3 +334,17 @@ def test_a_smooth_arrival_is_no_pop(data):
     assert steps.summary()["hip_cm"] == pytest.approx(float(np.linalg.norm(roots[-1] - roots[-2])), abs=1e-3)
     with pytest.raises(ValueError):
         arrival.arrival_steps(world[:5], 20, sk.names)
+
+
+def test_foot_lock_writes_the_context_and_target_unchanged_and_refuses_a_bad_length(data, checkpoint, tmp_path,
+                                                                                   capsys):
+    context = write_layout(data, tmp_path / "a.bvh", "bandai-namco-2")
+    target = write_layout(data, tmp_path / "b.bvh", "bandai-namco-2", start=60, frames=3)
+    plain, locked = tmp_path / "plain.bvh", tmp_path / "locked.bvh"
+    assert run(checkpoint, context, target, plain, frames=12) == 0
+    assert run(checkpoint, context, target, locked, "--foot-lock", 3, frames=12) == 0
+    rows = [Path(p).read_text().split("Frame Time:")[1].splitlines()[1:] for p in (plain, locked)]
+    assert rows[0][:CONTEXT] == rows[1][:CONTEXT] and rows[0][-1] == rows[1][-1]
+    assert len(rows[0]) == len(rows[1]) == CONTEXT + 12 + 1
+    assert run(checkpoint, context, target, tmp_path / "x.bvh", "--foot-lock", 13, frames=12) == 1
+    assert "--foot-lock must be from 0 to --frames (12)" in capsys.readouterr().err

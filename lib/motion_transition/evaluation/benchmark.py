@@ -173,6 +173,26 @@ def score(bench: BenchmarkSet, pred_quats: np.ndarray, pred_roots: np.ndarray, n
     }
 
 
+def with_foot_lock(method: TransitionMethod, bench: BenchmarkSet, blend_frames: int = 4,
+                   hip_speed_limit=None) -> TransitionMethod:
+    """``method`` followed by the run-time foot-contact clean-up (``inference.foot_lock``), its
+    contacts found on the generated frames with the benchmark's planted toe height: the
+    benchmark's "+ clean-up" row, never the model's own."""
+    from motion_transition.inference.foot_lock import lock_feet
+
+    def cleaned(local_quats, root_positions, context: int, n: int):
+        pq, pp = method(local_quats, root_positions, context, n)
+        # The clip the clean-up sees: the last context frame, the transition, the target frame.
+        q = np.concatenate((local_quats[:, context - 1:context], pq, local_quats[:, context + n:context + n + 1]), 1)
+        p = np.concatenate((root_positions[:, context - 1:context], pp, root_positions[:, context + n:context + n + 1]), 1)
+        q, p, _ = lock_feet(np.asarray(q, np.float64), np.asarray(p, np.float64), bench.skeleton, 1, 1 + n,
+                            toe_height=bench.toe_ground_height, blend_frames=blend_frames,
+                            hip_speed_limit=hip_speed_limit)
+        return q[:, 1:1 + n].astype(np.asarray(pq).dtype), p[:, 1:1 + n].astype(np.asarray(pp).dtype)
+
+    return cleaned
+
+
 def ground_truth_foot_skate(bench: BenchmarkSet, n: int) -> float:
     c = bench.context
     return float(metrics.foot_skate(lift_above_ground(bench.global_positions[:, c - 1:c + n], bench.toe_ground_height),

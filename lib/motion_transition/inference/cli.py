@@ -271,6 +271,10 @@ def main(argv=None) -> int:
     parser.add_argument("--ease-frames", type=int, default=0, metavar="N",
                         help="blend the last N generated frames onto the target so that no joint pops on the "
                              "last step (default 0: the frames as generated)")
+    parser.add_argument("--foot-lock", type=int, default=0, metavar="N",
+                        help="hold each planted foot of a standing character where it touched down (two-bone leg "
+                             "IK), blending over N frames after a contact and into the target (default 0: off; 4 "
+                             "is what benchmarks/bench_foot_lock.py measures)")
     parser.add_argument("--json", default=None, metavar="PATH",
                         help="write a JSON summary here (the step onto the target, per joint)")
     args = parser.parse_args(argv)
@@ -280,6 +284,8 @@ def main(argv=None) -> int:
                                   f"got {args.frames}")
         if not 0 <= args.ease_frames <= args.frames:
             raise TransitionError(f"--ease-frames must be from 0 to --frames ({args.frames}), got {args.ease_frames}")
+        if not 0 <= args.foot_lock <= args.frames:
+            raise TransitionError(f"--foot-lock must be from 0 to --frames ({args.frames}), got {args.foot_lock}")
         _check_paths(args)
         gen = _load_generator(args.checkpoint)
         skel_a, qa, pa, frame_time, parsed_a = _read_clip(args.context)
@@ -308,6 +314,12 @@ def main(argv=None) -> int:
         quats = rot.quat_fix_sign(quats, 0)
         roots = np.concatenate((pa[-C:], out["root_positions"], target_root[None])).astype(np.float64)
         context_rows = np.concatenate((np.arange(len(qa) - C, len(qa)), np.full(args.frames + 1, -1)))
+        if args.foot_lock:
+            from motion_transition.inference.foot_lock import STANDING_HIP_SPEED_CM_PER_FRAME, lock_feet
+
+            quats, roots, _ = lock_feet(quats, roots, gen.skeleton, C, C + args.frames, blend_frames=args.foot_lock,
+                                        hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME)
+            quats = rot.quat_fix_sign(quats, 0)
         steps = _arrival(quats, roots, bones, gen.skeleton, args.frames)
         eased = None
         if args.ease_frames:

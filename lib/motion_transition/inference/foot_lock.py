@@ -1,0 +1,217 @@
+"""Foot-contact clean-up at run time: feet held where they touched down, by two-bone leg IK.
+
+An option of the generator and the real-time path, never a replacement for the model's own
+figures (the benchmark reports it as its own row, "+ clean-up"). Pure NumPy on the clip a
+transition wrote; conventions: :mod:`motion_transition.conventions` (w-first quaternions
+``(..., J, 4)``, cm, Y up, frames).
+
+1. **Contacts from the generated motion**, as the benchmark's foot-skate metric sees a planted
+   foot: the toe lower than ``FOOT_SKATE_HEIGHT_CM`` above the planted toe height and slower
+   than ``CONTACT_SPEED_CM_PER_FRAME`` over the ground.
+2. **Anchors**: at the first frame of each contact, the ankle's position and the foot's global
+   rotation; through the contact the foot is held there.
+3. **Blends**: after a contact ends the hold fades over ``blend_frames`` (smoothstep). Before
+   the target frame, a foot planted there too slides from where it is held onto the target's
+   foot over the last ``blend_frames``; one lifted there is let go over them, so that the
+   motion leads into it. No joint jumps at the target.
+4. **Two-bone IK** of upper leg and knee (lengths kept, the knee turned in the plane it bends
+   in) puts the ankle on the held position; the foot's local rotation is then set so that its
+   global rotation is the held one, and the toe follows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from motion_transition import conventions
+from motion_transition.data import rotations as rot
+from motion_transition.data.skeleton import Skeleton, forward_kinematics_quat
+
+UP = conventions.UP_AXIS
+# [open] Hold feet only while the hip moves slower than this over the ground (cm/frame, 30 cm/s):
+# measured by benchmarks/bench_foot_lock.py on the released pair, holding every contact also in
+# locomotion (where a planted toe rolls and slides a little in the ground truth too) cost up to
+# 8 % of L2P on walks, while under this limit the walks, turns and runs are left as generated and
+# the standing windows' feet still stop.
+STANDING_HIP_SPEED_CM_PER_FRAME = 1.0
+
+
+def _normalise(v, eps=1e-9):
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+
+
+def _axis_angle(axis, angle):
+    """Quaternions ``(..., 4)`` of ``angle`` radians about unit ``axis`` ``(..., 3)``."""
+    half = 0.5 * np.asarray(angle)[..., None]
+    return np.concatenate((np.cos(half), np.sin(half) * axis), axis=-1)
+
+
+def _angle_between(u, v):
+    return np.arccos(np.clip((_normalise(u) * _normalise(v)).sum(-1), -1.0, 1.0))
+
+
+def two_bone_ik(root_global, knee_global, root_local, knee_local, root_pos, knee_pos, ankle_pos, target):
+    """Local rotations of a two-bone chain (root joint ``a``, knee ``b``, ankle ``c``) that put
+    the ankle on ``target``, bone lengths kept.
+
+    ``*_global``: the global rotations of ``a`` and ``b`` ``(..., 4)``; ``*_local``: their local
+    rotations; positions ``(..., 3)``. Returns ``(root_local, knee_local)``. The chain first
+    bends in the plane it already bends in (root and knee about that plane's normal, which keeps
+    the direction from root to ankle and changes only its length to the target's distance), then
+    swings about the root onto the target. A target beyond reach straightens the leg toward it."""
+    ab, bc, ac = knee_pos - root_pos, ankle_pos - knee_pos, ankle_pos - root_pos
+    upper, lower = np.linalg.norm(ab, axis=-1), np.linalg.norm(bc, axis=-1)
+    at = target - root_pos
+    reach = np.clip(np.linalg.norm(at, axis=-1), np.abs(upper - lower) + 1e-4, upper + lower - 1e-4)
+    # Interior angles now (at the root between the chain's line and the upper bone; at the knee
+    # between its bones) and, by the law of cosines, those of the triangle the target asks for.
+    root_now, knee_now = _angle_between(ac, ab), _angle_between(-ab, bc)
+    root_wanted = np.arccos(np.clip((upper ** 2 + reach ** 2 - lower ** 2) / (2 * upper * reach), -1, 1))
+    knee_wanted = np.arccos(np.clip((upper ** 2 + lower ** 2 - reach ** 2) / (2 * upper * lower), -1, 1))
+    normal = np.cross(ac, ab)
+    # A straight leg has no plane of its own: the one that holds the knee's forward axis.
+    forward = rot.quat_rotate(knee_global, np.broadcast_to(np.array([0.0, 0.0, 1.0]), ac.shape).copy())
+    straight = np.linalg.norm(normal, axis=-1, keepdims=True) < 1e-6
+    normal = _normalise(np.where(straight, np.cross(ac, forward), normal))
+    swing_axis = np.cross(ac, at)
+    aligned = np.linalg.norm(swing_axis, axis=-1, keepdims=True) < 1e-9
+    swing_axis = _normalise(np.where(aligned, normal, swing_axis))
+
+    def about(global_rotation, axis, angle):
+        """A local rotation about the global ``axis``, in the joint's own frame."""
+        return _axis_angle(rot.quat_rotate(rot.quat_conjugate(global_rotation), axis), angle)
+
+    # Turning about the normal (ac x ab) by a positive angle carries the upper bone away from the
+    # line root -> ankle, and at the knee opens the angle between the bones: each joint turns by
+    # what its interior angle must grow.
+    bend_root = about(root_global, normal, root_wanted - root_now)
+    bend_knee = about(knee_global, normal, knee_wanted - knee_now)
+    swing = about(root_global, swing_axis, _angle_between(ac, at))
+    # Globally: the swing after the bend, R_swing R_bend G_a, which in the root's frame is the
+    # swing's local rotation before the bend's.
+    root_local = rot.quat_mul(root_local, rot.quat_mul(swing, bend_root))
+    knee_local = rot.quat_mul(knee_local, bend_knee)
+    return rot.quat_normalize(root_local), rot.quat_normalize(knee_local)
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def foot_contacts(toe_positions, toe_height: float, height=conventions.FOOT_SKATE_HEIGHT_CM,
+                  speed=conventions.CONTACT_SPEED_CM_PER_FRAME):
+    """``(..., T)`` booleans: the toe planted at each frame (its height above ``toe_height``
+    under ``height`` cm, its horizontal speed from the previous frame under ``speed`` cm/frame;
+    frame 0 by its speed to frame 1). ``toe_positions`` ``(..., T, 3)``."""
+    ground = np.delete(toe_positions, UP, axis=-1)
+    step = np.linalg.norm(np.diff(ground, axis=-2), axis=-1)
+    step = np.concatenate((step[..., :1], step), axis=-1)
+    low = toe_positions[..., UP] - toe_height < height
+    return low & (step < speed)
+
+
+def arrival_ramp(T: int, end: int, blend_frames: int) -> np.ndarray:
+    """``(T,)``: 0 until ``blend_frames`` before ``end``, rising (smoothstep) to 1 at ``end``."""
+    return 1.0 - _smoothstep((end - np.arange(T)) / max(int(blend_frames), 1))
+
+
+def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=True) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame of a clip ``(..., T)``: how much the foot is held ``(..., T)`` in [0, 1] and the
+    frame whose pose it is held at ``(..., T)`` (ints; -1 where not held). Only the generated
+    frames ``start .. end - 1`` are changed; a contact begun in the context holds the pose of
+    the last context frame. The hold fades over ``blend_frames`` after a contact, and before
+    ``end`` where ``fade_at_end`` (a bool, or one per clip ``(...)``) is true: where it is false
+    (the target's own foot is planted) the hold lasts to the end and the caller moves the held
+    pose onto the target's (:func:`arrival_ramp`)."""
+    contacts = np.asarray(contacts, bool)
+    shape, T = contacts.shape[:-1], contacts.shape[-1]
+    weight = np.zeros(contacts.shape)
+    anchor = np.full(contacts.shape, -1, dtype=np.int64)
+    flat_c, flat_w, flat_a = contacts.reshape(-1, T), weight.reshape(-1, T), anchor.reshape(-1, T)
+    fade = max(int(blend_frames), 1)
+    fades = np.broadcast_to(np.asarray(fade_at_end, bool), shape).reshape(-1)
+    for c, w, a, fade_end in zip(flat_c, flat_w, flat_a, fades):
+        held_at, since_release = -1, None
+        for i in range(T):
+            if c[i]:
+                held_at = i if held_at < 0 or since_release is not None else held_at
+                since_release = None
+                w[i], a[i] = 1.0, held_at
+            elif held_at >= 0:
+                since_release = 1 if since_release is None else since_release + 1
+                if since_release < fade:
+                    w[i], a[i] = 1.0 - _smoothstep(since_release / fade), held_at
+                else:
+                    held_at, since_release = -1, None
+        if fade_end:  # the target's foot is in the air: let the motion lead into it
+            w *= 1.0 - arrival_ramp(T, end, fade)
+        w[:start] = 0.0
+        w[end:] = 0.0
+        # A contact begun in the context is held where the last unchanged frame put the foot,
+        # so the first generated frame does not jump back to where it touched down.
+        np.maximum(a, start - 1, out=a, where=a >= 0)
+        a[w == 0.0] = -1
+    return weight.reshape(shape + (T,)), anchor.reshape(shape + (T,))
+
+
+def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: int, toe_height=None,
+              blend_frames: int = 4, hip_speed_limit=None):
+    """The clip with its feet held through their contacts: ``(local_quats (..., T, J, 4),
+    root_positions (..., T, 3))`` in, the same out (new arrays; only the legs' local rotations of
+    frames ``start .. end - 1`` change). ``end``: the target frame (not changed). ``toe_height``:
+    the planted toe height (the benchmark's ``toe_ground_height``); None takes the lowest toe
+    height over the frames outside the transition. ``hip_speed_limit`` (cm/frame): only while the
+    hip moves slower over the ground than this is a planted foot held (None: always); in
+    locomotion a toe rolls and slides a little even in the ground truth, and holding it there
+    costs accuracy. Also returns the contacts found, ``(..., T, 2)`` (left, right)."""
+    q = np.array(local_quats, dtype=np.float64, copy=True)
+    p = np.asarray(root_positions, dtype=np.float64)
+    gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, skeleton.offsets, skeleton.parents))
+    legs = (skeleton.lower[:4], skeleton.lower[4:])
+    for upper, knee, foot, toe in legs:
+        if not (skeleton.parents[knee] == upper and skeleton.parents[foot] == knee and skeleton.parents[toe] == foot):
+            raise ValueError(f"lock_feet needs legs as chains upper leg -> knee -> foot -> toe; "
+                             f"{[skeleton.names[j] for j in (upper, knee, foot, toe)]} is not one")
+    if toe_height is None:
+        outside = np.r_[0:start, end:q.shape[-3]]
+        toes = gp[..., outside, :, :][..., [leg[3] for leg in legs], UP]
+        toe_height = float(toes.min())
+    contacts = np.stack([foot_contacts(gp[..., leg[3], :], toe_height) for leg in legs], axis=-1)
+    if hip_speed_limit is not None:
+        hip = np.delete(p, UP, axis=-1)
+        hip_step = np.linalg.norm(np.diff(hip, axis=-2), axis=-1)
+        hip_step = np.concatenate((hip_step[..., :1], hip_step), axis=-1)
+        contacts &= (hip_step < hip_speed_limit)[..., None]
+    ramp = arrival_ramp(q.shape[-3], end, blend_frames)
+    for side, (upper, knee, foot, _toe) in enumerate(legs):
+        # The target frame's speed would be measured from the generated frame before it, drift
+        # and all: a target toe on the ground counts as planted by its height alone.
+        planted_at_target = gp[..., end, legs[side][3], UP] - toe_height < conventions.FOOT_SKATE_HEIGHT_CM
+        weight, anchor = hold_weights(contacts[..., side], start, end, blend_frames, fade_at_end=~planted_at_target)
+        held = anchor >= 0
+        if not held.any():
+            continue
+        index = np.where(held, anchor, 0)
+        ankle_anchor = np.take_along_axis(gp[..., foot, :], index[..., None], axis=-2)
+        foot_anchor = np.take_along_axis(gq[..., foot, :], index[..., None], axis=-2)
+        # Where the target's foot is planted too, the held pose slides onto it over the last
+        # frames (by however little the two differ) instead of jumping at the target frame.
+        onto = np.where(planted_at_target[..., None], ramp, 0.0)
+        ankle_anchor = ankle_anchor + onto[..., None] * (gp[..., end:end + 1, foot, :] - ankle_anchor)
+        foot_anchor = rot.quat_slerp(foot_anchor, np.broadcast_to(gq[..., end:end + 1, foot, :], foot_anchor.shape).copy(),
+                                     onto)
+        w = weight[..., None]
+        target = (1 - w) * gp[..., foot, :] + w * ankle_anchor
+        foot_global = rot.quat_slerp(gq[..., foot, :], foot_anchor, weight)
+        root_local, knee_local = two_bone_ik(gq[..., upper, :], gq[..., knee, :], q[..., upper, :], q[..., knee, :],
+                                             gp[..., upper, :], gp[..., knee, :], gp[..., foot, :], target)
+        q[..., upper, :] = np.where(held[..., None], root_local, q[..., upper, :])
+        q[..., knee, :] = np.where(held[..., None], knee_local, q[..., knee, :])
+        # The foot's local rotation under the knee's new global one keeps it held (the upper
+        # leg's parent, above the legs, is unchanged).
+        above = gq[..., skeleton.parents[upper], :]
+        knee_global = rot.quat_mul(rot.quat_mul(above, q[..., upper, :]), q[..., knee, :])
+        foot_local = rot.quat_normalize(rot.quat_mul(rot.quat_conjugate(knee_global), foot_global))
+        q[..., foot, :] = np.where(held[..., None], foot_local, q[..., foot, :])
+    return q, np.array(p, copy=True), contacts

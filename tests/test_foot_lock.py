@@ -1,0 +1,139 @@
+"""Foot-contact clean-up (``inference.foot_lock``): two-bone IK against the geometry of a known
+chain, and on a clip whose planted foot drifts, the feet held with nothing else changed and no
+joint jumping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from motion_transition.data.skeleton import forward_kinematics_quat
+from motion_transition.inference.foot_lock import foot_contacts, hold_weights, lock_feet, two_bone_ik
+from test_rtn import synthetic_skeleton
+
+PARENTS = np.array([-1, 0, 1])
+OFFSETS = np.array([[0.0, 0.0, 0.0], [0.0, -40.0, 0.0], [0.0, -38.0, 0.0]])
+
+
+def _wxyz(rotation: Rotation) -> np.ndarray:
+    x, y, z, w = rotation.as_quat().T
+    return np.stack((w, x, y, z), axis=-1)
+
+
+def _chain(root_rotation, knee_rotation):
+    local = np.stack((_wxyz(root_rotation), _wxyz(knee_rotation), _wxyz(Rotation.identity())))
+    g, p = forward_kinematics_quat(local, np.zeros(3), OFFSETS, PARENTS)
+    return local, np.asarray(g), np.asarray(p)
+
+
+@pytest.mark.parametrize("target", [[5.0, -60.0, 10.0], [-12.0, -70.0, -3.0], [20.0, -45.0, 25.0]])
+def test_two_bone_ik_puts_the_ankle_on_a_reachable_target_and_keeps_the_bones(target):
+    local, g, p = _chain(Rotation.from_euler("x", 0.4) * Rotation.from_euler("z", 0.1), Rotation.from_euler("x", -0.8))
+    target = np.array(target)
+    root, knee = two_bone_ik(g[0], g[1], local[0], local[1], p[0], p[1], p[2], target)
+    solved = local.copy()
+    solved[0], solved[1] = root, knee
+    _, positions = forward_kinematics_quat(solved, np.zeros(3), OFFSETS, PARENTS)
+    positions = np.asarray(positions)
+    np.testing.assert_allclose(positions[2], target, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(positions[1] - positions[0]), 40.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(positions[2] - positions[1]), 38.0, atol=1e-9)
+
+
+def test_two_bone_ik_leaves_a_chain_already_on_target_as_it_was_and_straightens_toward_a_far_one():
+    local, g, p = _chain(Rotation.from_euler("x", 0.3), Rotation.from_euler("x", -0.7))
+    root, knee = two_bone_ik(g[0], g[1], local[0], local[1], p[0], p[1], p[2], p[2].copy())
+    assert abs(abs(np.dot(root, local[0])) - 1) < 1e-9 and abs(abs(np.dot(knee, local[1])) - 1) < 1e-9
+    far = np.array([0.0, -200.0, 0.0])
+    root, knee = two_bone_ik(g[0], g[1], local[0], local[1], p[0], p[1], p[2], far)
+    solved = local.copy()
+    solved[0], solved[1] = root, knee
+    _, positions = forward_kinematics_quat(solved, np.zeros(3), OFFSETS, PARENTS)
+    ankle = np.asarray(positions)[2]
+    assert np.linalg.norm(ankle) == pytest.approx(78.0, abs=1e-3)   # straight, pointing at the target
+    assert ankle[1] < -77.9
+
+
+def test_contacts_follow_the_metric_s_height_and_speed():
+    toes = np.zeros((6, 3))
+    toes[:, 0] = [0.0, 0.2, 0.4, 3.0, 6.0, 6.1]   # slow, slow, fast, fast, slow
+    toes[5, 1] = 4.0                                # but lifted at the last frame
+    assert foot_contacts(toes, toe_height=0.0).tolist() == [True, True, True, False, False, False]
+
+
+def test_the_hold_fades_after_a_contact_and_before_the_target():
+    contacts = np.array([True, True, True, False, False, False, False, False, False, False])
+    weight, anchor = hold_weights(contacts, start=1, end=9, blend_frames=3)
+    assert weight[0] == 0 and weight[9] == 0               # context and target untouched
+    # Held where the last context frame (0) left it, the contact having begun there.
+    assert weight[1] == weight[2] == 1 and anchor[1] == anchor[2] == 0
+    assert 0 < weight[4] < weight[3] < 1 and weight[5] == 0
+    assert (anchor[weight == 0] == -1).all()
+    late = np.array([False, False, False, True, True, False, False, False, False, False])
+    weight, anchor = hold_weights(late, start=1, end=9, blend_frames=3)
+    assert anchor[3] == anchor[4] == 3   # a contact inside the transition: where it touched down
+    # Before the target the hold fades out: at end - 1 a third of the way, at end - 3 not yet.
+    held = np.ones(10, bool)
+    weight, _ = hold_weights(held, start=1, end=9, blend_frames=3)
+    assert weight[6] == 1 and 0 < weight[8] < weight[7] < 1
+
+
+def test_a_drifting_planted_foot_is_held_and_nothing_else_moves():
+    sk = synthetic_skeleton()
+    T, start, end = 30, 10, 25
+    q = np.zeros((T, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    # Knees a little bent, so the legs have a plane to bend in.
+    for side in (sk.lower[:4], sk.lower[4:]):
+        q[:, side[0]] = _wxyz(Rotation.from_euler("x", -0.2))
+        q[:, side[1]] = _wxyz(Rotation.from_euler("x", 0.4))
+        q[:, side[2]] = _wxyz(Rotation.from_euler("x", -0.2))
+    root = np.zeros((T, 3))
+    _, p0 = forward_kinematics_quat(q[:1], root[:1], sk.offsets, sk.parents)
+    root[:, 1] = -np.asarray(p0)[0, sk.toes, 1].min()       # toes on the ground
+    root[:, 0] = 0.15 * np.arange(T)                       # the whole body creeps 0.15 cm a frame
+    # Moving faster than the hip-speed limit: no foot is held, nothing changes.
+    unchanged, _, none = lock_feet(q, root, sk, start, end, toe_height=0.0, blend_frames=3, hip_speed_limit=0.1)
+    assert not none.any() and np.array_equal(unchanged, q)
+    locked, root_out, contacts = lock_feet(q, root, sk, start, end, toe_height=0.0, blend_frames=3, hip_speed_limit=1.0)
+    assert contacts[start:end].all()
+    _, before = forward_kinematics_quat(q, root, sk.offsets, sk.parents)
+    _, after = forward_kinematics_quat(locked, root_out, sk.offsets, sk.parents)
+    before, after = np.asarray(before), np.asarray(after)
+    toes = after[:, sk.toes]
+    # Held where the last context frame left them (the contact began in the context).
+    held = slice(start, end - 3)
+    drift = np.linalg.norm(toes[held] - toes[start - 1], axis=-1).max()
+    assert drift < 0.05, drift
+    np.testing.assert_array_equal(locked[:start], q[:start])
+    np.testing.assert_array_equal(locked[end:], q[end:])
+    not_legs = [j for j in range(sk.num_joints) if j not in sk.lower]
+    np.testing.assert_allclose(after[:, not_legs], before[:, not_legs], atol=1e-9)
+    # No joint jumps: the drift held back is given back over the fade before the target, at
+    # most 1.5x its mean rate there (the smoothstep's steepest slope) above the clip's own step.
+    steps = np.linalg.norm(np.diff(after, axis=0), axis=-1)
+    held_back = 0.15 * (end - start)
+    assert steps.max() <= np.linalg.norm(np.diff(before, axis=0), axis=-1).max() + 1.5 * held_back / 3 + 1e-6
+
+
+def test_a_standing_character_whose_transition_creeps_keeps_its_feet_where_context_and_target_put_them():
+    sk = synthetic_skeleton()
+    T, start, end = 24, 10, 22
+    q = np.zeros((T, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    for side in (sk.lower[:4], sk.lower[4:]):
+        q[:, side[0]] = _wxyz(Rotation.from_euler("x", -0.2))
+        q[:, side[1]] = _wxyz(Rotation.from_euler("x", 0.4))
+        q[:, side[2]] = _wxyz(Rotation.from_euler("x", -0.2))
+    root = np.zeros((T, 3))
+    _, p0 = forward_kinematics_quat(q[:1], root[:1], sk.offsets, sk.parents)
+    root[:, 1] = -np.asarray(p0)[0, sk.toes, 1].min()
+    # Context and target stand still; the generated frames creep forward and sway.
+    k = np.arange(end - start)
+    root[start:end, 0] = 0.2 * k
+    root[start:end, 2] = 0.1 * np.sin(k)
+    locked, root_out, _ = lock_feet(q, root, sk, start, end, toe_height=0.0, blend_frames=4)
+    _, after = forward_kinematics_quat(locked, root_out, sk.offsets, sk.parents)
+    toes = np.asarray(after)[:, sk.toes]
+    assert np.linalg.norm(toes - toes[0], axis=-1).max() < 1e-3
