@@ -31,21 +31,28 @@ def _header_cell(result, revision):
     facts = [
         f"profile `{result.profile}`",
         result.date.replace("T", " ").replace("+00:00", " UTC"),
-        f"{result.wall_s:.1f} s",
+        f"executed in {result.wall_s:.0f} s (not the training time)",
         f"motion_transition {__version__}",
     ]
     if revision:
         facts.append(f"revision `{revision}`")
+    rows = "".join(f"<tr><td><code>{html.escape(key)}</code></td><td><code>{html.escape(_shown(value))}</code></td></tr>"
+                   for key, value in sorted(result.parameters.items()))
     text = "\n".join(
         [
-            f"*Report of `{result.name}`: " + ", ".join(facts) + ". Parameters:*",
+            f"*Report of `{result.name}`: " + ", ".join(facts) + f". Its code: `notebooks/{result.name}.py` "
+            "(this page shows prose, tables and figures; open the notebook for the code).*",
             "",
-            "```json",
-            json.dumps(result.parameters, indent=1, sort_keys=True),
-            "```",
+            f"<details><summary>Parameters of this run</summary><table><tr><th>parameter</th><th>value</th></tr>"
+            f"{rows}</table></details>",
         ]
     )
     return nbformat.v4.new_markdown_cell(text, id="study-run-header")
+
+
+def _shown(value) -> str:
+    """A parameter's value in one table cell, as JSON."""
+    return json.dumps(value, sort_keys=True)
 
 
 def _with_header(nb, header):
@@ -58,8 +65,10 @@ def _with_header(nb, header):
 
 
 def render_html(nb, title):
-    """The HTML page of an executed notebook: no prompts, images embedded."""
-    exporter = HTMLExporter(exclude_input_prompt=True, exclude_output_prompt=True, embed_images=True)
+    """The HTML page of an executed notebook as a report: prose, tables and figures, the code
+    left out (it is the notebook's, ``notebooks/<name>.py``), no prompts, images embedded."""
+    exporter = HTMLExporter(exclude_input=True, exclude_input_prompt=True, exclude_output_prompt=True,
+                            embed_images=True)
     body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": title}})
     return body
 
