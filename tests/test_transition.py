@@ -172,3 +172,27 @@ def test_target_placement_ahead_of_the_context_or_where_the_file_has_it(data):
     _, ahead = place_target(target_q, target_p, context_q, context_p, sk, 20, "ahead")
     velocity = context_p[-1] - context_p[-2]
     np.testing.assert_allclose(ahead[[0, 2]], (context_p[-1] + 21 * velocity)[[0, 2]], atol=1e-3)
+
+
+def test_benchmark_command_adds_the_clean_up_row_and_a_table_per_content(data, checkpoint, tmp_path, capsys):
+    import json
+
+    from motion_transition.data.synthetic import generate_synthetic
+    from motion_transition.evaluation.benchmark import main as benchmark_main
+
+    generate_synthetic(tmp_path / "set", clips_per_subject=1, frames_per_clip=200)
+    out = tmp_path / "results.json"
+    code = benchmark_main(["--dataset", "synthetic", "--data", str(tmp_path / "set"), "--methods", "interp,model",
+                           "--checkpoint", str(checkpoint), "--lengths", "5,15", "--foot-lock", "3", "--by-content",
+                           "--json", str(out), "--cache-dir", str(tmp_path / "cache")])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    results = json.loads(out.read_text())
+    assert {"interp", "model", "model + clean-up"} <= set(results)
+    groups = results["by_content"]
+    assert groups and sum(part["n_windows"] for part in groups.values()) == results["n_windows"]
+    for group, part in groups.items():
+        assert "model + clean-up" in part and "foot_skate" in part["ground_truth"]
+        assert f"{group}: {part['n_windows']} windows" in printed
+    assert all(np.isfinite(v) for per_length in results["model + clean-up"].values() for v in per_length.values())
+    assert benchmark_main(["--dataset", "synthetic", "--data", str(tmp_path / "set"), "--foot-lock", "-1"]) == 1

@@ -231,7 +231,7 @@ def results_table(results: dict):
 
     rows = {}
     for method, per_metric in results.items():
-        if not isinstance(per_metric, dict):
+        if not isinstance(per_metric, dict) or method == "by_content":
             continue
         rows[method] = {(m, int(n)): v for m, d in per_metric.items() for n, v in d.items()}
     return pd.DataFrame.from_dict(rows, orient="index").sort_index(axis=1)
@@ -300,18 +300,38 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", default=None, help="sampler checkpoint, for --methods model")
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--cache-dir", default="build/cache")
+    parser.add_argument("--foot-lock", type=int, default=0, metavar="N",
+                        help="also score each model method with the run-time foot-contact clean-up, blending over "
+                             "N frames (the row '<method> + clean-up'; default 0: not)")
+    parser.add_argument("--by-content", action="store_true",
+                        help="also score each content group apart (standing hand motions, walk, turns, run on "
+                             "Bandai-Namco-2), each with its own ground-truth foot skate")
     args = parser.parse_args(argv)
     try:
         if args.json:  # refused now, not once the benchmark has run
             paths.check_output_file(args.json, "--json", example_name="results.json", create_folders=True)
+        if args.foot_lock < 0:
+            raise ValueError(f"--foot-lock must be 0 (off) or a number of frames, got {args.foot_lock}")
         lengths = [int(x) for x in args.lengths.split(",") if x]
         methods = make_methods([m for m in args.methods.split(",") if m], args.checkpoint)  # CheckpointError: a ValueError
         t0 = time.perf_counter()
         data = load_motion_data(args.dataset, args.data, cache_dir=args.cache_dir, verbose=True)
         bench = load_benchmark(data)
+        if args.foot_lock:
+            from motion_transition.inference.foot_lock import STANDING_HIP_SPEED_CM_PER_FRAME
+
+            for name in [n for n in methods if n.startswith("model")]:
+                methods[f"{name} + clean-up"] = with_foot_lock(methods[name], bench, args.foot_lock,
+                                                               STANDING_HIP_SPEED_CM_PER_FRAME)
         from motion_transition.util.progress import Progress
 
         results = evaluate(bench, methods, lengths, progress=Progress(f"benchmark of {bench.num_windows} windows", 1))
+        if args.by_content:
+            from motion_transition.evaluation.experiments import content_group
+
+            groups = np.asarray([content_group(c) for c in bench.contents])
+            results["by_content"] = {str(g): evaluate(bench.subset(groups == g), methods, lengths)
+                                     for g in sorted(set(groups))}
     except (DataError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -319,6 +339,9 @@ def main(argv=None) -> int:
     with np.printoptions(precision=4):
         print(f"{args.dataset}: {results['n_windows']} test windows, {time.perf_counter() - t0:.1f} s")
         print(table.to_string(float_format=lambda v: f"{v:.4f}"))
+        for group, part in results.get("by_content", {}).items():
+            print(f"\n{group}: {part['n_windows']} windows")
+            print(results_table(part).to_string(float_format=lambda v: f"{v:.4f}"))
     if args.json:
         atomic.write_text(Path(args.json), json.dumps(results, indent=2))
     return 0
