@@ -32,7 +32,7 @@ from motion_transition.data.datasets import load_motion_data  # noqa: E402
 from motion_transition.evaluation import metrics  # noqa: E402
 from motion_transition.evaluation.benchmark import (benchmark_method, ground_truth_foot_skate, load_benchmark,  # noqa: E402
                                                     with_foot_lock)
-from motion_transition.evaluation.experiments import content_group, per_content  # noqa: E402
+from motion_transition.evaluation.experiments import content_group, drift_sources, per_content  # noqa: E402
 from motion_transition.inference.foot_lock import STANDING_HIP_SPEED_CM_PER_FRAME  # noqa: E402
 from motion_transition.util import atomic  # noqa: E402
 
@@ -70,9 +70,15 @@ def main(argv=None) -> int:
             values = skate[skate["method"] == method].set_index("length")["value"]
             cells.append(f"{method} " + " / ".join(f"{values[n] / per_length[n]:.1f}x" for n in LENGTHS))
         print(f"  {group} (ground truth " + " / ".join(f"{per_length[n]:.3f}" for n in LENGTHS) + "): " + "; ".join(cells))
+    standing = bench.subset(groups == "hand motions")
+    drift = drift_sources(standing, {"interp": metrics.interpolation, "model": model}, (15, 30))
+    print(f"\nwhere the drift comes from, standing hand motions ({standing.num_windows} windows): mean ground path "
+          f"over the transition, cm")
+    print(drift.round(2).to_string(index=False))
     if args.json:
         atomic.write_text(args.json, json.dumps({"checkpoint": args.checkpoint, "blend_frames": args.blend_frames,
                                                  "hip_speed_limit": args.hip_speed_limit,
+                                                 "drift_sources_standing": drift.to_dict("records"),
                                                "rows": wanted.to_dict("records"), "ground_truth_foot_skate": truth},
                                               indent=1, default=float) + "\n")
     return 0

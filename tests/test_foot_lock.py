@@ -137,3 +137,27 @@ def test_a_standing_character_whose_transition_creeps_keeps_its_feet_where_conte
     _, after = forward_kinematics_quat(locked, root_out, sk.offsets, sk.parents)
     toes = np.asarray(after)[:, sk.toes]
     assert np.linalg.norm(toes - toes[0], axis=-1).max() < 1e-3
+
+
+def test_drift_sources_measure_hip_and_toe_paths_by_hand():
+    from types import SimpleNamespace
+
+    from motion_transition.evaluation.experiments import drift_sources
+
+    sk = synthetic_skeleton()
+    T, c, n = 20, 10, 5
+    q = np.zeros((1, T, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    root = np.zeros((1, T, 3))
+    root[0, :, 0] = np.arange(T) * 1.0          # the whole body glides 1 cm a frame along x
+    bench = SimpleNamespace(skeleton=sk, context=c, local_quats=q, root_positions=root)
+
+    def still(local_quats, root_positions, context, length):   # a method that stops dead
+        return (np.repeat(local_quats[:, context - 1:context], length, 1),
+                np.repeat(root_positions[:, context - 1:context], length, 1))
+
+    table = drift_sources(bench, {"still": still}, lengths=(n,)).set_index("method")
+    truth, stopped = table.loc["ground_truth"], table.loc["still"]
+    assert truth["hip"] == pytest.approx(n) and truth["toes (world)"] == pytest.approx(n)
+    assert truth["toes (relative to the hip)"] == pytest.approx(0.0, abs=1e-9)
+    assert stopped[["hip", "toes (world)", "toes (relative to the hip)"]].abs().max() < 1e-9

@@ -288,3 +288,35 @@ def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", 
             rows[name] = {**{("mean cm", int(n)): v[0] for n, v in d.items()},
                           **{("max cm", int(n)): v[1] for n, v in d.items()}}
     return results, pd.DataFrame.from_dict(rows, orient="index").sort_index(axis=1)
+
+
+def drift_sources(bench: BenchmarkSet, methods: dict, lengths=(15, 30)) -> pd.DataFrame:
+    """Where a transition's foot drift comes from: per method and length, the mean over windows
+    of the ground path (cm, summed frame-to-frame horizontal steps over the transition, from the
+    last context frame) of the hip, of the toes in the world, and of the toes relative to the
+    hip, beside the ground truth's. A planted foot under a swaying hip keeps a world path near 0
+    while its path relative to the hip follows the hip's; a root that creeps shows as the hip's
+    path beyond the truth's; legs that do not hold the ground, as a world toe path near the
+    relative one."""
+    sk, c = bench.skeleton, bench.context
+    ground = [0, 2]
+
+    def paths(q, p):
+        _, gp = forward_kinematics_quat(np.asarray(q, np.float64), np.asarray(p, np.float64), sk.offsets, sk.parents)
+        gp = np.asarray(gp)
+        hip, toes = gp[..., 0, ground], gp[..., sk.toes, :][..., ground]
+        def length(x):
+            return np.linalg.norm(np.diff(x, axis=1), axis=-1).sum(1)
+        return {"hip": float(length(hip).mean()), "toes (world)": float(length(toes).mean()),
+                "toes (relative to the hip)": float(length(toes - hip[..., None, :]).mean())}
+
+    rows = []
+    for n in lengths:
+        rows.append({"method": "ground_truth", "length": n,
+                     **paths(bench.local_quats[:, c - 1:c + n], bench.root_positions[:, c - 1:c + n])})
+        for name, method in methods.items():
+            pq, pp = method(bench.local_quats, bench.root_positions, c, n)
+            rows.append({"method": name, "length": n,
+                         **paths(np.concatenate((bench.local_quats[:, c - 1:c], pq), 1),
+                                 np.concatenate((bench.root_positions[:, c - 1:c], pp), 1))})
+    return pd.DataFrame(rows)
