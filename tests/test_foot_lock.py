@@ -161,3 +161,31 @@ def test_drift_sources_measure_hip_and_toe_paths_by_hand():
     assert truth["hip"] == pytest.approx(n) and truth["toes (world)"] == pytest.approx(n)
     assert truth["toes (relative to the hip)"] == pytest.approx(0.0, abs=1e-9)
     assert stopped[["hip", "toes (world)", "toes (relative to the hip)"]].abs().max() < 1e-9
+
+
+@pytest.mark.parametrize("hip_speed_limit", [None, 1.0, 0.1])
+def test_the_frame_by_frame_clean_up_gives_the_whole_clip_s_frames(hip_speed_limit):
+    from motion_transition.inference.foot_lock import FootLockStream
+
+    sk = synthetic_skeleton()
+    rng = np.random.default_rng(3)
+    T, start, end = 30, 10, 26
+    q = np.zeros((T, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    for side in (sk.lower[:4], sk.lower[4:]):
+        q[:, side[0]] = _wxyz(Rotation.from_euler("x", (-0.2 + 0.05 * rng.standard_normal(T))[:, None]))
+        q[:, side[1]] = _wxyz(Rotation.from_euler("x", (0.4 + 0.05 * rng.standard_normal(T))[:, None]))
+        q[:, side[2]] = _wxyz(Rotation.from_euler("x", (-0.2 + 0.05 * rng.standard_normal(T))[:, None]))
+    root = np.zeros((T, 3))
+    _, p0 = forward_kinematics_quat(q[:1], root[:1], sk.offsets, sk.parents)
+    root[:, 1] = -np.asarray(p0)[0, sk.toes, 1].min() + np.abs(0.8 * rng.standard_normal(T))
+    root[:, 0] = np.cumsum(0.3 * rng.random(T))
+    whole, _, _ = lock_feet(q, root, sk, start, end, blend_frames=3, hip_speed_limit=hip_speed_limit)
+    stream = FootLockStream(sk, q[:start], root[:start], q[end], root[end], end - start, blend_frames=3,
+                            hip_speed_limit=hip_speed_limit)
+    frames = np.stack([stream.step(q[i], root[i]) for i in range(start, end)])
+    np.testing.assert_allclose(frames, whole[start:end], atol=1e-9)
+    if hip_speed_limit is None:
+        assert np.abs(whole[start:end] - q[start:end]).max() > 1e-3   # the clean-up had work to do
+    with pytest.raises(ValueError, match="one too many"):
+        stream.step(q[end], root[end])

@@ -215,3 +215,102 @@ def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: 
         foot_local = rot.quat_normalize(rot.quat_mul(rot.quat_conjugate(knee_global), foot_global))
         q[..., foot, :] = np.where(held[..., None], foot_local, q[..., foot, :])
     return q, np.array(p, copy=True), contacts
+
+
+class FootLockStream:
+    """:func:`lock_feet` frame by frame, for a real-time loop: give it the context and the
+    target when a transition starts, then each generated frame as it is made; it returns the
+    frame with the feet held, the same frames :func:`lock_feet` gives for the whole clip (every
+    decision it takes looks back only, or at the target, which a transition knows from its
+    start)."""
+
+    def __init__(self, skeleton: Skeleton, context_quats, context_roots, target_quat, target_root, n_frames: int,
+                 toe_height=None, blend_frames: int = 4, hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME):
+        self.skeleton = skeleton
+        self.legs = (skeleton.lower[:4], skeleton.lower[4:])
+        self.fade = max(int(blend_frames), 1)
+        self.hip_speed_limit = hip_speed_limit
+        context_quats, context_roots = np.asarray(context_quats, np.float64), np.asarray(context_roots, np.float64)
+        self.start = len(context_quats)
+        self.end = self.start + int(n_frames)
+        q = np.concatenate((context_quats, np.asarray(target_quat, np.float64)[None]))
+        p = np.concatenate((context_roots, np.asarray(target_root, np.float64)[None]))
+        gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, skeleton.offsets, skeleton.parents))
+        toes = [leg[3] for leg in self.legs]
+        self.toe_height = float(gp[:, toes, UP].min()) if toe_height is None else float(toe_height)
+        C = self.start
+        self.legs_state = []
+        for upper, knee, foot, toe in self.legs:
+            contacts = foot_contacts(gp[:C, toe], self.toe_height)
+            if hip_speed_limit is not None:
+                contacts &= self._hip_steps(p[:C]) < hip_speed_limit
+            held_at, since_release = -1, None
+            for i in range(C):
+                held_at, since_release, _ = self._advance(bool(contacts[i]), i, held_at, since_release)
+            self.legs_state.append({
+                "held_at": held_at, "since_release": since_release,
+                "anchor_at": {C - 1: (gp[C - 1, foot].copy(), gq[C - 1, foot].copy())},
+                "planted_at_target": gp[-1, toe, UP] - self.toe_height < conventions.FOOT_SKATE_HEIGHT_CM,
+                "target": (gp[-1, foot].copy(), gq[-1, foot].copy())})
+        self.previous_toes = gp[C - 1, toes].copy()
+        self.previous_root = p[C - 1].copy()
+        self.index = C
+
+    @staticmethod
+    def _hip_steps(roots):
+        ground = np.delete(roots, UP, axis=-1)
+        steps = np.linalg.norm(np.diff(ground, axis=0), axis=-1)
+        return np.concatenate((steps[:1], steps))
+
+    def _advance(self, contact: bool, i: int, held_at: int, since_release):
+        """One frame of :func:`hold_weights`' state: (held_at, since_release, weight)."""
+        if contact:
+            held_at = i if held_at < 0 or since_release is not None else held_at
+            return held_at, None, 1.0
+        if held_at >= 0:
+            since_release = 1 if since_release is None else since_release + 1
+            if since_release < self.fade:
+                return held_at, since_release, 1.0 - float(_smoothstep(since_release / self.fade))
+        return -1, None, 0.0
+
+    def step(self, local_quats, root_position):
+        """The next generated frame ``(J, 4)``, ``(3,)`` -> the same with its legs held."""
+        i = self.index
+        if i >= self.end:
+            raise ValueError(f"the transition has {self.end - self.start} frames; frame {i - self.start + 1} is one too many")
+        q = np.array(local_quats, dtype=np.float64, copy=True)
+        p = np.asarray(root_position, dtype=np.float64)
+        gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, self.skeleton.offsets, self.skeleton.parents))
+        hip_step = float(np.linalg.norm(np.delete(p - self.previous_root, UP)))
+        ramp = float(arrival_ramp(self.end + 1, self.end, self.fade)[i])
+        toes_now = gp[[leg[3] for leg in self.legs]]
+        for side, (upper, knee, foot, toe) in enumerate(self.legs):
+            state = self.legs_state[side]
+            step = float(np.linalg.norm(np.delete(toes_now[side] - self.previous_toes[side], UP)))
+            contact = (toes_now[side, UP] - self.toe_height < conventions.FOOT_SKATE_HEIGHT_CM
+                       and step < conventions.CONTACT_SPEED_CM_PER_FRAME)
+            if self.hip_speed_limit is not None:
+                contact = contact and hip_step < self.hip_speed_limit
+            held_at, since_release, weight = self._advance(contact, i, state["held_at"], state["since_release"])
+            if held_at == i and held_at not in state["anchor_at"]:
+                state["anchor_at"][i] = (gp[foot].copy(), gq[foot].copy())
+            state["held_at"], state["since_release"] = held_at, since_release
+            if not state["planted_at_target"]:
+                weight *= 1.0 - ramp
+            if weight == 0.0:
+                continue
+            ankle_anchor, foot_anchor = state["anchor_at"][max(held_at, self.start - 1)]
+            if state["planted_at_target"]:
+                target_ankle, target_foot = state["target"]
+                ankle_anchor = ankle_anchor + ramp * (target_ankle - ankle_anchor)
+                foot_anchor = rot.quat_slerp(foot_anchor, target_foot, ramp)
+            target = (1 - weight) * gp[foot] + weight * ankle_anchor
+            foot_global = rot.quat_slerp(gq[foot], foot_anchor, weight)
+            q[upper], q[knee] = two_bone_ik(gq[upper], gq[knee], q[upper], q[knee], gp[upper], gp[knee], gp[foot],
+                                            target)
+            above = gq[self.skeleton.parents[upper]]
+            knee_global = rot.quat_mul(rot.quat_mul(above, q[upper]), q[knee])
+            q[foot] = rot.quat_normalize(rot.quat_mul(rot.quat_conjugate(knee_global), foot_global))
+        self.previous_toes, self.previous_root = toes_now.copy(), p.copy()
+        self.index += 1
+        return q
