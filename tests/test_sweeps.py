@@ -581,7 +581,8 @@ def test_a_variant_whose_run_folder_is_gone_is_timed_on_weights_of_its_own_sizes
     # turns p, n | n, p | p, n: paper-s0 gets turns 0, 3, 4 and none-s0 1, 2, 5 (one after the
     # other, not interleaved, the medians would be 1 and 4)
     assert retimed.loc["paper-s0", "value"] == 3.0 and retimed.loc["none-s0", "value"] == 2.0
-    assert retimed.loc["none-s0", "timed"] == "here, alone, 3 interleaved rounds"
+    # (a busy host, as the test's may be, is said after it)
+    assert retimed.loc["none-s0", "timed"].startswith("here, alone, 3 interleaved rounds")
     assert "on the weights of z_target/none-s0" in retimed.loc["paper-s0", "timed"]
     unmatched = lstm_size.retime(table.assign(variant="lstm=256"), bench=None)
     assert (unmatched["value"] == 9.0).all() and (unmatched["timed"] == "in its report").all()
@@ -837,3 +838,15 @@ def test_a_retime_of_zero_rounds_keeps_the_latencies_an_earlier_quiet_run_timed(
     # b's earlier figure was its report's, not a quiet timing: its own report's figure stays.
     b = kept[(kept["variant"] == "b")].iloc[0]
     assert b["value"] == 8.0 and b["timed"] == "in its report"
+
+
+def test_latency_figures_name_their_host_and_whether_it_was_quiet():
+    import numpy as np
+
+    from motion_transition.evaluation.experiments import latency_figures
+
+    ms = np.arange(1, 101, dtype=float)   # 1 .. 100 ms
+    quiet = latency_figures(ms, load_before=(0.2, 0, 0), load_after=(1.1, 0, 0))
+    assert quiet["ms_per_frame_median"] == 50.5 and quiet["ms_per_frame_p99"] == pytest.approx(99.01)
+    assert quiet["quiet_host"] and quiet["host_processor"]
+    assert not latency_figures(ms, load_before=(0.2, 0, 0), load_after=(2.3, 0, 0))["quiet_host"]

@@ -173,6 +173,18 @@ def score(bench: BenchmarkSet, pred_quats: np.ndarray, pred_roots: np.ndarray, n
     }
 
 
+# Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
+CONTENT_GROUPS = {
+    "walk": "walk", "walk-turn-left": "turns", "walk-turn-right": "turns", "run": "run",
+    "wave-both-hands": "hand motions", "wave-left-hand": "hand motions", "wave-right-hand": "hand motions",
+    "raise-up-both-hands": "hand motions", "raise-up-left-hand": "hand motions", "raise-up-right-hand": "hand motions",
+}
+
+
+def content_group(content: str) -> str:
+    return CONTENT_GROUPS.get(content, content)
+
+
 def with_foot_lock(method: TransitionMethod, bench: BenchmarkSet, blend_frames: int = 4,
                    hip_speed_limit=None) -> TransitionMethod:
     """``method`` followed by the run-time foot-contact clean-up (``inference.foot_lock``), its
@@ -327,8 +339,6 @@ def main(argv=None) -> int:
 
         results = evaluate(bench, methods, lengths, progress=Progress(f"benchmark of {bench.num_windows} windows", 1))
         if args.by_content:
-            from motion_transition.evaluation.experiments import content_group
-
             groups = np.asarray([content_group(c) for c in bench.contents])
             results["by_content"] = {str(g): evaluate(bench.subset(groups == g), methods, lengths)
                                      for g in sorted(set(groups))}

@@ -26,22 +26,10 @@ import torch
 from motion_transition.data.features import motion_frames
 from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.evaluation import metrics
-from motion_transition.evaluation.benchmark import (BenchmarkSet, evaluate, ground_truth_foot_skate, lift_above_ground,
-                                                    score)
+from motion_transition.evaluation.benchmark import (CONTENT_GROUPS, BenchmarkSet, content_group,  # noqa: F401
+                                                    evaluate, ground_truth_foot_skate, lift_above_ground, score)
 from motion_transition.inference.fast import FastGenerator
 from motion_transition.models.model import CharacterState
-
-# Bandai-Namco-2 contents grouped as the paper's Table 6 groups LaFAN1's.
-CONTENT_GROUPS = {
-    "walk": "walk", "walk-turn-left": "turns", "walk-turn-right": "turns", "run": "run",
-    "wave-both-hands": "hand motions", "wave-left-hand": "hand motions", "wave-right-hand": "hand motions",
-    "raise-up-both-hands": "hand motions", "raise-up-left-hand": "hand motions", "raise-up-right-hand": "hand motions",
-}
-
-
-def content_group(content: str) -> str:
-    return CONTENT_GROUPS.get(content, content)
-
 
 def per_content(bench: BenchmarkSet, methods: dict, lengths=(5, 15, 30)) -> pd.DataFrame:
     """Long table: group, method, metric, length, value, n_windows."""
@@ -238,11 +226,26 @@ def realtime_frame_times(gen: FastGenerator, bench: BenchmarkSet, n_frames: int 
     return 1000.0 * np.asarray(times)
 
 
-def latency_figures(ms: np.ndarray, backend: str = "compact-int8") -> dict:
-    """The summary of per-frame milliseconds ``ms`` (batch 1, one thread) that reports carry."""
-    return {"backend": backend, "batch": 1, "threads": 1, "frames": int(ms.size),
-            "ms_per_frame_median": float(np.median(ms)), "ms_per_frame_p90": float(np.percentile(ms, 90)),
-            "ms_per_frame_max": float(ms.max())}
+# A timing is taken on a quiet host when the 1-minute load average stays under the threads it
+# uses plus this margin, before and after (the rule benchmarks/bench_inference.py warns by).
+QUIET_LOAD_MARGIN = 0.5
+
+
+def latency_figures(ms: np.ndarray, backend: str = "compact-int8", load_before=None, load_after=None) -> dict:
+    """The summary of per-frame milliseconds ``ms`` (batch 1, one thread) that reports carry:
+    median, 90th and 99th percentiles and maximum, with the host that measured them (its
+    processor, and the 1-minute load average before and after, when given, and whether both
+    were quiet), so that figures from different hosts or a busy one are never read as one."""
+    from motion_transition.util.hardware import cpu_name
+
+    out = {"backend": backend, "batch": 1, "threads": 1, "frames": int(ms.size),
+           "ms_per_frame_median": float(np.median(ms)), "ms_per_frame_p90": float(np.percentile(ms, 90)),
+           "ms_per_frame_p99": float(np.percentile(ms, 99)), "ms_per_frame_max": float(ms.max()),
+           "host_processor": cpu_name()}
+    if load_before is not None and load_after is not None:
+        out.update(load_average_before=float(load_before[0]), load_average_after=float(load_after[0]),
+                   quiet_host=bool(max(load_before[0], load_after[0]) < 1 + QUIET_LOAD_MARGIN))
+    return out
 
 
 def realtime_generator(checkpoint, backend: str = "compact-int8") -> FastGenerator:
@@ -254,8 +257,12 @@ def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-in
                      repeats: int = 20, window: int = 0) -> dict:
     """Per-frame latency of the real-time path (:func:`realtime_generator`, batch 1, one thread)
     over the frames of :func:`realtime_frame_times`: :func:`latency_figures`. Milliseconds."""
-    ms = realtime_frame_times(realtime_generator(checkpoint, backend), bench, n_frames, repeats, window)
-    return latency_figures(ms, backend)
+    import os
+
+    generator = realtime_generator(checkpoint, backend)
+    load_before = os.getloadavg()
+    ms = realtime_frame_times(generator, bench, n_frames, repeats, window)
+    return latency_figures(ms, backend, load_before, os.getloadavg())
 
 
 def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", lengths=(5, 15, 30, 45)):

@@ -6,6 +6,7 @@ with their seed spread: :mod:`motion_transition.study.sweep_effects`."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+import os
 from pathlib import Path
 
 import numpy as np
@@ -524,13 +525,17 @@ class SweepNotebook:
             timed[name] = (realtime_generator(checkpoint), f"{how}, {rounds} interleaved rounds")
         frames = {name: [] for name in timed}
         names = list(timed)
+        load_before = os.getloadavg()
         for round_index in range(rounds if names else 0):
             shift = round_index % len(names)
             for name in names[shift:] + names[:shift]:
                 frames[name].append(realtime_frame_times(timed[name][0], bench, repeats=repeats))
+        load_after = os.getloadavg()
         added = []
         for name, (_, how) in timed.items():
-            figures = latency_figures(np.concatenate(frames[name]))
+            figures = latency_figures(np.concatenate(frames[name]), load_before=load_before, load_after=load_after)
+            if not figures["quiet_host"]:
+                how += f" (load average {max(load_before[0], load_after[0]):.1f}: not a quiet host)"
             for metric in ("ms_per_frame_median", "ms_per_frame_p90"):
                 rows = (table["variant"] == name) & (table["section"] == "realtime") & (table["metric"] == metric)
                 table.loc[rows, ["value", "timed"]] = [figures[metric], how]
