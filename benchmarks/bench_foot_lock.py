@@ -32,7 +32,8 @@ from motion_transition.data.datasets import load_motion_data  # noqa: E402
 from motion_transition.evaluation import metrics  # noqa: E402
 from motion_transition.evaluation.benchmark import (benchmark_method, ground_truth_foot_skate, load_benchmark,  # noqa: E402
                                                     with_foot_lock)
-from motion_transition.evaluation.experiments import content_group, drift_sources, per_content  # noqa: E402
+from motion_transition.evaluation.experiments import (content_group, drift_sources,  # noqa: E402
+                                                      legs_by_position_and_rotation, per_content)
 from motion_transition.inference.foot_lock import STANDING_HIP_SPEED_CM_PER_FRAME  # noqa: E402
 from motion_transition.util import atomic  # noqa: E402
 
@@ -75,10 +76,18 @@ def main(argv=None) -> int:
     print(f"\nwhere the drift comes from, standing hand motions ({standing.num_windows} windows): mean ground path "
           f"over the transition, cm")
     print(drift.round(2).to_string(index=False))
+    from motion_transition.inference.transition import TransitionGenerator
+
+    legs = legs_by_position_and_rotation(TransitionGenerator.from_checkpoint(args.checkpoint), standing, 30)
+    print(f"the two legs of a manifold step, standing windows, 30 frames: toe ground path by the predicted positions "
+          f"p_L {legs['toe_path_by_position_cm']:.2f} cm, by forward kinematics of the predicted rotations "
+          f"{legs['toe_path_by_rotation_cm']:.2f} cm, ground truth {legs['toe_path_ground_truth_cm']:.2f} cm; "
+          f"the two {legs['position_rotation_gap_cm']:.2f} cm apart on average")
     if args.json:
         atomic.write_text(args.json, json.dumps({"checkpoint": args.checkpoint, "blend_frames": args.blend_frames,
                                                  "hip_speed_limit": args.hip_speed_limit,
                                                  "drift_sources_standing": drift.to_dict("records"),
+                                                 "legs_by_position_and_rotation_standing": legs,
                                                "rows": wanted.to_dict("records"), "ground_truth_foot_skate": truth},
                                               indent=1, default=float) + "\n")
     return 0

@@ -196,3 +196,17 @@ def test_benchmark_command_adds_the_clean_up_row_and_a_table_per_content(data, c
         assert f"{group}: {part['n_windows']} windows" in printed
     assert all(np.isfinite(v) for per_length in results["model + clean-up"].values() for v in per_length.values())
     assert benchmark_main(["--dataset", "synthetic", "--data", str(tmp_path / "set"), "--foot-lock", "-1"]) == 1
+
+
+def test_the_two_legs_of_a_step_are_measured_on_the_benchmark_windows(data, checkpoint):
+    from motion_transition.evaluation.benchmark import load_benchmark
+    from motion_transition.evaluation.experiments import legs_by_position_and_rotation
+
+    bench = load_benchmark(data)
+    legs = legs_by_position_and_rotation(TransitionGenerator.from_checkpoint(checkpoint), bench, n=8)
+    c, toes = bench.context, data.skeleton.toes
+    truth = bench.global_positions[:, c:c + 8][:, :, toes][..., [0, 2]]
+    by_hand = np.linalg.norm(np.diff(truth, axis=1), axis=-1).sum(1).mean()
+    assert legs["toe_path_ground_truth_cm"] == pytest.approx(by_hand)
+    assert legs["windows"] == bench.num_windows and legs["frames"] == 8
+    assert all(np.isfinite(v) and v >= 0 for v in legs.values())

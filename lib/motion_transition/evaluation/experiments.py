@@ -327,3 +327,37 @@ def drift_sources(bench: BenchmarkSet, methods: dict, lengths=(15, 30)) -> pd.Da
                          **paths(np.concatenate((bench.local_quats[:, c - 1:c], pq), 1),
                                  np.concatenate((bench.root_positions[:, c - 1:c], pp), 1))})
     return pd.DataFrame(rows)
+
+
+def legs_by_position_and_rotation(generator, bench: BenchmarkSet, n: int = 30) -> dict:
+    """The two legs a manifold step makes, compared on ``bench``'s windows (a transition of
+    ``n`` frames each, no target noise): the hip-relative toe positions it predicts (``p_L``, the
+    position-based lower body the sampler's foot loss sees) placed at the hip, and the toes that
+    forward kinematics of its predicted rotations gives (the pose the character is drawn in).
+    Returns the mean ground path of the toes over the transition by each (cm), the ground
+    truth's, and the mean distance between the two (cm): a gap means the rotations do not follow
+    the positions the losses hold still. ``generator``: a
+    :class:`~motion_transition.inference.transition.TransitionGenerator`."""
+    import torch
+
+    from motion_transition.models.model import state_positions
+
+    sk, C, c = generator.skeleton, generator.context_frames, bench.context
+    q = torch.as_tensor(bench.local_quats[:, c - C:c + n + 1], dtype=torch.float32)
+    p = torch.as_tensor(bench.root_positions[:, c - C:c + n + 1], dtype=torch.float32)
+    quats = torch.cat((q[:, :C], q[:, C + n][:, None].expand(-1, n + 1, -1, -1)), 1)
+    roots = torch.cat((p[:, :C], p[:, C + n][:, None].expand(-1, n + 1, -1)), 1)
+    with torch.no_grad():
+        states = generator.sampler.rollout(motion_frames(quats, roots, sk), n, C + n, noise=None, include_target=False)
+    rows = [list(sk.lower_positional).index(t) for t in sk.toes]
+    by_position = torch.stack([s.hip_position[:, None] + s.lower_positions[:, rows] for s in states], 1).numpy()
+    by_rotation = torch.stack([state_positions(s, sk)[:, sk.toes] for s in states], 1).numpy()
+
+    def ground_path(x):
+        ground = np.delete(x, 1, axis=-1)
+        return float(np.linalg.norm(np.diff(ground, axis=1), axis=-1).sum(1).mean())
+
+    truth = bench.global_positions[:, c:c + n][:, :, sk.toes]
+    return {"windows": bench.num_windows, "frames": n, "toe_path_by_position_cm": ground_path(by_position),
+            "toe_path_by_rotation_cm": ground_path(by_rotation), "toe_path_ground_truth_cm": ground_path(truth),
+            "position_rotation_gap_cm": float(np.linalg.norm(by_position - by_rotation, axis=-1).mean())}
