@@ -68,6 +68,9 @@ context_frames = 10
 next_frame = "manifold"
 # The sampler's L_foot term (RTN: off; "RTN + skating loss": on).
 sampler_foot_loss = True
+# [open] What L_foot measures: "positions" (the paper's |v_L + v_h|) or "rotations" (the feet that
+# forward kinematics of the predicted rotations draws; TrainConfig.sampler_foot_term).
+sampler_foot_term = "positions"
 min_transition = 5
 max_transition = 30
 # What to do after training.
@@ -158,7 +161,7 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
                      threads=threads, progress=False, device=device, precision=precision, lr_batch_rule=lr_batch_rule,
                      lr_reference_batch=lr_reference_batch, fused_step=fused_step, compile_step=compile_step,
-                     loss_units=loss_units, sampler_foot_loss=sampler_foot_loss,
+                     loss_units=loss_units, sampler_foot_loss=sampler_foot_loss, sampler_foot_term=sampler_foot_term,
                      mirror=mirror, model=sampler_fields)
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "

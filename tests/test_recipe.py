@@ -152,9 +152,10 @@ def test_scheduled_sampling_is_zero_for_k_epochs_then_rises_to_one_over_k_more(d
     assert m.sampling_probability(int(4 * per_epoch) + 1) == 1.0
 
 
-def test_fused_sampler_step_computes_the_per_frame_losses(data, tmp_path, manifold_file):
-    fused = sampler_trainer(data, tmp_path, manifold_file, fused_step=True)
-    loop = sampler_trainer(data, tmp_path, manifold_file, fused_step=False)
+@pytest.mark.parametrize("foot_term", ["positions", "rotations"])
+def test_fused_sampler_step_computes_the_per_frame_losses(data, tmp_path, manifold_file, foot_term):
+    fused = sampler_trainer(data, tmp_path, manifold_file, fused_step=True, sampler_foot_term=foot_term)
+    loop = sampler_trainer(data, tmp_path, manifold_file, fused_step=False, sampler_foot_term=foot_term)
     for trainer in (fused, loop):
         trainer.generator.manual_seed(5)
     batch_f, n_f = fused.sample_batch(fused.generator)
@@ -194,3 +195,25 @@ def test_runs_of_different_batches_are_compared_under_one_set_of_effective_weigh
     # rot x 1 + pos (cm) x 0.5 / 100: 1 + 0.05 and 2 + 0.1, the step column ignored
     total = comparable_total(log, {"rot": 1.0, "pos": 0.5 / CENTIMETRES_PER_METRE, "foot": 3.0})
     assert total.tolist() == pytest.approx([1.05, 2.1])
+
+
+def test_the_foot_term_on_rotations_is_the_drawn_feet_s_speed_where_the_truth_is_planted(data, tmp_path, manifold_file):
+    """By hand: the FK feet of each generated frame against the frame before (the last context
+    frame first), their speed weighted by the ground truth's contacts, over the contacts."""
+    from motion_transition.models.model import state_positions
+
+    trainer = sampler_trainer(data, tmp_path, manifold_file, sampler_foot_term="rotations")
+    trainer.generator.manual_seed(5)
+    batch, n = trainer.sample_batch(trainer.generator)
+    C, sk = trainer.model.cfg.context_frames, trainer.skeleton
+    with torch.no_grad():
+        states = trainer.model.rollout(batch, n, C + n, noise=None, include_target=True,
+                                       decode_context=not trainer.config.fused_step)
+        feet = torch.stack([state_positions(s, sk)[:, sk.feet] for s in states], 1)   # (B, S, 4, 3)
+        before = torch.cat((batch.positions[:, C - 1, sk.feet][:, None], feet[:, :-1]), 1)
+        contacts = batch.contacts[:, C:C + len(states)]
+        per_frame = (torch.linalg.norm(feet - before, dim=-1) * contacts).sum(dim=(0, 2)) / \
+            contacts.sum(dim=(0, 2)).clamp_min(1.0)
+        trainer.model.cfg.target_noise = False   # the same rollout inside the loss, without noise
+        terms = trainer.raw_losses(batch, n, 1, 1.0, torch.Generator().manual_seed(1))
+    assert float(terms["foot"]) == pytest.approx(float(per_frame.mean()), rel=1e-5)

@@ -161,8 +161,18 @@ PAPER_TABLE_VARIANTS = (
     *manifold_row("no_hip", {"hip_condition": False}, "the method on a VAE manifold without the hip condition"),
 )
 
+# Issue 35's model fixes for a standing character's drifting feet, each against the method's
+# three seeds (the z_target sweep's paper-s0..s2, copied): the sampler's foot term on the feet
+# that forward kinematics of its rotations draws, where the paper's term holds the predicted
+# positions still (on the released pair's standing windows the drawn toes travel 2.6x as far).
+PLANTED_FEET_VARIANTS = (
+    *_seeded("paper", METHOD, "the paper's method: L_foot on the predicted positions, |v_L + v_h|"),
+    *_seeded("foot=rotations", {**METHOD, "sampler_foot_term": "rotations"},
+             "L_foot on the feet forward kinematics of the predicted rotations draws"),
+)
+
 SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS,
-          "paper_tables": PAPER_TABLE_VARIANTS}
+          "paper_tables": PAPER_TABLE_VARIANTS, "planted_feet": PLANTED_FEET_VARIANTS}
 
 
 def at_scale(variant: Variant, lstm_size: int) -> Variant:
@@ -227,14 +237,15 @@ SWEEP_PROFILES = {
     "tiny": {
         "description": "synthetic data, 10 iterations of batch 4 per variant: checks that a sweep runs (~1 min a variant)",
         "dataset": "synthetic",
-        "scale": {"z_target": 512, "z_dt": 512, "paper_tables": 512},
+        "scale": {"z_target": 512, "z_dt": 512, "paper_tables": 512, "planted_feet": 512},
         "jobs": 2,
         "parameters": {"manifold_checkpoint": "{build}/runs/{dataset}/manifold/checkpoint.pt", "cache_dir": "{build}/cache",
                        "iterations": 10, "threads": 1, "evaluation_threads": 1,
                        "batch_size": 4, "durations": [5, 15, 45], "max_minutes": 0.0, "checkpoint_every": 10, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 0, "n_samples": 2, "seed": 0},
         "variants": {"z_target": ["paper-s0", "none-s0"], "z_dt": ["paper-s0", "none-s0"],
-                     "lstm_size": ["paper-s0", "lstm=256"], "paper_tables": ["paper-s0", "rtn-s0"]},
+                     "lstm_size": ["paper-s0", "lstm=256"], "paper_tables": ["paper-s0", "rtn-s0"],
+                     "planted_feet": ["paper-s0", "foot=rotations-s0"]},
     },
     # The recipe of the full profile's sampler (batch 128, the square-root learning-rate rule,
     # the fused step; not compiled: its gain was not measurable in the released run, and each
@@ -250,7 +261,7 @@ SWEEP_PROFILES = {
         "description": ("Bandai-Namco-2, the full sampler recipe at LSTM 512 (paper-size checks of the key variants), "
                         "two variants at a time"),
         "dataset": "bandai-namco-2",
-        "scale": {"z_target": 512, "z_dt": 512, "paper_tables": 512},
+        "scale": {"z_target": 512, "z_dt": 512, "paper_tables": 512, "planted_feet": 512},
         # Two seeds of the z_target check: on its first the feet skated less without noise, the
         # opposite of the LSTM-512 sweep's one effect, and one seed has no spread to judge it by.
         "paper_size_checks": {"z_target": ["paper-s0", "none-s0", "paper-s1", "none-s1"],
@@ -267,7 +278,7 @@ SWEEP_PROFILES = {
                        "iterations": 2000, "batch_size": 128, "threads": 1, "evaluation_threads": 1, **_SWEEP_RECIPE,
                        "max_minutes": 0.0, "checkpoint_every": 25, "evaluate": True,
                        "robustness": True, "release_checkpoint": "", "n_examples": 0, "n_samples": 3, "seed": 0},
-        "variants": {"z_target": None, "z_dt": None, "lstm_size": None, "paper_tables": None},
+        "variants": {"z_target": None, "z_dt": None, "lstm_size": None, "paper_tables": None, "planted_feet": None},
     },
 }
 

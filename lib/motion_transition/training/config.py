@@ -94,6 +94,13 @@ class TrainConfig:
     # The sampler's L_foot (weight 0.5). Off for RTN as the paper's Table 1 retrains it; on for
     # "RTN + skating loss" and for the method.
     sampler_foot_loss: bool = True
+    # [open] What the sampler's L_foot measures. "positions": the paper's |v_L + v_h|, the
+    # predicted hip-relative foot positions at the hip; "rotations": the feet that forward
+    # kinematics of the predicted rotations puts in the world, the pose the character is drawn
+    # in. On the released pair's standing windows the two disagree by 1.9 cm on average and the
+    # drawn toes travel 4.75 cm in 30 frames where the positions travel 1.81 and the truth 0.28
+    # (benchmarks/bench_foot_lock.py): the paper's term holds still what is not drawn.
+    sampler_foot_term: str = "positions"
     # optimiser
     lr: float = 1e-4                  # [paper] 1e-4 for the manifold, 1e-3 for the sampler
     lr_final: float = 1e-5            # [paper] manifold; the sampler keeps lr constant when equal
@@ -147,6 +154,7 @@ CHOICES = {
     "loss_units": ("si", "cm", "untrained"),
     "precision": ("auto", "float32", "bfloat16"),
     "lr_batch_rule": tuple(LR_BATCH_POWER),
+    "sampler_foot_term": ("positions", "rotations"),
 }
 # The model's sizes (ManifoldConfig / SamplerConfig fields) for which zero or less is no network.
 POSITIVE_MODEL_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "encoder_hidden",

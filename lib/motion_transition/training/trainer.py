@@ -297,15 +297,23 @@ class Trainer(CheckpointMixin):
             with record_function("train.losses"):
                 return self._sampler_terms_stacked(states, frames, C)
         terms = {"rot": 0.0, "leg": 0.0, "pos": 0.0, "bone": 0.0, "foot": 0.0}
+        drawn_feet = frames.positions[:, C - 1, sk.feet]   # for sampler_foot_term "rotations"
         for k, pred in enumerate(states):
             i = C + k
             true = CharacterState.from_frames(frames, i)
             terms["rot"] = terms["rot"] + ((pred.rot6[:, sk.lower] - true.rot6[:, sk.lower]).abs().mean()
                                            + (pred.rot6[:, sk.upper] - true.rot6[:, sk.upper]).abs().mean())
             terms["leg"] = terms["leg"] + (pred.lower_positions - true.lower_positions).abs().mean()
-            terms["pos"] = terms["pos"] + (state_positions(pred, sk) - frames.positions[:, i]).abs().mean()
+            fk = state_positions(pred, sk)
+            terms["pos"] = terms["pos"] + (fk - frames.positions[:, i]).abs().mean()
             terms["bone"] = terms["bone"] + bone_loss(pred, pred.hip_rotation, sk)
-            terms["foot"] = terms["foot"] + foot_loss(pred, frames.contacts[:, i], self.contact_count(i))
+            if self.config.sampler_foot_term == "rotations":
+                speed = torch.linalg.norm(fk[:, sk.feet] - drawn_feet, dim=-1)
+                drawn_feet = fk[:, sk.feet]
+                count = frames.contacts[:, i].sum() if self.contact_count(i) is None else self.contact_count(i)
+                terms["foot"] = terms["foot"] + (speed * frames.contacts[:, i]).sum() / count.clamp_min(1.0)
+            else:
+                terms["foot"] = terms["foot"] + foot_loss(pred, frames.contacts[:, i], self.contact_count(i))
         return {k: v / len(states) for k, v in terms.items()}
 
     def _fk(self, state: CharacterState):
@@ -325,14 +333,23 @@ class Trainer(CheckpointMixin):
 
         rot6, lower, positions = truth(frames.rot6), truth(frames.lower_positions), truth(frames.positions)
         contacts = truth(frames.contacts)
-        skating = (foot_ground_speed(pred) * contacts).view(S, B, -1).sum(dim=(1, 2))
+        fk = self._fk(pred)
+        if self.config.sampler_foot_term == "rotations":
+            # The drawn feet's speed: each frame's FK against the frame before (the last context
+            # frame before the first generated one).
+            feet = fk.view(S, B, -1, 3)[:, :, sk.feet]
+            before = torch.cat((frames.positions[:, first - 1, sk.feet][None], feet[:-1]))
+            speed = torch.linalg.norm(feet - before, dim=-1).flatten(0, 1)
+        else:
+            speed = foot_ground_speed(pred)
+        skating = (speed * contacts).view(S, B, -1).sum(dim=(1, 2))
         counts = contacts.view(S, B, -1).sum(dim=(1, 2)) if self.contact_counts is None \
             else self.contact_counts[frame_range]
         return {
             "rot": (pred.rot6[:, sk.lower] - rot6[:, sk.lower]).abs().mean()
                    + (pred.rot6[:, sk.upper] - rot6[:, sk.upper]).abs().mean(),
             "leg": (pred.lower_positions - lower).abs().mean(),
-            "pos": (self._fk(pred) - positions).abs().mean(),
+            "pos": (fk - positions).abs().mean(),
             "bone": bone_loss(pred, pred.hip_rotation, sk),
             "foot": (skating / counts.clamp_min(1.0)).mean(),
         }
