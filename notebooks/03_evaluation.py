@@ -38,6 +38,9 @@ inference_benchmark = ""
 # run at: the int8 graphs quantize each product's input per call, over the whole batch
 inference_paths = ["compact-onnx", "compact-int8", "compact-int8-all"]
 inference_batch = 256
+# The run-time foot-contact clean-up scored as its own row ("model + clean-up"): the blend in
+# frames (inference.foot_lock; 0 = not scored). It is never the model's own figure.
+foot_lock_frames = 4
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -48,6 +51,7 @@ import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 import torch
 from IPython.display import Markdown, display
@@ -58,6 +62,7 @@ from motion_transition.models.checkpoints import read_checkpoint
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
+from motion_transition.inference import foot_lock
 from motion_transition.inference.transition import TransitionGenerator
 from motion_transition.evaluation.benchmark import benchmark_method
 
@@ -163,12 +168,45 @@ both.round(3)
 # Windows grouped by the content of their clip (Bandai-Namco-2: walk, turns, run, hand
 # motions; other data sets: their own labels).
 
+#
+# Beside the model, the same model with the run-time foot-contact clean-up
+# (`inference.foot_lock`: planted feet held by two-bone leg IK while the hip moves under
+# 1 cm/frame, blended in and out) as its own row, and each group's ground-truth foot skate: the
+# standing windows are where the feet drift.
+
 # %%
-by_content = evaluation.per_content(bench, {"interp": methods["interp"], "model": methods["model"]}, (5, 15, 30))
+content_methods = {"interp": methods["interp"], "model": methods["model"]}
+if foot_lock_frames:
+    content_methods["model + clean-up"] = benchmark.with_foot_lock(methods["model"], bench, foot_lock_frames,
+                                                                   foot_lock.STANDING_HIP_SPEED_CM_PER_FRAME)
+by_content = evaluation.per_content(bench, content_methods, (5, 15, 30))
 by_content.to_csv(out / "per_content.csv", index=False)
-pivot = by_content[by_content.metric.isin(["L2P", "foot_skate"])].pivot_table(
+pivot = by_content[by_content.metric.isin(["L2P", "foot_skate", "arrival_cm"])].pivot_table(
     index=["group", "n_windows"], columns=["metric", "method", "length"], values="value")
 pivot.round(3)
+
+# %% [markdown]
+# Where a standing character's foot drift comes from: the ground path over the transition of the
+# hip, of the toes in the world and of the toes relative to the hip (a planted foot under a
+# swaying hip keeps a world path near 0), and the toes a manifold step predicts as positions
+# (`p_L`, what the sampler's foot loss holds still) against those that forward kinematics of its
+# predicted rotations draws.
+
+# %%
+standing_groups = np.asarray([benchmark.content_group(c) for c in bench.contents]) == "hand motions"
+if standing_groups.any():
+    standing = bench.subset(standing_groups)
+    drift = evaluation.drift_sources(standing, {"interp": methods["interp"], "model": methods["model"]}, (15, 30))
+    drift.to_csv(out / "drift_sources.csv", index=False)
+    legs = evaluation.legs_by_position_and_rotation(TransitionGenerator.from_checkpoint(sampler_checkpoint), standing, 30)
+    display(drift.round(2))
+    display(Markdown(f"Standing windows ({standing.num_windows}), 30 frames: the toes travel "
+                     f"{legs['toe_path_by_position_cm']:.2f} cm by the predicted positions and "
+                     f"{legs['toe_path_by_rotation_cm']:.2f} cm by forward kinematics of the predicted rotations "
+                     f"(ground truth {legs['toe_path_ground_truth_cm']:.2f} cm); the two lie "
+                     f"{legs['position_rotation_gap_cm']:.2f} cm apart on average."))
+else:
+    display(Markdown("No standing windows (hand motions) in this data set's test split."))
 
 # %% [markdown]
 # ## Changed duration (the paper's Table 7)

@@ -197,7 +197,7 @@ POSITIVE_PARAMETERS = frozenset({
 NON_NEGATIVE_PARAMETERS = frozenset({
     "seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "lr_final", "stage2_lr", "max_minutes", "threads",
     "kl_weight", "kl_free_bits", "kl_warmup_epochs", "target_noise_std", "t_zero", "time_embedding_clamp",
-    "n_examples", "slow_factor", "evaluation_threads", "latency_rounds",
+    "n_examples", "slow_factor", "evaluation_threads", "latency_rounds", "foot_lock_frames",
 })
 
 # Set by the runner or by notebook_parameters, never taken from a profile.
