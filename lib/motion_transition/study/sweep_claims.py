@@ -320,14 +320,15 @@ def effects_section(pooled: pd.DataFrame, sweep: str, groups, out, heading: str 
 
 def readme_claims(dataset: str, reports_dir="reports") -> str:
     """The README's list of what the sweeps claim, from the committed artifacts alone (the
-    ``effects*.csv`` notebooks 04, 05 and 07 wrote, and ``effect_rule.json``): per comparison its
+    ``effects*.csv`` notebooks 04, 05, 07 and 08 wrote, and ``effect_rule.json``): per comparison its
     strength, seed counts and the figures behind it; a test keeps the README equal to it."""
     import json
 
     root = Path(reports_dir) / dataset
     sources = (("z_target", "04_ablation_z_target_data", ("effects.csv",)),
                ("z_dt", "05_ablation_z_dt_data", ("effects.csv",)),
-               ("lstm_size", "07_size_sweep_data", ("effects_against_lstm512.csv", "effects_against_paper.csv")))
+               ("lstm_size", "07_size_sweep_data", ("effects_against_lstm512.csv", "effects_against_paper.csv")),
+               ("paper_tables", "08_paper_tables_data", ("effects.csv",)))
     lines = []
     rates = json.loads((root / "ablations" / RATES_FILE).read_text())
     for sweep, folder, files in sources:
