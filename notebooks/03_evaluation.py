@@ -305,3 +305,8 @@ if inference_benchmark and Path(inference_benchmark).exists():
     display(Markdown(bench_json["note"]))
 else:
     print("no inference benchmark given: run benchmarks/bench_inference.py and pass its JSON as inference_benchmark")
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import evaluation_card, show_card
+
+card = show_card(out, **evaluation_card(results, trained))

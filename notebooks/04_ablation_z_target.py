@@ -216,9 +216,15 @@ display(Markdown(setup.budget_line() + " L2P / Interpolation of the paper's sett
 # Each group against the paper's schedule (`paper`) on the benchmark (L2P, foot skate) and the
 # robustness checks, judged by the study's effect rule (`study.effect_rule`): a difference is
 # divided by the seed-to-seed standard deviation of that figure (pooled over every
-# configuration of the study trained with several seeds at this size: the *null*), scaled by
-# the seed counts of both sides, and compared with a threshold that holds the chance of any
-# false effect among the comparison's figures to 5 %. A **finding** needs that and two seeds
+# configuration of the study trained with several seeds at this size: the *null*), each side's
+# variance moderated by its own seeds (configurations do not all scatter alike: RTN or a sampler
+# without `z_dt` scatter more), scaled by the seed counts of both sides, and compared with a
+# threshold that holds the chance of any false effect among the comparison's figures to 5 %.
+# **[open]**: how alike configurations vary is estimated per metric but never assumed closer
+# than a scaled inverse chi-square of `effect_rule.MAX_PRIOR_DOF` = 4 degrees of freedom (a
+# configuration's seed variance within 0.42-5.6 times the typical one, 90 %); three seeds per
+# configuration cannot tell more, and read as "alike" the rule flagged 3 of 32 null comparisons.
+# A **finding** needs that and two seeds
 # or more on each side (and, for a variant whose seed 0 suggested it, agreement of the seeds
 # trained to replicate it); one seed gives a **lead**, as does a figure beyond the
 # single-figure 5 % threshold only. The rule's false-positive rates, measured on comparisons
@@ -286,3 +292,10 @@ heldout = everything[everything["group"].str.endswith(f"@{HELDOUT_TAG}") & (ever
 
 # %%
 sweep_results.robustness_wide(everything, ["paper", "none", f"paper@{HELDOUT_TAG}", f"none@{HELDOUT_TAG}"]).round(3)
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import show_card
+
+QUESTION = "Does the scheduled target noise z_target, and its schedule, change the transitions?"
+card = show_card(out, **sweep_claims.sweep_card(judged, QUESTION, setup.budget_line(),
+                                                f"{reports_dir}/{dataset}/ablations/{sweep_claims.RATES_FILE}", SWEEP))

@@ -225,3 +225,10 @@ check = sweep_effects.scale_check_sections(table, COMPARED)
 check.to_csv(out / "scale_check.csv", index=False)
 display(Markdown(sweep_claims.describe_checks(pooled, SWEEP, check, "1024", "at the paper's size", draws=rule_draws)))
 check.round(4)
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import show_card
+
+QUESTION = "Does the time-to-arrival embedding z_dt, its size and its clamp, change the transitions?"
+card = show_card(out, **sweep_claims.sweep_card(judged, QUESTION, setup.budget_line(),
+                                                f"{reports_dir}/{dataset}/ablations/{sweep_claims.RATES_FILE}", SWEEP))

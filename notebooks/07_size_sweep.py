@@ -120,9 +120,11 @@ frontier.round(4)
 SWEEP = "lstm_size"
 pooled = sweep_claims.study_table(dataset, reports_dir)
 display(Markdown(sweep.budget_line() + "\n\n" + sweep_results.budget_text(frontier, budget_ms)))
+judged_against = {}
 for reference, name in (("paper", "effects_against_paper.csv"), ("lstm=512", "effects_against_lstm512.csv")):
-    sweep_claims.effects_section(pooled, SWEEP, table["group"], out, reference=reference, draws=rule_draws,
-                                 csv_name=name, title=f"Sampler sizes against {reference} (benchmark figures)")
+    judged_against[reference] = sweep_claims.effects_section(pooled, SWEEP, table["group"], out, reference=reference, draws=rule_draws,
+                                                             csv_name=name,
+                                                             title=f"Sampler sizes against {reference} (benchmark figures)")
 
 # %%
 rates = sweep_claims.rates_section(dataset, reports_dir, SWEEP, draws=rule_draws)
@@ -135,3 +137,10 @@ fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), s
 sweep_results.plot_loss_curves(axes[0], losses, x="seconds")
 plt.tight_layout()
 plt.show()
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import show_card
+
+QUESTION = "Which sampler size is worth its cost per frame?"
+card = show_card(out, **sweep_claims.sweep_card(judged_against["lstm=512"], QUESTION, sweep.budget_line(),
+                                                f"{reports_dir}/{dataset}/ablations/{sweep_claims.RATES_FILE}", SWEEP))

@@ -170,3 +170,8 @@ fig, ax = plt.subplots(figsize=(5.5, 4))
 paper_tables.plot_tradeoff(ax, table, length=30)
 plt.tight_layout()
 plt.show()
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import show_card
+
+card = show_card(out, **paper_tables.verdicts_card(verdicts, setup.budget_line()))

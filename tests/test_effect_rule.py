@@ -84,7 +84,10 @@ def test_an_effect_of_seed_zero_alone_is_not_confirmed_by_its_replication_seeds(
     shift[0] = 30.0
     only_first = lambda seed: shift if seed == 0 else 0.0  # noqa: E731
     table = _table({**{f"config{k}": (3, 0.0) for k in range(6)}, "paper": (3, 0.0), "picked": (3, only_first)}, rng)
-    null = rule.fit_null(table, FIGURES, exclude=["picked"], draws=4000)
+    # Judged with one pooled scale, so that the three seeds' mean is beyond the null and only the
+    # replication check can stop it (with a finite prior, seed 0's distance from its seeds 1 and
+    # 2 inflates its own variance and the mean is not beyond the null in the first place).
+    null = rule.fit_null(table, FIGURES, exclude=["picked"], draws=4000, max_prior_dof=np.inf)
     judged = rule.judge(table, "picked", "paper", null, FIGURES, replication_seeds=["picked-s1", "picked-s2"])
     row = judged.set_index("figure").loc["L2P@5"]
     assert bool(row["beyond_family"]) and row["replicated"] is False or row["replicated"] == False  # noqa: E712
@@ -176,6 +179,19 @@ def test_the_prior_degrees_of_freedom_recover_a_known_spread_of_variances():
     # Configurations that vary alike: the log variances spread as sampling alone makes them.
     alike = rng.chisquare(dof, (groups, figures)) / dof
     assert rule.prior_degrees_of_freedom(alike, np.full(groups, dof)) > 50
+
+
+def test_configurations_are_never_assumed_to_vary_more_alike_than_the_stated_prior():
+    rng = np.random.default_rng(9)
+    # Six configurations drawn alike: the moment estimate reads them as alike (infinite) or
+    # nearly, and the rule takes it no higher than MAX_PRIOR_DOF.
+    table = _table({f"alike{k}": (3, 0.0) for k in range(6)}, rng)
+    uncapped = rule.fit_null(table, FIGURES, draws=2000, max_prior_dof=np.inf)
+    capped = rule.fit_null(table, FIGURES, draws=2000)
+    assert (uncapped.prior_dof > rule.MAX_PRIOR_DOF).all()
+    assert np.all(capped.prior_dof == rule.MAX_PRIOR_DOF)
+    # A finite prior is a heavier-tailed null: one seed against three needs a larger |t|.
+    assert capped.thresholds(1, 3)[0] > uncapped.thresholds(1, 3)[0]
 
 
 def test_a_configuration_whose_seeds_vary_more_is_not_judged_by_the_others_spread():

@@ -5,11 +5,14 @@ one, into a temporary reports folder, and checks that each notebook rendered wit
 """
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# The reports that open with a result card so far (the others follow as they are re-rendered).
+CARDED = ("04_ablation_z_target", "05_ablation_z_dt", "07_size_sweep", "08_paper_tables")
 
 
 def _snapshot(folder: Path) -> dict:
@@ -34,6 +37,16 @@ def test_tiny_study_executes_every_notebook(tmp_path):
         text = html.read_text()
         assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
         assert rows[name]["status"] == "ok"
+        # A report, not an executed notebook: no code, no stderr block, nothing from the internet.
+        assert "jp-InputArea-editor" not in text, f"{name} shows code"
+        assert 'data-mime-type="application/vnd.jupyter.stderr"' not in text, f"{name} shows a stderr block"
+        assert not re.search(r"<(script|link)[^>]*(src|href)=[\"']https?://|import\([\"']https?://", text), \
+            f"{name} loads a resource from the internet"
+    for name in CARDED:
+        assert "result-card" in (reports / "synthetic" / f"{name}.html").read_text(), f"{name} has no result card"
+        assert (reports / "synthetic" / f"{name}_data" / "card.json").is_file()
+    front = (reports / "synthetic" / "index.html").read_text()
+    assert "Run status" in front and "README" in front
     assert (build / "runs" / "synthetic" / "manifold" / "checkpoint.pt").exists()
     assert (build / "runs" / "synthetic" / "ablations" / "z_target").is_dir()
     assert _snapshot(ROOT / "build" / "runs" / "synthetic") == published

@@ -1,8 +1,10 @@
-"""The README's result tables say what the committed reports and benchmark JSON files say.
+"""The README and the detailed results say what the committed reports and benchmark JSON files say.
 
-Each table is read from the README's markdown and every cell compared with the file that the
-README names as its source, at the precision the table prints. A re-run report that is not
-carried into the README (or a number typed by hand) fails here.
+The README's headline and set-up sentence are generated (``study/front_door.py``) and compared
+whole; outside them its prose holds no result at all. Each table of ``docs/results.md`` is read
+from its markdown and every cell compared with the file it names as its source, at the
+precision the table prints. A re-run report that is not carried into them (or a number typed by
+hand) fails here.
 """
 
 from __future__ import annotations
@@ -15,14 +17,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
+RESULTS = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
 
 
 def markdown_table(header_start: str) -> list[dict[str, str]]:
-    """The rows of the README's table whose header line starts with ``header_start``, as
-    ``{column: cell}`` with bold markers stripped."""
-    lines = README.splitlines()
+    """The rows of the results document's table whose header line starts with ``header_start``,
+    as ``{column: cell}`` with bold markers stripped."""
+    lines = RESULTS.splitlines()
     starts = [i for i, line in enumerate(lines) if line.startswith(header_start)]
-    assert len(starts) == 1, f"expected one README table starting {header_start!r}, found {len(starts)}"
+    assert len(starts) == 1, f"expected one table starting {header_start!r} in docs/results.md, found {len(starts)}"
     header = [cell.strip() for cell in lines[starts[0]].strip("|").split("|")]
     rows = []
     for line in lines[starts[0] + 2:]:
@@ -65,7 +68,7 @@ def test_the_benchmark_table_is_the_committed_evaluation():
 
 def test_the_benchmark_table_counts_the_committed_windows():
     n_windows = json.loads(BENCHMARK_JSON.read_text())["n_windows"]
-    assert f"Benchmark on the {n_windows} test windows" in README
+    assert f"Benchmark on the {n_windows} test windows" in RESULTS
 
 
 def _number(cell: str) -> float:
@@ -101,8 +104,40 @@ def test_the_inference_table_is_the_committed_benchmark():
 
 
 def test_the_claims_are_the_committed_effects():
-    """The README's list of what the ablations claim is what the committed effects files say."""
+    """The results document's list of what the ablations claim is what the committed effects files say."""
     from motion_transition.study.sweep_claims import readme_claims
 
-    block = README.split("<!-- claims -->\n", 1)[1].split("<!-- /claims -->", 1)[0]
+    block = RESULTS.split("<!-- claims -->\n", 1)[1].split("<!-- /claims -->", 1)[0]
     assert block == readme_claims("bandai-namco-2", ROOT / "reports")
+
+
+def _block(text: str, name: str) -> str:
+    return text.split(f"<!-- {name} -->", 1)[1].split(f"<!-- /{name} -->", 1)[0]
+
+
+def test_the_headline_is_generated_from_the_committed_reports():
+    from motion_transition.study.front_door import headline, setup_sentence
+
+    assert _block(README, "headline").lstrip("\n") == headline("bandai-namco-2", ROOT / "reports")
+    assert _block(README, "setup") == setup_sentence(ROOT / "reports").strip()
+
+
+# Numbers the README may carry outside its generated blocks and its code: the paper's citation,
+# the data set's, the Python version, the licences' versions and the glossary's frame rate.
+# Nothing measured. (A digit inside a name, as in LaFAN1 or SHA-256, is not a number.)
+README_CONSTANTS = {"41", "4", "2022", "2205.02540", "2306.08861", "2023", "3.11", "4.0", "30"}
+
+
+def test_the_readme_prose_states_no_figure_outside_its_generated_blocks():
+    text = README
+    for name in ("headline", "setup"):
+        text = text.replace(_block(text, name), "")
+    text = re.sub(r"```.*?```", "", text, flags=re.S)   # command lines
+    text = re.sub(r"`[^`]*`", "", text)                # code spans: paths, options
+    text = re.sub(r"\]\([^)]*\)|<https?://[^>]*>", "", text)  # link targets
+    numbers = set(re.findall(r"(?<![\w-])\d+(?:[.,]\d+)*(?!\w)", text))
+    assert numbers <= README_CONSTANTS, sorted(numbers - README_CONSTANTS)
+
+
+def test_the_readme_is_a_front_door():
+    assert len(README.encode()) < 14_000  # a fifth of the lab notebook it was

@@ -385,7 +385,7 @@ def test_the_readme_form_of_a_json_parameter_through_make_keeps_its_quotes():
     import re
     import shlex
 
-    readme = (REPO / "README.md").read_text()
+    readme = (REPO / "docs" / "usage.md").read_text()
     documented = re.search(r'`make study ARGS="(--notebooks 04[^`]*)"`', readme).group(1)
     args = documented.replace('\\"', '"')  # as the shell hands it to make inside double quotes
     dry = subprocess.run(["make", "-n", "study", f"ARGS={args}"], cwd=REPO, capture_output=True, text=True, timeout=60)

@@ -1,4 +1,5 @@
-"""Motion data sets: LaFAN1, Bandai-Namco-2 and the project's synthetic set.
+"""Motion data sets: LaFAN1, Bandai-Namco-2, the project's synthetic set, and any folder of BVH
+files of one skeleton (``bvh``: :mod:`motion_transition.data.generic_bvh`).
 
 Each data set is built once from its BVH files into a cached tensor file (``build/cache``)
 that carries a manifest (per source file its size and a content key, the code version); the
@@ -11,6 +12,9 @@ when only the time changed. Builds of one cache take turns under a file lock. Sp
   subject 5 test.
 * ``bandai-namco-2``: the clips whose three-digit take number is divisible by 10 are the test
   split, all others train; ``joint_Root`` is folded into ``Hips`` (21 joints).
+* ``bvh``: a rule (``--split``), by default every tenth file by sorted path is test; the hip
+  and legs are found by name or from a skeleton map, joints above the hip folded into it, and
+  files at 60 or 120 fps resampled to 30 (:mod:`motion_transition.data.generic_bvh`).
 
 Windows use the LaFAN1 reference rule: a window starts at every multiple of ``offset`` while
 ``start + window < clip length`` (strictly less).
@@ -31,19 +35,18 @@ import numpy as np
 import torch
 
 from motion_transition.data import bvh as bvh_io
+from motion_transition.data import generic_bvh
 from motion_transition.data import rotations as rot
+from motion_transition.data.errors import DataError
+from motion_transition.data.generic_bvh import BVHOptions
 from motion_transition.data.skeleton import Skeleton, SkeletonError
 from motion_transition.util import atomic
 
-DATASETS = ("lafan1", "bandai-namco-2", "synthetic")
+DATASETS = ("lafan1", "bandai-namco-2", "synthetic", "bvh")
 LAFAN1_URL = "https://github.com/ubisoft/ubisoft-laforge-animation-dataset"
 CACHE_FORMAT = 2
 # Offsets of a data set's files must agree to this many cm, else the hierarchy "differs".
 OFFSET_TOLERANCE_CM = 0.1
-
-
-class DataError(ValueError):
-    """A data set that cannot be built; the message names the file or folder."""
 
 
 @dataclass
@@ -105,30 +108,58 @@ class MotionData:
             idx = self.clip_indices(split)
             out[f"{split}_clips"] = len(idx)
             out[f"{split}_frames"] = int(lengths[idx].sum()) if idx else 0
+        if "bvh" in self.manifest:  # a generic set: what its build resampled and skipped
+            out["resampled_clips"] = len(self.manifest["bvh"]["resampled"])
+            out["skipped_clips"] = len(self.manifest["bvh"]["skipped"])
         return out
 
 
 # --- reading one file ------------------------------------------------------------------------
 
 
-def clip_from_bvh(bvh: bvh_io.BVH, fold_root: str | None):
-    """Skeleton, local quats (F, J, 4) and root positions (F, 3) of one parsed file."""
+def _folding_problem(parents: np.ndarray, above: int) -> int | None:
+    """The first joint that keeps joints ``0 .. above - 1`` from being one chain down to joint
+    ``above`` (a second child of one of them, or a broken link), ``None`` when they are."""
+    for j in range(1, len(parents)):
+        if (j <= above and parents[j] != j - 1) or (j > above and parents[j] < above):
+            return j
+    return None if len(parents) > above else len(parents)
+
+
+def clip_from_bvh(bvh: bvh_io.BVH, fold_root: str | None, hip: str | None = None, lower_names=None):
+    """Skeleton, local quats (F, J, 4) and root positions (F, 3) of one parsed file.
+
+    Joints above the hip are folded into it (the hip's world transform is theirs composed with
+    its own): ``fold_root`` when it is the file's root (Bandai-Namco-2's ``joint_Root``), or every
+    joint above ``hip`` (a joint name; they must be a chain down to it). ``lower_names`` names the
+    8 leg joints in ``Skeleton.lower`` order; ``None`` finds them among the known schemes.
+    """
     quats, translations = bvh_io.local_transforms(bvh)
     names, parents, offsets = list(bvh.names), np.asarray(bvh.parents), np.asarray(bvh.offsets, dtype=np.float64)
     end_sites = dict(bvh.end_sites)
-    if fold_root is not None and names[0] == fold_root:
-        if len(names) < 2 or parents[1] != 0 or (parents[2:] == 0).any():
-            raise DataError(f"{bvh.source}: {fold_root} must have exactly one child (the hip) to be folded into it")
-        # The hip's world transform is the composition of joint_Root's and its own.
-        hip_q = rot.quat_mul(quats[:, 0], quats[:, 1])
-        hip_p = translations[:, 0] + rot.quat_rotate(quats[:, 0], translations[:, 1])
-        quats = np.concatenate((hip_q[:, None], quats[:, 2:]), axis=1)
-        translations = np.concatenate((hip_p[:, None], translations[:, 2:]), axis=1)
-        names, offsets = names[1:], offsets[1:].copy()
-        parents = np.concatenate(([-1], parents[2:] - 1))
-        end_sites = {j - 1: v for j, v in end_sites.items() if j >= 1}
+    if hip is not None:
+        above = names.index(hip)
+        what = f"the joints above the hip {hip} ({', '.join(names[:above])}) must form one chain down to it"
+    else:
+        above = 1 if fold_root is not None and names[0] == fold_root else 0
+        what = f"{fold_root} must have exactly one child (the hip)"
+    if above:
+        problem = _folding_problem(parents, above)
+        if problem is not None:
+            where = f", but {names[problem]} hangs off {names[parents[problem]]}" if hip and problem < len(names) else ""
+            raise DataError(f"{bvh.source}: {what} to be folded into it{where}")
+        hip_q, hip_p = quats[:, 0], translations[:, 0]
+        for j in range(1, above + 1):
+            hip_p = hip_p + rot.quat_rotate(hip_q, translations[:, j])
+            hip_q = rot.quat_mul(hip_q, quats[:, j])
+        quats = np.concatenate((hip_q[:, None], quats[:, above + 1:]), axis=1)
+        translations = np.concatenate((hip_p[:, None], translations[:, above + 1:]), axis=1)
+        names, offsets = names[above:], offsets[above:].copy()
+        parents = np.concatenate(([-1], parents[above + 1:] - above))
+        end_sites = {j - above: v for j, v in end_sites.items() if j >= above}
+    lower = [names.index(n) for n in lower_names] if lower_names is not None else []
     try:
-        skeleton = Skeleton(names=names, parents=parents, offsets=offsets, end_sites=end_sites)
+        skeleton = Skeleton(names=names, parents=parents, offsets=offsets, lower=lower, end_sites=end_sites)
     except SkeletonError as err:
         raise DataError(f"{bvh.source}: {err}") from None
     quats = rot.quat_fix_sign(rot.quat_normalize(quats), 0)
@@ -206,11 +237,14 @@ def select_split(data: "MotionData", split: str) -> "MotionData":
 # --- building and caching --------------------------------------------------------------------
 
 
-def _code_version() -> str:
+def _code_version(dataset: str) -> str:
     here = Path(__file__).parent
     digest = hashlib.sha256()
-    # Everything that shapes a cached clip: the BVH reader, the skeleton and rotation maths.
+    # Everything that shapes a cached clip: the BVH reader, the skeleton and rotation maths, and
+    # for a generic set the module that finds its legs, resamples and splits it.
     modules = sorted((here / "bvh").glob("*.py")) + [here / m for m in ("datasets.py", "skeleton.py", "rotations.py")]
+    if dataset == "bvh":
+        modules.append(here / "generic_bvh.py")
     for module in modules:
         digest.update(module.read_bytes())
     digest.update(str(CACHE_FORMAT).encode())
@@ -230,10 +264,15 @@ def _fingerprint(src: bvh_io.BVHSource, raw: bytes | None = None) -> dict:
     return entry
 
 
-def _source_changes(manifest: dict, sources) -> list[str]:
-    """How the sources differ from those a cache was built from (empty: the cache is current)."""
-    if manifest.get("code_version") != _code_version():
+def _source_changes(manifest: dict, sources, dataset: str, options_key: dict | None = None) -> list[str]:
+    """How the sources differ from those a cache was built from (empty: the cache is current);
+    for a ``bvh`` set, also how its options (``options_key``: :meth:`BVHOptions.cache_key`) do."""
+    if manifest.get("code_version") != _code_version(dataset):
         return ["the code that reads the data changed"]
+    if options_key is not None:
+        option_changes = generic_bvh.cache_key_changes(manifest.get("bvh_options"), options_key)
+        if option_changes:
+            return option_changes
     stored = {f["member"]: f for f in manifest.get("files", [])}
     current = {src.member: src for src in sources}
     changes = [f"{m} was removed" for m in sorted(stored.keys() - current.keys())]
@@ -277,38 +316,80 @@ def _list_sources(dataset: str, data_path: Path):
         raise DataError(str(err)) from None
 
 
-def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None) -> MotionData:
+def _options_of(dataset: str, options: BVHOptions | None) -> BVHOptions | None:
+    """The options a ``bvh`` set is read with (the defaults when ``None``); ``None`` for the
+    named sets, to which options are an error."""
+    if dataset == "bvh":
+        return options if options is not None else BVHOptions()
+    if options is not None:
+        raise DataError(f"--skeleton-map and --split are for --dataset bvh, not {dataset}")
+    return None
+
+
+def _hierarchy_differs(name: str, joints: int, first_joints: int, first_name: str) -> DataError:
+    return DataError(f"{name}: its hierarchy differs from the rest of the data set "
+                     f"({joints} joints vs {first_joints} in {first_name})")
+
+
+def _read_generic(parsed: bvh_io.BVH, legs: generic_bvh.LegJoints, report: generic_bvh.BuildReport, member: str):
+    """Skeleton, local quats and root positions of one file of a ``bvh`` set, at 30 fps (a
+    resampling is entered in ``report``)."""
+    step = generic_bvh.frame_step(parsed.frame_time, parsed.source)
+    if step > 1:
+        report.resampled.append({"name": member, "fps": round(1.0 / parsed.frame_time, 3), "keep_every": step})
+    report.note_moved_joints(parsed)
+    return clip_from_bvh(generic_bvh.at_study_rate(parsed, step), None, hip=legs.hip, lower_names=legs.lower)
+
+
+def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None,
+                      options: BVHOptions | None = None) -> MotionData:
     """Read every BVH file of ``data_path`` (a folder or a zip) into one :class:`MotionData`.
 
     ``progress(done, total, note)``, when given, is called before each file and once at the end
-    (a :class:`motion_transition.util.progress.Progress` prints it)."""
+    (a :class:`motion_transition.util.progress.Progress` prints it). ``options`` say how a
+    ``bvh`` set is read (:class:`~motion_transition.data.generic_bvh.BVHOptions`, the defaults
+    when ``None``); its build prints the joints it found and what it resampled and skipped."""
     if dataset not in DATASETS:
         raise DataError(f"unknown data set {dataset!r}; choose one of {', '.join(DATASETS)}")
+    options = _options_of(dataset, options)
     data_path = Path(data_path)
     sources = _list_sources(dataset, data_path)
     fold_root = "joint_Root" if dataset == "bandai-namco-2" else None
+    if options:
+        options_key, split_rule = options.cache_key(), generic_bvh.parse_split_rule(options.split)
+        mapping, legs, first, report = generic_bvh.read_skeleton_map(options.skeleton_map), None, None, generic_bvh.BuildReport()
     skeleton, all_quats, all_roots, clips, starts, fingerprints = None, [], [], [], [0], []
     for k, src in enumerate(sources):
         if progress:
             progress(k, len(sources), src.name)
         if dataset == "bandai-namco-2":
             info = _bandai_info(src.name, src.open_json_sibling())
+        elif options:
+            info = {"member": src.member, **generic_bvh.clip_info(src.name, split_rule.split_of(k, src.member))}
         else:
             info = _lafan1_info(src.name)
         raw = src.read_bytes()
         fingerprints.append(_fingerprint(src, raw))
         parsed = bvh_io.read_bvh_bytes(raw, src.source)
-        clip_skeleton, quats, roots = clip_from_bvh(parsed, fold_root)
+        if options:
+            if first is None:
+                first = parsed
+                legs = generic_bvh.find_leg_joints(parsed.names, parsed.parents, parsed.offsets, parsed.source, mapping)
+            elif parsed.names != first.names or not np.array_equal(parsed.parents, first.parents):
+                raise _hierarchy_differs(src.name, len(parsed.names), len(first.names), sources[0].name)
+            clip_skeleton, quats, roots = _read_generic(parsed, legs, report, src.member)
+        else:
+            clip_skeleton, quats, roots = clip_from_bvh(parsed, fold_root)
         if skeleton is None:
             skeleton = clip_skeleton
         elif not skeleton.same_hierarchy(clip_skeleton):
-            raise DataError(
-                f"{src.name}: its hierarchy differs from the rest of the data set "
-                f"({len(clip_skeleton.names)} joints vs {len(skeleton.names)} in {sources[0].name})"
-            )
+            raise _hierarchy_differs(src.name, len(clip_skeleton.names), len(skeleton.names), sources[0].name)
         elif np.abs(skeleton.offsets[1:] - clip_skeleton.offsets[1:]).max() > OFFSET_TOLERANCE_CM:
             worst = int(np.abs(skeleton.offsets[1:] - clip_skeleton.offsets[1:]).max(-1).argmax()) + 1
             raise DataError(f"{src.name}: the offset of joint {skeleton.names[worst]} differs from {sources[0].name}'s")
+        if options and len(quats) <= options.window:
+            report.skipped.append({"name": src.member, "frames": len(quats)})  # no training window in it
+            continue
         if len(quats) < 2:
             raise DataError(f"{src.name}: a clip needs at least 2 frames, it has {len(quats)}")
         all_quats.append(quats)
@@ -317,6 +398,15 @@ def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None)
         starts.append(starts[-1] + len(quats))
     if progress:
         progress(len(sources), len(sources), "files read")
+    manifest = {"dataset": dataset, "source": str(data_path.resolve()), "files": fingerprints,
+                "code_version": _code_version(dataset)}
+    if options:
+        if not clips:
+            raise report.no_clip_left(data_path, options.window)
+        test_clips = sum(c["split"] == "test" for c in clips)
+        for line in [f"bvh: {legs.describe()}"] + report.lines(options.window, split_rule.text, test_clips):
+            print(line)
+        manifest["bvh_options"], manifest["bvh"] = options_key, report.manifest(options, legs)
     return MotionData(
         name=dataset,
         skeleton=skeleton,
@@ -324,8 +414,7 @@ def build_motion_data(dataset: str, data_path: str | os.PathLike, progress=None)
         root_positions=torch.from_numpy(np.concatenate(all_roots)),
         clip_starts=np.asarray(starts, dtype=np.int64),
         clips=clips,
-        manifest={"dataset": dataset, "source": str(data_path.resolve()), "files": fingerprints,
-                  "code_version": _code_version()},
+        manifest=manifest,
     )
 
 
@@ -350,14 +439,17 @@ def check_cache_dir(cache_dir) -> None:
 
 
 def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str | os.PathLike = "build/cache",
-                     rebuild: bool = False, verbose: bool = False, progress=None) -> MotionData:
+                     rebuild: bool = False, verbose: bool = False, progress=None,
+                     options: BVHOptions | None = None) -> MotionData:
     """The data set from its cache, (re)built from the sources when missing or stale
-    (``progress``: see :func:`build_motion_data`; ``verbose`` prints a progress line every few
-    seconds of a build when none is given).
+    (``progress`` and ``options``: see :func:`build_motion_data`; ``verbose`` prints a progress
+    line every few seconds of a build when none is given). A ``bvh`` cache is stale, too, when
+    its options differ (:meth:`~motion_transition.data.generic_bvh.BVHOptions.cache_key`).
 
     ``synthetic`` is generated into ``data_path`` first when that folder does not exist.
     """
     data_path = Path(data_path)
+    options = _options_of(dataset, options)
     check_cache_dir(cache_dir)
     cache = cache_path(dataset, data_path, cache_dir)
     manifest_path = cache.with_suffix(".manifest.json")
@@ -372,7 +464,7 @@ def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str 
         if cache.exists() and not rebuild:
             stored, problem = _read_cache(cache)
             if stored is not None:
-                changes = _source_changes(stored["manifest"], sources)
+                changes = _source_changes(stored["manifest"], sources, dataset, options and options.cache_key())
                 if not changes:
                     return _from_stored(stored)
                 problem = "is stale: " + "; ".join(changes[:5]) + (f"; {len(changes) - 5} more" if len(changes) > 5 else "")
@@ -382,7 +474,7 @@ def load_motion_data(dataset: str, data_path: str | os.PathLike, cache_dir: str 
             from motion_transition.util.progress import Progress
 
             progress = Progress(f"building the {dataset} cache", len(sources))
-        data = build_motion_data(dataset, data_path, progress=progress)
+        data = build_motion_data(dataset, data_path, progress=progress, options=options)
         data.manifest["build_seconds"] = round(time.perf_counter() - t0, 2)
         data.manifest["built_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
         atomic.torch_save(_to_stored(data), cache)

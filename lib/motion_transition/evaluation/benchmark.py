@@ -14,6 +14,10 @@ Command line::
 
     python -m motion_transition.benchmark --dataset bandai-namco-2 --data PATH \
         --methods zerovel,interp --lengths 5,15,30,45 --json OUT.json
+
+``--dataset bvh --data FOLDER_OR_ZIP [--skeleton-map MAP.json] [--split RULE]`` scores any BVH
+files of one skeleton (:mod:`motion_transition.data.generic_bvh`); give the map and the rule the
+model was trained with.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ import torch
 from motion_transition import conventions
 from motion_transition.data import rotations as rot
 from motion_transition.data.datasets import DATASETS, DataError, MotionData, load_motion_data
+from motion_transition.data.generic_bvh import options_for
 from motion_transition.data.skeleton import Skeleton, facing_direction, forward_kinematics_quat
 from motion_transition.evaluation import metrics
 from motion_transition.inference.fast import BACKENDS, FastGenerator
@@ -311,6 +316,10 @@ def main(argv=None) -> int:
     parser.add_argument("--lengths", default="5,15,30,45")
     parser.add_argument("--checkpoint", default=None, help="sampler checkpoint, for --methods model")
     parser.add_argument("--json", default=None, help="write the results here")
+    parser.add_argument("--skeleton-map", default=None, metavar="MAP.json",
+                        help="--dataset bvh only: the JSON file naming the hip and leg joints (default: by name)")
+    parser.add_argument("--split", default=None, metavar="RULE",
+                        help="--dataset bvh only: which files are test: every:N (default every:10), regex:PATTERN, none")
     parser.add_argument("--cache-dir", default="build/cache")
     parser.add_argument("--foot-lock", type=int, default=0, metavar="N",
                         help="also score each model method with the run-time foot-contact clean-up, blending over "
@@ -327,7 +336,8 @@ def main(argv=None) -> int:
         lengths = [int(x) for x in args.lengths.split(",") if x]
         methods = make_methods([m for m in args.methods.split(",") if m], args.checkpoint)  # CheckpointError: a ValueError
         t0 = time.perf_counter()
-        data = load_motion_data(args.dataset, args.data, cache_dir=args.cache_dir, verbose=True)
+        data = load_motion_data(args.dataset, args.data, cache_dir=args.cache_dir, verbose=True,
+                                options=options_for(args.dataset, args.skeleton_map, args.split))
         bench = load_benchmark(data)
         if args.foot_lock:
             from motion_transition.inference.foot_lock import STANDING_HIP_SPEED_CM_PER_FRAME

@@ -52,12 +52,17 @@ FOLDED_ROOT = "joint_Root"
 FRAME_TIME = 1.0 / conventions.FPS
 
 
-def _read_clip(path: str):
-    """skeleton, local quats, root positions, frame time and the parsed file of one clip."""
+def _read_clip(path: str, model: Skeleton | None = None):
+    """skeleton, local quats, root positions, frame time and the parsed file of one clip. With
+    the ``model``'s skeleton, its leg joints are taken by name where the file has them all, so
+    that a skeleton of a generic ``bvh`` set (names no fixed scheme knows) reads as well."""
     parsed = bvh_io.read_bvh(path)
     fold = FOLDED_ROOT if parsed.names and parsed.names[0] == FOLDED_ROOT else None
+    lower = None if model is None else [model.names[j] for j in model.lower]
+    if lower is not None and not set(lower) <= set(parsed.names):
+        lower = None  # not the model's joints: the hierarchy check below says how they differ
     try:
-        return clip_from_bvh(parsed, fold) + (parsed.frame_time, parsed)
+        return clip_from_bvh(parsed, fold, lower_names=lower) + (parsed.frame_time, parsed)
     except DataError as err:
         raise TransitionError(str(err)) from None
 
@@ -288,8 +293,8 @@ def main(argv=None) -> int:
             raise TransitionError(f"--foot-lock must be from 0 to --frames ({args.frames}), got {args.foot_lock}")
         _check_paths(args)
         gen = _load_generator(args.checkpoint)
-        skel_a, qa, pa, frame_time, parsed_a = _read_clip(args.context)
-        skel_b, qb, pb, frame_time_b, _ = _read_clip(args.target)
+        skel_a, qa, pa, frame_time, parsed_a = _read_clip(args.context, gen.skeleton)
+        skel_b, qb, pb, frame_time_b, _ = _read_clip(args.target, gen.skeleton)
         for name, skel, seconds in ((args.context, skel_a, frame_time), (args.target, skel_b, frame_time_b)):
             difference = _skeleton_difference(skel, gen.skeleton)
             if difference:

@@ -14,7 +14,8 @@ instead:
    variance.
 2. **Lets configurations vary unalike.** A sampler without ``z_dt`` or an RTN scatters over
    seeds more than the method does; how much configurations' variances disagree is estimated
-   per metric (empirical Bayes, :class:`NullModel`), and each side of a comparison is
+   per metric (empirical Bayes, :class:`NullModel`; never assumed less than
+   :data:`MAX_PRIOR_DOF` says), and each side of a comparison is
    studentised by its own seeds' variance moderated toward the null scale:
    ``t = (mean_a - mean_b) / sqrt(v_a / n_a + v_b / n_b)``.
 3. **Corrects for the family of figures a comparison reports** with a max-statistic
@@ -52,6 +53,16 @@ STRENGTH_ORDER = {FINDING: 2, LEAD: 1, NOTHING: 0}
 # scale is floored at the standard deviation of rounding to that step, step / sqrt(12).
 QUANTUM = {"frames_late": 1.0}
 HELDOUT_TAG = "@heldout"
+# [open] The most the rule trusts that configurations vary alike: the prior degrees of freedom
+# of their seed variances are estimated (``prior_degrees_of_freedom``) but never taken above
+# this. From the study's configurations of three seeds the estimate cannot tell variances that
+# differ by a factor of two from equal ones (the log of a two-degree variance spreads by a
+# trigamma of 1.64, the log of 2 squared is 0.48), and read "alike" it judged a scattered seed
+# of RTN or of a sampler without ``z_dt`` by the quiet configurations' spread: 3 of 32 null
+# comparisons flagged. Four degrees of freedom say a configuration's seed variance lies within
+# 0.42-5.6 times the typical one (90 %). The value was chosen after that measurement, on the same
+# null comparisons (the rates at it are in effect_rule.json); ``max_prior_dof=inf`` restores it.
+MAX_PRIOR_DOF = 4.0
 
 
 METRIC_NAMES = {"L2P": "L2P", "NPSS": "NPSS", "foot_skate": "foot skate", "last_frame_to_target_cm": "end to target",
@@ -286,7 +297,7 @@ def _distinct_runs(wide: pd.DataFrame) -> pd.DataFrame:
 
 def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude=(), draws: int = 20000,
              seed: int = 0, correlation_shrinkage: float = 0.3, exclude_variants=(),
-             prior_by_metric: bool = True) -> NullModel:
+             prior_by_metric: bool = True, max_prior_dof: float = MAX_PRIOR_DOF) -> NullModel:
     """The null of ``domain`` (:func:`domains`; a set of them pools their seeds, for a
     comparison across two) from every group of ``table`` (the long table
     of one or more sweeps, ``group`` naming one configuration) with two or more distinct seeds,
@@ -294,7 +305,8 @@ def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude
     other sweeps, recognised by their values). Groups of different sweeps that share a name are
     different configurations: give each sweep's rows a distinct group (:func:`pool_sweeps`
     does). ``prior_by_metric``: estimate how much configurations' variances differ, per metric
-    (:func:`prior_degrees_of_freedom`); False assumes they vary alike (one pooled scale)."""
+    (:func:`prior_degrees_of_freedom`), taken no higher than ``max_prior_dof``
+    (:data:`MAX_PRIOR_DOF`); False assumes they vary alike (one pooled scale)."""
     where = domains(table)
     wanted = {domain} if isinstance(domain, str) else set(domain)
     wide = _wide(table, figures).dropna(axis=0, how="any")
@@ -329,7 +341,8 @@ def fit_null(table: pd.DataFrame, figures, domain: str = "standard@512", exclude
     if prior_by_metric:
         for metric in dict.fromkeys(metrics):
             columns = metrics == metric
-            prior[columns] = prior_degrees_of_freedom(own[:, columns], np.array(own_dof, float))
+            estimate = prior_degrees_of_freedom(own[:, columns], np.array(own_dof, float))
+            prior[columns] = min(estimate, max_prior_dof)
     return NullModel(list(wide.columns), scale, pool, groups, dof, correlation_shrinkage, draws=draws, seed=seed,
                      prior_dof=prior, floor=floors)
 

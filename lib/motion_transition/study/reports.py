@@ -6,12 +6,14 @@ import copy
 import datetime
 import html
 import json
+import re
 from pathlib import Path
 
 import nbformat
 from nbconvert import HTMLExporter
 
 from motion_transition import __version__
+from motion_transition.study.cards import card_first, read_card
 from motion_transition.util import atomic
 
 # Study notebooks are numbered; other .py files in notebooks/ (helpers) are not run.
@@ -55,6 +57,20 @@ def _shown(value) -> str:
     return json.dumps(value, sort_keys=True)
 
 
+def split_title(nb):
+    """A copy of ``nb`` whose first Markdown cell, when it opens with a heading followed by more
+    text, is two cells: the heading alone, then the rest, so that the result card and the run's
+    facts come right under the title, before the introduction."""
+    nb = copy.deepcopy(nb)
+    cells = nb.cells
+    if cells and cells[0].cell_type == "markdown" and cells[0].source.lstrip().startswith("#"):
+        title, _, rest = cells[0].source.lstrip().partition("\n")
+        if rest.strip():
+            cells[0].source = title
+            cells.insert(1, nbformat.v4.new_markdown_cell(rest.strip("\n"), id="study-introduction"))
+    return nb
+
+
 def _with_header(nb, header):
     """A copy of ``nb`` with ``header`` after its title cell (or first, without a title)."""
     nb = copy.deepcopy(nb)
@@ -66,11 +82,72 @@ def _with_header(nb, header):
 
 def render_html(nb, title):
     """The HTML page of an executed notebook as a report: prose, tables and figures, the code
-    left out (it is the notebook's, ``notebooks/<name>.py``), no prompts, images embedded."""
+    left out (it is the notebook's, ``notebooks/<name>.py``), no prompts, images embedded,
+    what the run printed to stderr gathered into one folded note at the end
+    (:func:`gather_stderr`), and nothing loaded from the internet (:func:`offline_html`)."""
     exporter = HTMLExporter(exclude_input=True, exclude_input_prompt=True, exclude_output_prompt=True,
                             embed_images=True)
-    body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": title}})
-    return body
+    body, _ = exporter.from_notebook_node(gather_stderr(nb), resources={"metadata": {"name": title}})
+    return offline_html(body)
+
+
+# What a run's stderr says about the compiled training step, in a reader's words.
+_STDERR_NOTES = (("recompile_limit", "torch.compile reached its recompile limit: the step's forms met after it ran "
+                                     "eager, uncompiled (the results are the same; only the speed differs)"),)
+
+
+def gather_stderr(nb):
+    """A copy of ``nb`` whose stderr outputs (warnings, progress lines) are taken out of the cells
+    and gathered into one folded note at the end, with a sentence for each known message
+    (:data:`_STDERR_NOTES`), so that a report shows no pink blocks between its figures."""
+    nb = copy.deepcopy(nb)
+    gathered = []
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        kept = []
+        for output in cell.get("outputs", []):
+            if output.get("output_type") == "stream" and output.get("name") == "stderr":
+                gathered.append(output.get("text", ""))
+            else:
+                kept.append(output)
+        cell["outputs"] = kept
+    if not gathered:
+        return nb
+    text = "".join(gathered)
+    notes = [note for marker, note in _STDERR_NOTES if marker in text]
+    lines = text.count("\n") + (not text.endswith("\n"))
+    summary = "; ".join(notes) if notes else "warnings and progress lines; none changes a result shown above"
+    nb.cells.append(nbformat.v4.new_markdown_cell(
+        f"<details><summary>The run printed {lines} line(s) to stderr: {html.escape(summary)}.</summary>"
+        f"<pre>{html.escape(text[-20000:])}</pre></details>", id="study-stderr"))
+    return nb
+
+
+_REMOTE = [re.compile(p, re.S | re.I) for p in (
+    r"<script[^>]*\bsrc=[\"']https?://[^>]*>\s*</script>",          # require.js, MathJax
+    r"<link[^>]*\bhref=[\"']https?://[^>]*>",                       # web fonts, stylesheets
+    r"<script type=\"module\">(?:(?!</script>).)*?import\(\"https?://(?:(?!</script>).)*</script>")]  # mermaid
+# The animation player's buttons name Font Awesome icons, which are fetched from the internet:
+# drawn here with characters every font has, so that the player works offline.
+_PLAYER_ICONS = """<style>
+.fa { font-style: normal; font-family: sans-serif; }
+.fa-flip-horizontal { display: inline-block; transform: scaleX(-1); }
+.fa-play:before { content: "\\25B6"; } .fa-pause:before { content: "\\275A\\275A"; }
+.fa-step-forward:before { content: "\\25B8|"; } .fa-step-backward:before { content: "|\\25C2"; }
+.fa-fast-forward:before { content: "\\25B8\\25B8|"; } .fa-fast-backward:before { content: "|\\25C2\\25C2"; }
+.fa-plus:before { content: "+"; } .fa-minus:before { content: "\\2212"; }
+</style>"""
+
+
+def offline_html(page: str) -> str:
+    """``page`` with every script, stylesheet and font it would fetch from the internet removed
+    (a report is read offline as well as on line), and the player's icons drawn without them."""
+    for pattern in _REMOTE:
+        page = pattern.sub("", page)
+    if "fa fa-" in page:
+        page = page.replace("</head>", _PLAYER_ICONS + "\n</head>", 1)
+    return page
 
 
 def publish(nb, result, dataset_dir, revision, executed_dir):
@@ -81,7 +158,8 @@ def publish(nb, result, dataset_dir, revision, executed_dir):
     ipynb = Path(executed_dir) / f"{result.name}.ipynb"
     page = dataset_dir / f"{result.name}.html"
     atomic.write_text(ipynb, nbformat.writes(nb))
-    atomic.write_text(page, render_html(_with_header(nb, _header_cell(result, revision)), result.name))
+    shown = card_first(_with_header(split_title(nb), _header_cell(result, revision)))
+    atomic.write_text(page, render_html(shown, result.name))
     return ipynb, page
 
 
@@ -151,7 +229,23 @@ def update_index(dataset_dir, dataset, result):
 def _write_index(dataset_dir, index):
     index["updated"] = now_utc()
     atomic.write_text(Path(dataset_dir) / "index.json", json.dumps(index, indent=1) + "\n")
-    atomic.write_text(Path(dataset_dir) / "index.html", render_index(index, further_reports(dataset_dir)))
+    headline, links = front_matter(dataset_dir)
+    atomic.write_text(Path(dataset_dir) / "index.html",
+                      render_index(index, further_reports(dataset_dir), dataset_dir, headline, links))
+
+
+def front_matter(dataset_dir) -> tuple[str, list]:
+    """The index's headline (:func:`front_door.headline` of what the folder holds) and its links:
+    the README, the detailed results, and the other splits of the same data set."""
+    from motion_transition.study.front_door import headline
+
+    root = Path(dataset_dir)
+    links = [("README", "../../README.md"), ("detailed results", "../../docs/results.md")]
+    for other in sorted(root.parent.glob("*/index.html")):
+        name = other.parent.name
+        if name != root.name and (name.startswith(root.name + "-") or root.name.startswith(name + "-")):
+            links.append((f"{name} reports", f"../{name}/index.html"))
+    return headline(root.name, root.parent, strict=False), links
 
 
 def add_to_index(dataset_dir, rows: dict):
@@ -184,11 +278,14 @@ def further_reports(dataset_dir):
 
 
 _INDEX_STYLE = """
-body { font-family: sans-serif; margin: 2em; }
-table { border-collapse: collapse; }
-th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+body { font-family: sans-serif; margin: 2em; max-width: 72em; line-height: 1.4; }
+table { border-collapse: collapse; margin: 0.5em 0; }
+th, td { border: 1px solid #d0d7de; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+th { background: #f6f8fa; }
 code { font-size: 0.85em; white-space: pre-wrap; }
+nav a { margin-right: 1.2em; }
 .ok { color: #1a7f37; } .failed { color: #cf222e; }
+.status { font-size: 0.85em; color: #57606a; }
 details.last-failure { font-size: 0.8em; color: #57606a; margin-top: 0.3em; }
 """
 
@@ -201,10 +298,33 @@ def _last_failure_note(failure):
             f'{esc(failure.get("error", ""))}<br><code>{parameters}</code></details>')
 
 
-def _index_cells(name, row):
-    """The table cells of one notebook's row, escaped."""
+# Where a report's data folder says how long its model trained (the training, not the notebook).
+_TRAINING_SECONDS = (("summary.json", ("schedule", "training_seconds")), ("summary.json", ("iterations", "elapsed_seconds")))
+
+
+def training_seconds(data_dir) -> float | None:
+    """The training time a report's summary records, or None for a report that trains nothing."""
+    for name, keys in _TRAINING_SECONDS:
+        path = Path(data_dir) / name
+        if not path.is_file():
+            continue
+        try:
+            value = json.loads(path.read_text(encoding="utf-8"))
+            for key in keys:
+                value = value[key]
+            return float(value)
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return None
+
+
+def _minutes(seconds) -> str:
+    return "" if seconds is None else (f"{seconds / 60:.0f} min" if seconds >= 60 else f"{seconds:.0f} s")
+
+
+def _status_cells(name, row, dataset_dir):
+    """The cells of one notebook's row in the run-status table, escaped."""
     esc = html.escape
-    link = f'<a href="{esc(row["html"])}">{esc(name)}</a>' if row.get("html") else esc(name)
     status = f'<span class="{esc(row["status"])}">{esc(row["status"])}</span>'
     if row.get("error"):  # a row of the older layout, where a failure replaced the row
         status += f"<br>{esc(row['error'])}"
@@ -213,37 +333,74 @@ def _index_cells(name, row):
     if row.get("last_failure"):
         status += _last_failure_note(row["last_failure"])
     data = f'<a href="{esc(row["data_dir"])}">{esc(row["data_dir"])}</a>' if row.get("data_dir") else ""
-    parameters = f'<code>{esc(json.dumps(row["parameters"], sort_keys=True))}</code>' if "parameters" in row else ""
-    return [
-        link,
-        status,
-        f"{row['wall_s']:.1f} s" if "wall_s" in row else "",
-        esc(row.get("date", "")),
-        esc(row.get("profile", "")),
-        parameters,
-        data,
-    ]
+    parameters = ""
+    if "parameters" in row:
+        cells = "".join(f"<tr><td><code>{esc(k)}</code></td><td><code>{esc(json.dumps(v, sort_keys=True))}</code></td></tr>"
+                        for k, v in sorted(row["parameters"].items()))
+        parameters = f"<details><summary>{len(row['parameters'])}</summary><table>{cells}</table></details>"
+    trained = training_seconds(Path(dataset_dir) / row["data_dir"]) if row.get("data_dir") and dataset_dir else None
+    return [esc(name), status, _minutes(trained), f"{row['wall_s']:.0f} s" if "wall_s" in row else "",
+            esc(row.get("date", "")), esc(row.get("profile", "")), parameters, data]
 
 
-def render_index(index, further=()):
-    """The HTML page of an index; ``further``: links (relative paths) to the sweeps' and
-    experiments' reports below it."""
-    title = f"Study reports: {html.escape(index.get('dataset', ''))}"
-    columns = ("Notebook", "Status", "Wall time", "Date", "Profile", "Parameters", "Data")
-    header = "".join(f"<th>{column}</th>" for column in columns)
-    rows = "\n".join(
-        "<tr>" + "".join(f"<td>{cell}</td>" for cell in _index_cells(name, row)) + "</tr>"
-        for name, row in index.get("notebooks", {}).items()
-    )
+def _markdown_html(text: str) -> str:
+    import mistune
+
+    return mistune.create_markdown(plugins=["table"], escape=False)(text)
+
+
+def _report_title(page: Path) -> str:
+    """The first heading of a report (what it is about), for a report rendered before cards."""
+    try:
+        with open(page, encoding="utf-8") as handle:
+            head = handle.read(400_000)
+    except OSError:
+        return ""
+    found = re.search(r"<h1[^>]*>(.*?)</h1>", head, re.S)
+    return html.unescape(re.sub(r"<[^>]+>", "", found.group(1))).replace("¶", "").strip() if found else ""
+
+
+def _report_rows(index, dataset_dir):
+    """One row per report: its link, its card's question and answer, its training time."""
+    esc = html.escape
+    rows = []
+    for name, row in index.get("notebooks", {}).items():
+        link = f'<a href="{esc(row["html"])}">{esc(name)}</a>' if row.get("html") else esc(name)
+        entry = read_card(Path(dataset_dir) / row["data_dir"]) if row.get("data_dir") and dataset_dir else None
+        answer = (f'<span class="status">{esc(entry["question"])}</span><br>{esc(entry["answer"])}' if entry
+                  else esc(_report_title(Path(dataset_dir) / row["html"]) if row.get("html") and dataset_dir else ""))
+        trained = training_seconds(Path(dataset_dir) / row["data_dir"]) if row.get("data_dir") and dataset_dir else None
+        rows.append(f"<tr><td>{link}</td><td>{answer}</td><td>{_minutes(trained)}</td></tr>")
+    return rows
+
+
+def render_index(index, further=(), dataset_dir=None, headline: str = "", links=()):
+    """The front page of a data set's reports: ``headline`` (Markdown: the study's figures),
+    ``links`` (``[(text, href)]``: the README, the results, the held-out split), one row per
+    report with its card's answer and training time, ``further`` (relative paths of the
+    sweeps' and experiments' reports, each with its card where it has one), and the run status
+    at the bottom (execution time apart from training time)."""
+    esc = html.escape
+    title = f"Study reports: {esc(index.get('dataset', ''))}"
+    nav = "<nav>" + "".join(f'<a href="{esc(href)}">{esc(text)}</a>' for text, href in links) + "</nav>" if links else ""
+    top = f"<h2>Results</h2>\n{_markdown_html(headline)}\n" if headline else ""
+    reports = ("<h2>Reports</h2>\n<table><tr><th>report</th><th>what it found</th><th>training</th></tr>\n"
+               + "\n".join(_report_rows(index, dataset_dir)) + "\n</table>\n")
     more = ""
     if further:
-        items = "\n".join(f'<li><a href="{html.escape(link)}">{html.escape(link)}</a></li>' for link in further)
-        more = f"<h2>Ablation sweeps and experiments</h2>\n<ul>\n{items}\n</ul>\n"
-    return (
-        f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{title}</title>"
-        f"<style>{_INDEX_STYLE}</style></head>\n<body><h1>{title}</h1>\n"
-        f"<p>Updated {html.escape(index.get('updated', ''))}.</p>\n"
-        f"<table><tr>{header}</tr>\n{rows}\n</table>\n{more}</body></html>\n"
-    )
-
-
+        items = []
+        for link in further:
+            entry = read_card(Path(dataset_dir) / link.replace(".html", "_data")) if dataset_dir else None
+            note = f" — {esc(entry['answer'])}" if entry else ""
+            items.append(f'<li><a href="{esc(link)}">{esc(link)}</a>{note}</li>')
+        more = "<h2>Ablation sweeps and experiments</h2>\n<ul>\n" + "\n".join(items) + "\n</ul>\n"
+    columns = ("notebook", "status", "training", "executed in", "date", "profile", "parameters", "data")
+    header = "".join(f"<th>{column}</th>" for column in columns)
+    status_rows = "\n".join("<tr>" + "".join(f"<td>{cell}</td>" for cell in _status_cells(name, row, dataset_dir))
+                             + "</tr>" for name, row in index.get("notebooks", {}).items())
+    status = (f'<h2>Run status</h2>\n<p class="status">Updated {esc(index.get("updated", ""))}. "Training" is the '
+              f'model\'s training time as its summary records it; "executed in" the notebook\'s run.</p>\n'
+              f'<table class="status"><tr>{header}</tr>\n{status_rows}\n</table>\n')
+    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{title}</title>"
+            f"<style>{_INDEX_STYLE}</style></head>\n<body><h1>{title}</h1>\n{nav}\n{top}{reports}{more}{status}"
+            f"</body></html>\n")

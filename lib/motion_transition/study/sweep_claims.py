@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from motion_transition.study.effect_rule import (FINDING, LEAD, NOTHING, NullModel, describe, describe_agreement,
-                                                 domains, false_positive_rates, figures_of, fit_null, judge,
+from motion_transition.study.effect_rule import (FINDING, LEAD, MAX_PRIOR_DOF, NOTHING, NullModel, describe,
+                                                 describe_agreement, domains, false_positive_rates, figures_of, fit_null, judge,
                                                  pool_sweeps, strongest)
 
 
@@ -161,7 +161,8 @@ def study_rates(pooled: pd.DataFrame, draws: int = 20000) -> dict:
     thresholds at the seed counts the study uses."""
     out = {"rule": "max-statistic over a comparison's figures; each side studentised by its seed variance "
                    "moderated toward the pooled within-configuration one (empirical Bayes, prior degrees of "
-                   "freedom per metric); thresholds by simulating that model",
+                   "freedom per metric, at most max_prior_dof); thresholds by simulating that model",
+           "max_prior_dof": MAX_PRIOR_DOF,
            "alpha": 0.05, "families": {}}
     where = domains(pooled)
     for sweep in COMPARED:
@@ -354,3 +355,31 @@ def readme_claims(dataset: str, reports_dir="reports") -> str:
         lines.append("Measured on null comparisons (a seed of a configuration against its other seeds, the null "
                      "refitted without it), the rule flagged, per family of figures: " + "; ".join(parts) + ".")
     return "\n".join(lines).strip() + "\n"
+
+
+def sweep_card(judged: pd.DataFrame, question: str, budget: str, rates_path=None, family: str = "") -> dict:
+    """The result card of a sweep notebook: each comparison's strength with its seeds, the
+    findings first, and the rule's measured false-positive rate for the sweep's family."""
+    from motion_transition.study.cards import card
+
+    if judged.empty:
+        return card(question, "Not judged yet: no configuration has two or more seeds.", budget=budget)
+    by_strength = {FINDING: [], LEAD: [], NOTHING: []}
+    for group, rows in judged.groupby("group", sort=False):
+        n_a, n_b = int(rows["n_seeds"].iloc[0]), int(rows["reference_seeds"].iloc[0])
+        by_strength[strongest(rows)].append(f"{group} ({n_a} vs {n_b} seeds)")
+    reference = judged["reference"].iloc[0]
+    answer = (f"Against `{reference}`: " + (f"{len(by_strength[FINDING])} finding(s) — "
+              + ", ".join(by_strength[FINDING]) if by_strength[FINDING] else "no finding")
+              + f"; {len(by_strength[LEAD])} lead(s); {len(by_strength[NOTHING])} with nothing measurable.")
+    figures = [(strength, ", ".join(groups)) for strength, groups in by_strength.items() if groups]
+    if rates_path is not None and Path(rates_path).is_file():
+        import json
+
+        overall = json.loads(Path(rates_path).read_text()).get("overall", {}).get(family)
+        if overall and overall["per_comparison"]["of"]:
+            c = overall["per_comparison"]
+            figures.append(("the rule's false-positive rate (measured)",
+                            f"{c['flagged']} of {c['of']} null comparisons ({100 * c['rate']:.0f} %, 95 % CI up to "
+                            f"{100 * c['ci95'][1]:.0f} %)"))
+    return card(question, answer, figures, budget=budget)

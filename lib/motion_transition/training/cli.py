@@ -3,7 +3,12 @@
 
 The fields are checked (:func:`motion_transition.training.config.config_from_fields`) before
 any work: each mistake is one line on stderr naming where it was given, the field, the value
-and what was expected, and the exit status is 2."""
+and what was expected, and the exit status is 2. Data that cannot be read is one line and
+status 1.
+
+Any folder or zip of BVH files of one skeleton trains with ``--set dataset=bvh --set
+data_path=FOLDER_OR_ZIP`` and, where needed, ``--set skeleton_map=MAP.json`` and ``--set
+bvh_split=RULE`` (:mod:`motion_transition.data.generic_bvh`)."""
 
 from __future__ import annotations
 
@@ -14,6 +19,8 @@ from pathlib import Path
 
 import torch.distributed as dist
 
+from motion_transition.data.bvh import BVHError
+from motion_transition.data.errors import DataError
 from motion_transition.training.config import ConfigError, TrainingError, config_from_fields
 from motion_transition.training.trainer import train
 
@@ -76,7 +83,9 @@ def build_parser():
     """The command-line interface."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m motion_transition.train", description=main.__doc__.split(";")[0])
+    parser = argparse.ArgumentParser(prog="python -m motion_transition.train", description=main.__doc__.split(";")[0],
+                                     epilog="any BVH files of one skeleton: --set dataset=bvh --set data_path=FOLDER_OR_ZIP "
+                                            "[--set skeleton_map=MAP.json] [--set bvh_split=every:10|regex:PATTERN|none]")
     parser.add_argument("--config", type=Path, help="a JSON file of TrainConfig fields (a run's config.json will do)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override one field; VALUE is JSON (a bare word is a string)")
@@ -101,7 +110,7 @@ def main(argv=None) -> int:
         return 2
     try:
         outcome = train(config)
-    except TrainingError as error:
+    except (TrainingError, DataError, BVHError) as error:
         _error(str(error))
         return 1
     finally:

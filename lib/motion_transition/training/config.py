@@ -32,6 +32,8 @@ import math
 import typing
 from dataclasses import dataclass, field
 
+from motion_transition.data.errors import DataError
+from motion_transition.data.generic_bvh import DEFAULT_SPLIT, SPLIT_RULE_FORMS, BVHOptions, parse_split_rule
 from motion_transition.models.model import ManifoldConfig, SamplerConfig
 
 PAPER_MANIFOLD_ITERATIONS = 50_000   # the stage-1 learning-rate decay horizon of the paper
@@ -78,6 +80,11 @@ class TrainConfig:
     mirror: bool = True
     # "standard", or "heldout-content": train without the classes of datasets.HELDOUT_CONTENT.
     split: str = "standard"
+    # dataset "bvh" only (any BVH files of one skeleton, data/generic_bvh.py): a JSON file naming
+    # the hip and leg joints ("": found by name), and which files are test (every:N, regex:PATTERN
+    # or none).
+    skeleton_map: str = ""
+    bvh_split: str = DEFAULT_SPLIT
     # sampler
     iterations: int = 2000
     manifold_checkpoint: str = ""
@@ -123,6 +130,12 @@ class TrainConfig:
     fused_step: bool = True
     compile_step: bool = False
     model: dict = field(default_factory=dict)  # ManifoldConfig / SamplerConfig fields
+
+    def data_options(self) -> BVHOptions | None:
+        """How a ``bvh`` data set is read (its skeleton map and split rule); ``None`` for the named sets."""
+        if self.dataset != "bvh":
+            return None
+        return BVHOptions(skeleton_map=self.skeleton_map or None, split=self.bvh_split)
 
     def model_config(self):
         cls = ManifoldConfig if self.kind == "manifold" else SamplerConfig
@@ -258,6 +271,16 @@ def _consistency_problems(config: TrainConfig):
     if config.kind == "manifold" and 2 * config.sequence_length > config.window:
         yield FieldProblem("sequence_length", f"sequence_length = {config.sequence_length}: expected at most "
                                               f"half the window ({config.window} frames): a window holds two rollouts")
+    if config.dataset != "bvh":
+        for name, default in (("skeleton_map", ""), ("bvh_split", DEFAULT_SPLIT)):
+            if getattr(config, name) != default:
+                yield FieldProblem(name, f"{name} = {_shown_value(getattr(config, name))}: only dataset \"bvh\" "
+                                         f"reads it (dataset is {_shown_value(config.dataset)})")
+    else:
+        try:
+            parse_split_rule(config.bvh_split)
+        except DataError:
+            yield FieldProblem("bvh_split", f"bvh_split = {_shown_value(config.bvh_split)}: expected {SPLIT_RULE_FORMS}")
     context = config.model.get("context_frames", SamplerConfig.context_frames)
     if config.kind == "sampler" and context + config.max_transition + 1 > config.window:
         yield FieldProblem("window", f"window = {config.window}: expected at least context_frames + "

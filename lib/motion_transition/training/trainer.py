@@ -87,7 +87,7 @@ class Trainer(CheckpointMixin):
         self.run_dir = Path(config.run_dir)
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
         self.log_path = self.run_dir / "log.csv"
-        self.data = data or load_motion_data(config.dataset, config.data_path)
+        self.data = data or load_motion_data(config.dataset, config.data_path, options=config.data_options())
         if config.split not in SPLITS:
             raise TrainingError(f"split must be one of {', '.join(SPLITS)}, not {config.split!r}")
         self.data = select_split(self.data, config.split)

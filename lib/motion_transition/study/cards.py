@@ -1,0 +1,137 @@
+"""Result cards: what a report found, in front of it.
+
+A notebook ends with a cell tagged ``result-card`` that calls :func:`show_card`: the question
+the report answers, the answer in a sentence or two, its key figures (against Interpolation
+and the paper where they apply), met or missed against the study's targets, and the budget it
+rests on. The card is written to ``card.json`` in the notebook's data folder and displayed;
+publishing (:mod:`motion_transition.study.reports`) moves the tagged cell to the top of the
+report, and the index shows each card's answer beside its report's link.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+from motion_transition.util import atomic
+
+CARD_TAG = "result-card"
+CARD_FILE = "card.json"
+
+_CELL = "text-align:left;padding:0.15em 0.8em 0.15em 0"  # notebook CSS right-aligns table cells
+_STYLE = ("border:1px solid #b6c2cf;border-left:6px solid #2f6feb;border-radius:4px;padding:0.7em 1em;"
+          "margin:0.5em 0 1.2em 0;background:#f6f8fa;max-width:60em")
+
+
+def card(question: str, answer: str, figures=None, targets=None, budget: str = "") -> dict:
+    """A card as plain values. ``figures``: ``[(name, value text)]``; ``targets``:
+    ``[(target, "met" | "missed" | "not measured", detail)]``; ``budget``: one sentence."""
+    return {"question": question, "answer": answer, "figures": [list(f) for f in (figures or [])],
+            "targets": [list(t) for t in (targets or [])], "budget": budget}
+
+
+def card_html(entry: dict) -> str:
+    """The card as an HTML block (no script, no resource from outside the page)."""
+    esc = html.escape
+    parts = [f'<div class="result-card" style="{_STYLE}">',
+             f'<div style="font-size:0.85em;color:#57606a">{esc(entry["question"])}</div>',
+             f'<div style="font-size:1.1em;margin:0.3em 0 0.5em 0"><b>{esc(entry["answer"])}</b></div>']
+    if entry["figures"]:
+        rows = "".join(f'<tr><td style="{_CELL}">{esc(name)}</td><td style="{_CELL}">{esc(value)}</td></tr>'
+                       for name, value in entry["figures"])
+        parts.append(f'<table style="font-size:0.9em">{rows}</table>')
+    if entry["targets"]:
+        colour = {"met": "#1a7f37", "missed": "#cf222e"}
+        rows = "".join(f'<tr><td style="{_CELL}">{esc(target)}</td><td style="{_CELL};color:{colour.get(state, "#57606a")}">'
+                       f'<b>{esc(state)}</b></td><td style="{_CELL}">{esc(detail)}</td></tr>'
+                       for target, state, detail in entry["targets"])
+        parts.append(f'<table style="font-size:0.9em;margin-top:0.4em"><tr><th style="{_CELL}">target</th><th></th>'
+                     f'<th></th></tr>{rows}</table>')
+    if entry["budget"]:
+        parts.append(f'<div style="font-size:0.85em;color:#57606a;margin-top:0.4em">{esc(entry["budget"])}</div>')
+    parts.append("</div>")
+    return "".join(parts)
+
+
+def show_card(out, question: str, answer: str, figures=None, targets=None, budget: str = "") -> dict:
+    """Write the card to ``out/card.json`` and display it (in a notebook); returns it."""
+    entry = card(question, answer, figures, targets, budget)
+    atomic.write_text(Path(out) / CARD_FILE, json.dumps(entry, indent=1) + "\n")
+    try:
+        from IPython.display import HTML, display
+    except ImportError:  # outside a notebook the file is the card
+        return entry
+    display(HTML(card_html(entry)))
+    return entry
+
+
+def read_card(data_dir) -> dict | None:
+    """The card a report left in its data folder, or None."""
+    path = Path(data_dir) / CARD_FILE
+    if not path.is_file():
+        return None
+    try:
+        entry = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return entry if isinstance(entry, dict) and "answer" in entry else None
+
+
+def card_first(nb):
+    """``nb``'s cells with those tagged :data:`CARD_TAG` moved after its title cell (in place;
+    returns ``nb``)."""
+    cells = nb.cells
+    tagged = [c for c in cells if CARD_TAG in c.get("metadata", {}).get("tags", [])]
+    if not tagged:
+        return nb
+    rest = [c for c in cells if not any(c is t for t in tagged)]
+    has_title = rest and rest[0].cell_type == "markdown" and rest[0].source.lstrip().startswith("#")
+    at = 1 if has_title else 0
+    nb.cells = rest[:at] + tagged + rest[at:]
+    return nb
+
+
+# The study's own targets for the released pair on the benchmark (the paper sets none): L2P at
+# 30 frames within 0.40 of Interpolation's (the paper's method is at 0.48 of it on LaFAN1), the
+# last frame within 2.5 cm of the target at 30 frames, foot skate within 1.5 times the ground
+# truth's (the paper's method: 1.5 / 2.4 / 3.3 times on LaFAN1).
+EVALUATION_TARGETS = {"l2p_over_interpolation_at_30": 0.40, "arrival_cm_at_30": 2.5, "foot_skate_over_truth": 1.5}
+
+
+def evaluation_card(results: dict, trained: dict) -> dict:
+    """The result card of notebook 03 from its benchmark ``results`` (``benchmark.evaluate``)
+    and the sampler's ``trained`` record (iterations, fraction of the paper's, hours, batch)."""
+    from motion_transition.study.paper_figures import PAPER_LENGTHS, PAPER_TABLE1
+
+    model, interp = results["model"], results["interp"]
+    truth = results.get("ground_truth", {}).get("foot_skate", {})
+    lengths = [str(n) for n in PAPER_LENGTHS if str(n) in model["L2P"]]
+    ratio = [model["L2P"][n] / interp["L2P"][n] for n in lengths]
+    paper_ratio = [m / i for m, i in zip(PAPER_TABLE1["paper"]["L2P"], PAPER_TABLE1["interp"]["L2P"])]
+    skate = [model["foot_skate"][n] / truth[n] for n in lengths if truth.get(n)]
+    def joined(values, fmt=".2f"):
+        return " / ".join(format(v, fmt) for v in values)
+    answer = (f"L2P {joined(ratio)} of Interpolation's at {' / '.join(lengths)} frames (the paper on LaFAN1: "
+              f"{joined(paper_ratio)}); its feet skate {joined(skate, '.1f')}× the ground truth's.")
+    figures = [("L2P, the sampler against Interpolation", f"{joined(model['L2P'][n] for n in lengths)} against "
+                f"{joined(interp['L2P'][n] for n in lengths)}"),
+               ("arrival (cm), the sampler against Interpolation",
+                f"{joined(model['arrival_cm'][n] for n in lengths)} against {joined(interp['arrival_cm'][n] for n in lengths)}")]
+    targets = []
+    if "30" in model["L2P"]:
+        at30 = model["L2P"]["30"] / interp["L2P"]["30"]
+        goal = EVALUATION_TARGETS["l2p_over_interpolation_at_30"]
+        targets.append((f"L2P at 30 frames ≤ {goal:.2f} of Interpolation's", "met" if at30 <= goal else "missed",
+                        f"{at30:.3f}"))
+        arrival, goal = model["arrival_cm"]["30"], EVALUATION_TARGETS["arrival_cm_at_30"]
+        targets.append((f"arrival at 30 frames ≤ {goal} cm", "met" if arrival <= goal else "missed", f"{arrival:.2f} cm"))
+    if skate:
+        goal = EVALUATION_TARGETS["foot_skate_over_truth"]
+        targets.append((f"foot skate ≤ {goal}× the ground truth's", "met" if max(skate) <= goal else "missed",
+                        f"{min(skate):.1f}–{max(skate):.1f}×"))
+    budget = (f"{trained['iterations']:,} sampler iterations at batch {trained['batch_size']} "
+              f"({100 * trained['fraction_of_paper']:.2f} % of the paper's {trained['paper_iterations']:,}), "
+              f"{trained['training_hours']:.1f} h of training on {trained['dataset']}.")
+    return card("How close are the released manifold and sampler to the ground truth, against Interpolation and "
+                "the paper?", answer, figures, targets, budget)

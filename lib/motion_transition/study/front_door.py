@@ -1,0 +1,210 @@
+"""The README's headline, written from committed files alone: the released pair's benchmark
+beside Interpolation and the paper, foot skate by content, the paper's claims as notebook 08
+judged them, what the ablations found, and the real-time step's latency with its host.
+
+A test keeps the README's block between ``<!-- headline -->`` and ``<!-- /headline -->`` equal
+to :func:`headline`, so that no figure on the front page is typed by hand and a re-rendered
+report that is not carried to it fails."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+LENGTHS = ("5", "15", "30", "45")
+STANDING = "hand motions"
+LOCOMOTION = ("walk", "turns", "run")
+
+
+def _join(values, fmt: str) -> str:
+    return " / ".join("–" if v is None else format(v, fmt) for v in values)
+
+
+def _read_json(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def benchmark_table(root: Path) -> str:
+    """Markdown: Interpolation, the released sampler and the paper's method on LaFAN1, as L2P,
+    L2P over Interpolation's, foot skate over the ground truth's and arrival."""
+    from motion_transition.study.paper_figures import PAPER_TABLE1
+
+    bench = _read_json(root / "03_evaluation_data" / "benchmark.json")
+    interp, model, truth = bench["interp"], bench["model"], bench["ground_truth"]["foot_skate"]
+    def row(name, scores, l2p_ratio=True):
+        return (f"| {name} | {_join([scores['L2P'][n] for n in LENGTHS], '.2f')} | "
+                f"{_join([scores['L2P'][n] / interp['L2P'][n] for n in LENGTHS], '.2f')} | "
+                f"{_join([scores['foot_skate'][n] / truth[n] for n in LENGTHS], '.1f')} | "
+                f"{_join([scores['arrival_cm'][n] for n in LENGTHS], '.1f')} |")
+    paper = PAPER_TABLE1["paper"]
+    paper_row = (f"| the paper's method, on LaFAN1 (its Table 1) | {_join(list(paper['L2P']) + [None], '.2f')} | "
+                 f"{_join([m / i for m, i in zip(paper['L2P'], PAPER_TABLE1['interp']['L2P'])] + [None], '.2f')} | "
+                 f"{_join([m / g for m, g in zip(paper['foot_skate'], PAPER_TABLE1['ground_truth']['foot_skate'])] + [None], '.1f')} | – |")
+    return "\n".join([
+        "| at 5 / 15 / 30 / 45 frames | L2P | L2P ÷ Interpolation's | foot skate ÷ ground truth's | arrival (cm) |",
+        "|---|---|---|---|---|",
+        row("Interpolation", interp),
+        row("**the sampler**", model),
+        paper_row,
+    ])
+
+
+def _per_content(root: Path) -> pd.DataFrame:
+    table = pd.read_csv(root / "03_evaluation_data" / "per_content.csv")
+    return table[table["metric"] == "foot_skate"]
+
+
+def content_sentence(root: Path) -> str:
+    """Foot skate over each group's own ground truth, standing against locomotion."""
+    table = _per_content(root)
+    def ratios(groups, method):
+        rows = table[table["group"].isin(groups)]
+        windows = rows.drop_duplicates("group").set_index("group")["n_windows"]
+        out = []
+        for length in sorted(rows["length"].unique()):
+            at = rows[rows["length"] == length].set_index(["group", "method"])["value"]
+            # Each group over its own ground truth, weighted by its windows.
+            ratio = sum(at[(g, method)] / at[(g, "ground_truth")] * windows[g] for g in groups) / windows[groups].sum()
+            out.append(ratio)
+        return out, int(windows[groups].sum())
+    standing, n_standing = ratios([STANDING], "model")
+    moving, n_moving = ratios([g for g in LOCOMOTION if g in set(table["group"])], "model")
+    lengths = " / ".join(str(int(n)) for n in sorted(table["length"].unique()))
+    return (f"By content (each group over its own ground truth, at {lengths} frames): in locomotion "
+            f"({n_moving} windows) the sampler's feet skate {_join(moving, '.1f')}× the ground truth's; while the "
+            f"character stands and gestures ({n_standing} windows, where planted feet should not move) "
+            f"{_join(standing, '.0f')}×, the first artifact a game engineer would see.")
+
+
+def budget_sentence(root: Path) -> str:
+    manifold = _read_json(root / "01_manifold_data" / "summary.json")["iterations"]
+    sampler = _read_json(root / "02_sampler_data" / "summary.json")["schedule"]
+    hardware = sampler["hardware"]
+    return (f"Trained on {sampler.get('dataset') or root.name} on {hardware['cpu_count']} CPU cores ({hardware['processor']}): the manifold "
+            f"{manifold['steps_done']:,} iterations at batch {manifold['batch_size']} "
+            f"({manifold['elapsed_seconds'] / 60:.0f} min, {manifold['percent_of_paper_50000']:.1f} % of the paper's "
+            f"stage-1 horizon), the sampler {sampler['iterations_done']:,} iterations at batch "
+            f"{sampler['batch_size']} ({sampler['training_seconds'] / 60:.0f} min, "
+            f"{100 * sampler['fraction_of_paper']:.2f} % of the paper's {sampler['paper_iterations']:,}); "
+            f"scored on the {_read_json(root / '03_evaluation_data' / 'benchmark.json')['n_windows']} test windows. "
+            f"The data sets differ (the paper's is LaFAN1), so compare the ratios.")
+
+
+def claims_list(root: Path) -> str:
+    """The paper's claims as notebook 08 judged them, one line each."""
+    path = root / "08_paper_tables_data" / "verdicts.csv"
+    verdicts = pd.read_csv(path, keep_default_na=False)
+    lines = []
+    for _, row in verdicts.iterrows():
+        n_a, _, n_b = row["seeds"].partition(" vs ")
+        seeds = f"{n_a} against {n_b} seed" + ("" if n_b.strip() == "1" else "s")
+        figures = f"; here {row['this study']}, the paper {row['paper (LaFAN1)']}" if row["this study"] else ""
+        lines.append(f"- {row['claim']}: **{row['verdict']}** ({seeds}{figures})")
+    return "\n".join(lines)
+
+
+def ablation_sentence(root: Path) -> str:
+    """How many comparisons of the sweeps are findings and leads, and the rule's measured rate."""
+    from motion_transition.study.effect_rule import FINDING, LEAD, strongest
+
+    sources = {"z_target": "04_ablation_z_target_data/effects.csv", "z_dt": "05_ablation_z_dt_data/effects.csv",
+               "lstm_size": "07_size_sweep_data/effects_against_lstm512.csv"}
+    found, leads = [], 0
+    for sweep, name in sources.items():
+        path = root / name
+        if not path.is_file():
+            continue
+        judged = pd.read_csv(path, keep_default_na=False, na_values=[""])
+        for group, rows in judged.groupby("group", sort=False):
+            strength = strongest(rows)
+            if strength == FINDING:
+                found.append(f"`{sweep}` {group}")
+            elif strength == LEAD:
+                leads += 1
+    rates = _read_json(root / "ablations" / "effect_rule.json").get("overall", {})
+    worst = max((entry["per_comparison"]["rate"] or 0.0) for entry in rates.values()) if rates else None
+    rate = f"; the rule's measured false-positive rate per comparison is at most {100 * worst:.0f} % per family" \
+        if worst is not None else ""
+    return (f"The ablations (the study's own; the paper has none): {len(found)} findings on several seeds a side "
+            f"({', '.join(found)}), {leads} leads{rate}.")
+
+
+def latency_sentence(root: Path) -> str:
+    bench = _read_json(root / "bench_inference.json")
+    step = bench["latency_batch1_1thread"]["compact-int8"]
+    machine = bench["machine"]
+    load = machine.get("loadavg_start", [None])[0]
+    load_text = f", load average {load:.1f} when it started" if load is not None else ""
+    return (f"Real time: the compact int8 step of the paper-size sampler takes {step['median_ms']:.2f} ms a frame "
+            f"(median, p99 {step['p99_ms']:.2f} ms; batch 1, one thread, {step['frames']:,} frames) on a "
+            f"{machine['cpu_count']}-core {machine['cpu']}{load_text} (`benchmarks/bench_inference.py`).")
+
+
+def setup_sentence(reports_dir="reports") -> str:
+    """How long the README's two commands took from a fresh clone, as
+    ``benchmarks/bench_fresh_clone.py`` recorded it (``reports/fresh_clone.json``)."""
+    path = Path(reports_dir) / "fresh_clone.json"
+    if not path.is_file():
+        return "Not yet timed from a fresh clone (`benchmarks/bench_fresh_clone.py` records it).\n"
+    record = _read_json(path)
+    study, test = record["commands"].get("study"), record["commands"].get("test")
+    def minutes(entry):
+        return f"{entry['seconds'] / 60:.0f} min"
+    counts = test["counts"] if test else {}
+    tally = ", ".join(f"{n} {word}" for word, n in counts.items())
+    note = f" ({record['note']})" if record.get("note") else ""
+    if not record["ok"]:
+        failed = next(name for name, entry in record["commands"].items() if entry["returncode"] != 0)
+        return (f"From a fresh clone of `{record['commit']}` on {record['date']}, `make {failed}` failed "
+                f"(`benchmarks/bench_fresh_clone.py`, `reports/fresh_clone.json`).\n")
+    return (f"Timed from a fresh clone of `{record['commit']}` on {record['date']} on a {record['cpu_count']}-core "
+            f"{record['processor']}{note}: `make study` {minutes(study)} including the set-up, then `make test` "
+            f"{minutes(test)} ({tally}) (`benchmarks/bench_fresh_clone.py`, `reports/fresh_clone.json`).\n")
+
+
+def claims_section(root: Path) -> str:
+    """The paper's claims with the budget their runs trained on (notebook 08's card says it)."""
+    card = root / "08_paper_tables_data" / "card.json"
+    budget = _read_json(card)["budget"] if card.is_file() else ""
+    return (f"The paper's claims, retrained here side by side at one budget (notebook 08; the method's row is the "
+            f"sweeps' paper setting). {budget}\n\n" + claims_list(root))
+
+
+SECTIONS = (budget_sentence, benchmark_table, content_sentence, claims_section, ablation_sentence, latency_sentence)
+
+
+def headline(dataset: str = "bandai-namco-2", reports_dir="reports", strict: bool = True) -> str:
+    """The README's headline block; with ``strict=False`` (a data set's report index, which may
+    lack some of the files: the tiny study has no inference benchmark) each section whose files
+    are missing is left out, and "" is returned when none can be written."""
+    root = Path(reports_dir) / dataset
+    parts = []
+    for section in SECTIONS:
+        try:
+            parts.append(section(root))
+        except (OSError, KeyError, ValueError, IndexError):
+            if strict:
+                raise
+    return "\n\n".join(parts).strip() + "\n" if parts else ""
+
+
+def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
+    """Regenerate the README's ``headline`` and ``setup`` blocks in place (after a re-render)."""
+    from motion_transition.util import atomic
+
+    path = Path(readme)
+    text = path.read_text(encoding="utf-8")
+    for name, body in (("headline", "\n" + headline(dataset, reports_dir)), ("setup", setup_sentence(reports_dir).strip())):
+        start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
+        if start not in text or end not in text:
+            raise ValueError(f"{path}: no {start} ... {end} block to regenerate")
+        before, rest = text.split(start, 1)
+        text = before + start + body + end + rest.split(end, 1)[1]
+    atomic.write_text(path, text)
+    return path
+
+
+if __name__ == "__main__":
+    print(f"rewrote {rewrite_readme()}")

@@ -1,0 +1,99 @@
+"""Reports read like a paper: the result card first, no code, no stderr between the figures,
+nothing fetched from the internet, and an index that is the study's front page."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import nbformat
+
+from motion_transition.study import cards, reports
+
+
+def _notebook():
+    nb = nbformat.v4.new_notebook()
+    title = nbformat.v4.new_markdown_cell("# 99 · A study of something\n\nA long introduction to it.")
+    work = nbformat.v4.new_code_cell("x = 1")
+    work.outputs = [nbformat.v4.new_output("stream", name="stderr",
+                                           text="W1223 hit config.recompile_limit (8)\n"),
+                    nbformat.v4.new_output("stream", name="stdout", text="trained\n")]
+    card = nbformat.v4.new_code_cell("card = show_card(out, ...)", metadata={"tags": [cards.CARD_TAG]})
+    card.outputs = [nbformat.v4.new_output("display_data", data={"text/html": cards.card_html(
+        cards.card("Is it good?", "Yes, by a finding.", [("L2P@30", "1.24")], [("L2P ≤ 0.4", "met", "0.397")],
+                   "2,000 iterations"))})]
+    nb.cells = [title, work, card]
+    return nb
+
+
+def test_the_card_moves_after_the_title_and_stderr_is_gathered_at_the_end():
+    nb = cards.card_first(reports.split_title(_notebook()))  # as publishing orders a report
+    assert [c.cell_type for c in nb.cells] == ["markdown", "code", "markdown", "code"]
+    assert cards.CARD_TAG in nb.cells[1].metadata["tags"]
+    page = reports.render_html(nb, "99_something")
+    card_at, work_at = page.index("Yes, by a finding."), page.index("trained")
+    assert card_at < work_at  # the answer before the work
+    # ... and before the introduction, right under the title.
+    assert page.index("A study of something") < card_at < page.index("A long introduction")
+    assert "x = 1" not in page  # no code
+    # The stderr line is out of the cell, in one folded note at the end, said in words.
+    assert page.index("recompile") > work_at and "ran eager" in page and "<details>" in page
+    assert 'data-mime-type="application/vnd.jupyter.stderr"' not in page
+
+
+def test_a_report_loads_nothing_from_the_internet():
+    nb = nbformat.v4.new_notebook()
+    player = nbformat.v4.new_code_cell("anim")
+    player.outputs = [nbformat.v4.new_output("display_data", data={"text/html": (
+        '<link rel="stylesheet" href="https://maxcdn.bootstrapcdn.com/font-awesome/4.4.0/css/font-awesome.min.css">'
+        '<button><i class="fa fa-play"></i></button><a href="https://arxiv.org/abs/2205.02540">the paper</a>')})]
+    nb.cells = [nbformat.v4.new_markdown_cell("# Title"), player]
+    page = reports.render_html(nb, "t")
+    assert not re.search(r"<(script|link)[^>]*(src|href)=[\"']https?://", page, re.I)
+    assert not re.search(r"import\([\"']https?://", page)
+    assert ".fa-play:before" in page  # the player's icon drawn without its web font
+    assert 'href="https://arxiv.org/abs/2205.02540"' in page  # a link to read is not a resource
+
+
+def test_the_index_shows_each_report_with_its_card_and_training_apart_from_execution(tmp_path):
+    data = tmp_path / "02_sampler_data"
+    data.mkdir()
+    (tmp_path / "02_sampler.html").write_text("<html><h1>02 · The sampler</h1></html>")
+    (tmp_path / "03_evaluation.html").write_text("<html><h1 id='x'>03 · How good is it?¶</h1></html>")
+    (tmp_path / "03_evaluation_data").mkdir()
+    cards.show_card(data, "How well does it train?", "It trains to a plateau.", budget="10 iterations")
+    (data / "summary.json").write_text(json.dumps({"schedule": {"training_seconds": 600.0}}))
+    index = {"dataset": "demo", "notebooks": {
+        "02_sampler": {"status": "ok", "wall_s": 42.0, "html": "02_sampler.html", "data_dir": "02_sampler_data/",
+                       "parameters": {"iterations": 10}},
+        "03_evaluation": {"status": "ok", "wall_s": 7.0, "html": "03_evaluation.html",
+                          "data_dir": "03_evaluation_data/", "parameters": {}}}}
+    page = reports.render_index(index, (), tmp_path, "The headline: **L2P 0.4**", [("README", "../../README.md")])
+    assert page.index("The headline") < page.index("Reports") < page.index("Run status")
+    assert "<strong>L2P 0.4</strong>" in page
+    assert "It trains to a plateau." in page and "03 · How good is it?" in page  # a card, or the report's title
+    assert "10 min" in page and "42 s" in page  # training and execution, apart
+    assert 'href="../../README.md"' in page
+
+
+def test_the_screenshot_script_names_what_is_missing(tmp_path, monkeypatch, capsys):
+    from motion_transition.study import screenshots
+
+    monkeypatch.setattr(screenshots.shutil, "which", lambda name: None)
+    assert screenshots.main([str(tmp_path), "--out", str(tmp_path / "shots")]) == 1
+    assert "install the Debian package chromium" in capsys.readouterr().out
+
+
+def test_the_evaluation_card_computes_its_ratios_and_targets_by_hand():
+    at = {"5": 1.0, "15": 2.0, "30": 4.0, "45": 5.0}
+    results = {"interp": {"L2P": at, "arrival_cm": at},
+               "model": {"L2P": {"5": 0.5, "15": 0.8, "30": 1.6, "45": 3.0}, "arrival_cm": {"5": 1, "15": 2, "30": 3, "45": 4},
+                         "foot_skate": {"5": 0.3, "15": 0.2, "30": 0.4, "45": 0.4}},
+               "ground_truth": {"foot_skate": {"5": 0.2, "15": 0.2, "30": 0.2, "45": 0.2}}}
+    trained = {"iterations": 100, "batch_size": 8, "fraction_of_paper": 100 / 300000, "paper_iterations": 300000,
+               "training_hours": 0.5, "dataset": "demo"}
+    entry = cards.evaluation_card(results, trained)
+    assert "0.50 / 0.40 / 0.40 of Interpolation's" in entry["answer"]      # 0.5/1, 0.8/2, 1.6/4
+    assert "1.5 / 1.0 / 2.0×" in entry["answer"]                           # 0.3/0.2, 0.2/0.2, 0.4/0.2
+    states = {target: state for target, state, _ in entry["targets"]}
+    assert list(states.values()) == ["met", "missed", "missed"]           # 0.40 <= 0.40; 3 cm > 2.5; 2.0x > 1.5x
