@@ -58,7 +58,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_claims, sweep_effects, sweep_results
+from motion_transition.study import sweep_plots, sweep_claims, sweep_effects, sweep_results
 from motion_transition.study.sweep_variants import HELDOUT_TAG
 
 SWEEP = "z_target"
@@ -95,18 +95,21 @@ records
 
 # %%
 dts = np.arange(0, 91)
-fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+fig, axes = plt.subplots(1, 2, figsize=(14, 4))
 curves = {}
-for group, config in sweep_results.config_per_group(configs).items():
+per_group = sweep_results.config_per_group(configs)
+colours = sweep_plots.group_colours(per_group)
+for group, config in per_group.items():
     lam = sweep_results.noise_decay_curve(config, dts)
     curves[group] = lam
     std = sweep_results.variant_noise_std(config)
-    axes[0].plot(dts, lam, label=group)
-    axes[1].plot(dts, lam * std, label=group)
+    style = "--" if group.endswith("@heldout") else "-"
+    axes[0].plot(dts, lam, style, color=colours[group], label=group)
+    axes[1].plot(dts, lam * std, style, color=colours[group], label=group)
 for ax, label in zip(axes, ("λ(dt)", "λ(dt) · std")):
-    ax.axvspan(5, 30, color="0.9", zorder=0)
+    ax.axvspan(5, 30, color="0.92", zorder=0)
     ax.set(xlabel="dt (frames to the target)", ylabel=label)
-    ax.legend(fontsize=7)
+sweep_plots.legend_beside(axes[1], "group (dashed: held-out split)")
 axes[0].set_title("noise scale")
 axes[1].set_title("noise standard deviation")
 plt.tight_layout()
@@ -123,13 +126,17 @@ pd.DataFrame({"dt": dts, **curves}).to_csv(out / "noise_decay.csv", index=False)
 
 # %%
 loud = table[(table["section"] == "noise") & (table["method"] == "model")]
-fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+fig, axes = plt.subplots(1, 2, figsize=(14, 4), sharey=True)
+colours = sweep_plots.group_colours(loud["group"])
 for ax, metric in zip(axes, ("noise_to_target", "noise_to_offset")):
-    for name, part in loud[loud["metric"] == metric].groupby("variant", sort=False):
-        ax.plot(part["length"], part["value"], label=name, marker="o" if len(part) < 8 else None, markersize=3)
-    ax.axvspan(5, 30, color="0.9", zorder=0)
+    # One line per group, its seeds' mean (they share the schedule; the loudness differs little).
+    for group, part in loud[loud["metric"] == metric].groupby("group", sort=False):
+        mean = part.groupby("length")["value"].mean()
+        ax.plot(mean.index, mean.to_numpy(), "--" if group.endswith("@heldout") else "-", color=colours[group],
+                label=f"{group} ({part['variant'].nunique()})", marker="o" if len(mean) < 8 else None, markersize=3)
+    ax.axvspan(5, 30, color="0.92", zorder=0)
     ax.set(xlabel="dt (frames to the target)", ylabel="noise norm / encoding norm", title=metric.replace("_", " "))
-    ax.legend(fontsize=7)
+sweep_plots.legend_beside(axes[1], "group (seeds); dashed: held-out split")
 plt.tight_layout()
 plt.show()
 loud.to_csv(out / "noise_loudness_all.csv", index=False)
@@ -141,9 +148,10 @@ loud.to_csv(out / "noise_loudness_all.csv", index=False)
 # with several seeds. `interp` is the interpolation baseline, the same for every variant.
 
 # %%
-fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+fig, axes = plt.subplots(1, 2, figsize=(16, 4.5))
 for ax, metric in zip(axes, ("L2P", "foot_skate")):
-    sweep_results.spread_bars(ax, table, metric, "benchmark", "model", hue="length", reference="interp")
+    sweep_plots.spread_bars(ax, table, metric, "benchmark", "model", hue="length", reference="interp",
+                            legend=ax is axes[-1])
 plt.tight_layout()
 plt.show()
 bench = table[(table["section"] == "benchmark") & (table["method"] == "model")]
@@ -160,11 +168,14 @@ wide.round(4)
 # durations: the 30-frame transition of each window generated in other numbers of frames.
 
 # %%
-fig, axes = plt.subplots(2, 2, figsize=(14, 8))
+fig, axes = plt.subplots(2, 2, figsize=(16, 8.5))
 for ax, metric in zip(axes[0], ("foot_skate", "last_frame_to_target_cm")):
-    sweep_results.spread_bars(ax, table, metric, "far_targets", "model", hue="condition", reference="interp")
+    sweep_plots.spread_bars(ax, table, metric, "far_targets", "model", hue="condition", reference="interp",
+                            legend=ax is axes[0][-1])
 for ax, metric in zip(axes[1], ("foot_skate", "last_frame_to_target_cm")):
-    sweep_results.spread_bars(ax, table, metric, "changed_duration", "model", hue="length", reference="interp")
+    # Lines, not bars: seven durations times a dozen groups would be 84 bars.
+    sweep_plots.spread_lines(ax, table, metric, "changed_duration", "model", [g for g in groups if "@" not in g],
+                             legend=ax is axes[1][-1])
 plt.tight_layout()
 plt.show()
 robust_wide = sweep_results.robustness_wide(table, groups)
@@ -185,7 +196,7 @@ losses = setup.losses()
 losses.to_csv(out / "losses_all.csv", index=False)
 for x in ("step", "seconds"):   # against iterations, then against wall-clock time
     fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), squeeze=False)
-    sweep_results.plot_loss_curves(axes[0], losses, x=x)
+    sweep_plots.plot_loss_curves(axes[0], losses, x=x)
     plt.tight_layout()
     plt.show()
 

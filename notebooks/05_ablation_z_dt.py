@@ -58,7 +58,7 @@ import numpy as np
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_claims, sweep_effects, sweep_results
+from motion_transition.study import sweep_plots, sweep_claims, sweep_effects, sweep_results
 from motion_transition.models.model import SamplerConfig
 
 SWEEP = "z_dt"
@@ -100,17 +100,29 @@ records
 dts = np.arange(0, 91)
 group_configs = sweep_results.config_per_group(configs)
 maps = {group: sweep_results.time_embedding_map(config, dts) for group, config in group_configs.items()}
-fig, axes = plt.subplots(1, len(maps) + 1, figsize=(3.2 * (len(maps) + 1), 3.6), squeeze=False)
-for ax, (name, z) in zip(axes[0], maps.items()):
-    ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1, extent=(0, 90, 0, z.shape[1]))
+# Small multiples, four to a row, large enough to read; then the distances on a panel of their own.
+columns = 4
+rows = -(-len(maps) // columns)
+fig, axes = plt.subplots(rows, columns, figsize=(15, 3.4 * rows), squeeze=False)
+for ax, (name, z) in zip(axes.flat, maps.items()):
+    image = ax.imshow(z.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-1, vmax=1,
+                      extent=(0, 90, 0, z.shape[1]))
     clamp = group_configs[name].get("time_embedding_clamp", SamplerConfig.time_embedding_clamp)
     if group_configs[name].get("time_embedding", SamplerConfig.time_embedding) and clamp:
         ax.axvline(clamp, color="k", ls="--")
-    ax.set(title=name, xlabel="dt", ylabel="dimension")
+    ax.set_title(name, fontsize=11)
+    ax.set(xlabel="dt (frames to the target)", ylabel="embedding dimension")
+for ax in list(axes.flat)[len(maps):]:
+    ax.set_visible(False)
+fig.colorbar(image, ax=axes, shrink=0.8, label="z_dt value")
+plt.show()
+fig, ax = plt.subplots(figsize=(9, 3.6))
+colours = sweep_plots.group_colours(maps)
 for name, z in maps.items():
-    axes[0, -1].plot(dts[1:], np.linalg.norm(np.diff(z, axis=0), axis=1), label=name)
-axes[0, -1].set(title="‖z(dt) − z(dt−1)‖", xlabel="dt")
-axes[0, -1].legend(fontsize=7)
+    ax.plot(dts[1:], np.linalg.norm(np.diff(z, axis=0), axis=1), color=colours[name], label=name)
+ax.set(title="how far apart neighbouring durations are: ‖z(dt) − z(dt−1)‖", xlabel="dt (frames to the target)",
+       ylabel="distance")
+sweep_plots.legend_beside(ax, "group")
 plt.tight_layout()
 plt.show()
 
@@ -127,11 +139,10 @@ plt.show()
 # `travel_windows`). The grey band is the training range 5-30. Error bars: the range over seeds.
 
 # %%
-fig, axes = plt.subplots(1, 2, figsize=(13, 4))
+fig, axes = plt.subplots(1, 2, figsize=(16, 4.2))
 for ax, metric in zip(axes, ("last_frame_to_target_cm", "frames_late")):
     if (table["metric"] == metric).any():
-        sweep_results.spread_lines(ax, table, metric, "changed_duration", "model", groups)
-        ax.axvspan(5, 30, color="0.9", zorder=0)
+        sweep_plots.spread_lines(ax, table, metric, "changed_duration", "model", groups, legend=ax is axes[-1])
 plt.tight_layout()
 plt.show()
 arrival = table[(table["section"] == "changed_duration") & (table["method"] == "model")
@@ -148,12 +159,10 @@ arrival_wide.round(3)
 # training). Right: foot skate of the changed durations (8 to 90 frames).
 
 # %%
-fig, axes = plt.subplots(1, 3, figsize=(17, 4))
-sweep_results.spread_lines(axes[0], table, "L2P", "benchmark", "model", groups)
-sweep_results.spread_lines(axes[1], table, "foot_skate", "benchmark", "model", groups)
-sweep_results.spread_lines(axes[2], table, "foot_skate", "changed_duration", "model", groups)
-for ax in axes:
-    ax.axvspan(5, 30, color="0.9", zorder=0)
+fig, axes = plt.subplots(1, 3, figsize=(19, 4.2))
+sweep_plots.spread_lines(axes[0], table, "L2P", "benchmark", "model", groups, legend=False)
+sweep_plots.spread_lines(axes[1], table, "foot_skate", "benchmark", "model", groups, legend=False)
+sweep_plots.spread_lines(axes[2], table, "foot_skate", "changed_duration", "model", groups)
 plt.tight_layout()
 plt.show()
 bench = table[(table["section"] == "benchmark") & (table["method"] == "model")]
@@ -174,7 +183,7 @@ losses = setup.losses()
 losses.to_csv(out / "losses_all.csv", index=False)
 for x in ("step", "seconds"):   # against iterations, then against wall-clock time
     fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), squeeze=False)
-    sweep_results.plot_loss_curves(axes[0], losses, x=x)
+    sweep_plots.plot_loss_curves(axes[0], losses, x=x)
     plt.tight_layout()
     plt.show()
 

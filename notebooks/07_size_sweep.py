@@ -52,7 +52,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.study import sweep_claims, sweep_results
+from motion_transition.study import sweep_plots, sweep_claims, sweep_results
 
 # Each variant trains in build/runs/<dataset>/ablations/lstm_size/<variant>/ and publishes its
 # own report (the full notebook 02) in reports/<dataset>/ablations/lstm_size/; a finished one is
@@ -100,9 +100,10 @@ frontier = sweep_results.size_frontier(table)
 frontier.to_csv(out / "frontier.csv")
 interp = table[(table["section"] == "benchmark") & (table["method"] == "interp") & (table["metric"] == "L2P")
                & (table["length"] == 30)]["value"].mean()
-fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-sweep_results.plot_frontier(axes[0], frontier, "L2P@30", budget_ms=budget_ms, reference=interp)
-sweep_results.plot_frontier(axes[1], frontier, "foot_skate@30", budget_ms=budget_ms)
+fig, axes = plt.subplots(1, 2, figsize=(14, 4.2))
+seeds = sweep_results.frontier_seeds(table)
+sweep_plots.plot_frontier(axes[0], frontier, "L2P@30", budget_ms=budget_ms, reference=interp, seeds=seeds)
+sweep_plots.plot_frontier(axes[1], frontier, "foot_skate@30", budget_ms=budget_ms, seeds=seeds)
 plt.tight_layout()
 plt.show()
 frontier.round(4)
@@ -134,7 +135,7 @@ display(Markdown(rates) if isinstance(rates, str) else rates)
 losses = sweep.losses()
 losses.to_csv(out / "losses_all.csv", index=False)
 fig, axes = plt.subplots(1, len(sweep_results.LENGTH_BINS), figsize=(15, 3.6), squeeze=False)
-sweep_results.plot_loss_curves(axes[0], losses, x="seconds")
+sweep_plots.plot_loss_curves(axes[0], losses, x="seconds")
 plt.tight_layout()
 plt.show()
 

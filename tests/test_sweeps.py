@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from motion_transition.study import reports, runner as study, sweep_cli, sweep_effects, sweep_results, sweeps
+from motion_transition.study import reports, runner as study, sweep_cli, sweep_effects, sweep_plots, sweep_results, sweeps
 from motion_transition.util import atomic
 
 SAMPLER_PY = study.REPO_ROOT / "notebooks" / "02_sampler.py"
@@ -482,7 +482,7 @@ def test_a_loss_curve_of_one_logged_point_is_still_drawn():
     losses = pd.DataFrame({"variant": ["paper-s0", "none-s0"], "group": ["paper", "none"], "step": [10, 10],
                            "loss": [2.0, 1.5]})
     fig, ax = plt.subplots()
-    sweep_results.plot_losses(ax, losses)
+    sweep_plots.plot_losses(ax, losses)
     assert len(ax.lines) == 2
     for line in ax.lines:
         # A single point with no marker renders nothing.
@@ -615,11 +615,21 @@ def test_the_frontier_carries_the_spread_of_the_timing_rounds_and_draws_it():
     assert sweep_results.budget_text(frontier, 1.5).endswith("LSTM 1024 (1.300 ms).")  # no rounds: no range
     assert sweep_results.budget_text(frontier, 0.1).endswith(": none of the sizes.")
     fig, ax = plt.subplots()
-    sweep_results.plot_frontier(ax, frontier, "L2P@30")
+    sweep_plots.plot_frontier(ax, frontier, "L2P@30")
     bars = [c for c in ax.containers if isinstance(c, matplotlib.container.ErrorbarContainer)]
     assert len(bars) == 1  # one bar, for the one size that was timed in rounds
     (segment,) = bars[0].lines[2][0].get_segments()
     assert segment[:, 0].tolist() == pytest.approx([0.3, 0.9]) and segment[:, 1].tolist() == pytest.approx([1.4, 1.4])
+    plt.close(fig)
+    # The seeds' range on the quality axis: paper's two seeds span L2P 1.0 to 1.2 at 1.3 ms.
+    seeds = sweep_results.frontier_seeds(table)
+    assert seeds.loc["paper", "L2P@30"].tolist() == [1.0, 1.2]
+    fig, ax = plt.subplots()
+    sweep_plots.plot_frontier(ax, frontier, "L2P@30", seeds=seeds, reference=3.1)
+    by_label = {c.get_label(): c for c in ax.containers if isinstance(c, matplotlib.container.ErrorbarContainer)}
+    vertical = [s for s in by_label["range over seeds"].lines[2][0].get_segments() if s[0, 0] == pytest.approx(1.3)]
+    assert vertical[0][:, 1].tolist() == pytest.approx([1.0, 1.2])
+    assert any("off the scale" in t.get_text() for t in ax.texts)  # Interpolation at 3.1 is not drawn as a line
     plt.close(fig)
 
 

@@ -14,7 +14,6 @@ import pandas as pd
 
 from motion_transition.evaluation.experiments import latency_figures, realtime_frame_times, realtime_generator
 from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
-from motion_transition.study.sweep_effects import seed_spread
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
 from motion_transition.study.sweeps import (DONE_MARKER, SWEEP_PROFILES, SWEEPS, Variant, base_parameters, failures, group_of,
                                             profile_jobs, read_json, run_sweep, sampler_defaults, select_variants,
@@ -189,50 +188,6 @@ def variant_config(variant, defaults=None):
 # --------------------------------------------------------------------------- figures
 
 
-def _spread_of(table, section, metric, method):
-    sub = table[(table["section"] == section) & (table["metric"] == metric) & (table["method"] == method)]
-    return seed_spread(sub)
-
-
-def spread_bars(ax, table, metric, section="benchmark", method="model", hue="length", reference=None):
-    """Bars of ``metric`` per group (x), one bar per ``hue`` value ("length" or "condition"),
-    at the mean over seeds with the min-max range as error bars. ``reference``: a method
-    (say "interp") drawn as an extra group at the right."""
-    spread = _spread_of(table, section, metric, method)
-    if reference is not None:
-        extra = _spread_of(table, section, metric, reference)
-        extra = extra.groupby([hue], sort=False)[["mean", "min", "max"]].mean().reset_index()
-        extra["group"] = reference
-        spread = pd.concat([spread, extra], ignore_index=True)
-    groups = list(dict.fromkeys(spread["group"]))
-    hues = sorted(set(spread[hue]), key=lambda v: (isinstance(v, str), v))
-    width = 0.8 / max(1, len(hues))
-    for j, h in enumerate(hues):
-        rows = spread[spread[hue] == h].set_index("group").reindex(groups)
-        x = np.arange(len(groups)) + (j - (len(hues) - 1) / 2) * width
-        err = np.vstack([rows["mean"] - rows["min"], rows["max"] - rows["mean"]]).clip(min=0)
-        ax.bar(x, rows["mean"], width, yerr=err, capsize=2, label=f"{h} frames" if hue == "length" else f"target {h}")
-    ax.set_xticks(np.arange(len(groups)), groups, rotation=45, ha="right")
-    ax.set_title(f"{metric} ({section}, {method})")
-    ax.legend(fontsize=7)
-    return spread
-
-
-def spread_lines(ax, table, metric, section="changed_duration", method="model", groups=None):
-    """``metric`` against ``length`` (frames), one line per group at the seed mean with the
-    min-max range as error bars."""
-    spread = _spread_of(table, section, metric, method)
-    for group in groups or list(dict.fromkeys(spread["group"])):
-        rows = spread[spread["group"] == group].sort_values("length")
-        if rows.empty:
-            continue
-        err = np.vstack([rows["mean"] - rows["min"], rows["max"] - rows["mean"]]).clip(min=0)
-        ax.errorbar(rows["length"].astype(float), rows["mean"], yerr=err, marker="o", capsize=3, label=group)
-    ax.set(xlabel="frames", ylabel=metric, title=f"{metric} ({section}, {method})")
-    ax.legend(fontsize=7)
-    return spread
-
-
 # Transition lengths of the sampler's training (5-30 frames) in three bins: a batch's random length
 # moves its loss by more than training does over hundreds of steps, so curves are compared per bin.
 LENGTH_BINS = ((5, 12), (13, 21), (22, 30))
@@ -284,44 +239,6 @@ def loss_flattening(losses: pd.DataFrame, column: str = "loss", last: float = 0.
                                        "relative_drop", "drop_per_10_min"])
 
 
-def plot_loss_curves(axes, losses: pd.DataFrame, column: str = "loss", x: str = "step", window: int = 9):
-    """One panel per length bin (``axes``: at least as many as bins), every variant overlaid:
-    one colour per group, one line style per seed; markers where a variant has few points, so
-    that no panel is empty on a short run."""
-    curves = loss_curves(losses, column, x, window)
-    bins = list(dict.fromkeys(curves["bin"]))
-    axes = np.atleast_1d(axes)
-    colours = {g: f"C{i % 10}" for i, g in enumerate(dict.fromkeys(curves["group"]))}
-    styles = ["-", "--", ":", "-."]
-    for ax, label in zip(axes, bins):
-        for variant, curve in curves[curves["bin"] == label].groupby("variant", sort=False):
-            group = curve["group"].iloc[0]
-            seed_index = list(dict.fromkeys(curves[curves["group"] == group]["variant"])).index(variant)
-            ax.plot(curve[x], curve["value"], styles[seed_index % len(styles)], color=colours[group], label=variant,
-                    marker="o" if len(curve) < 30 else None, markersize=3)
-        ax.set(xlabel="iteration" if x == "step" else "training seconds", ylabel=f"{column} (rolling median)",
-               yscale="log", title=f"{column}, transitions of {label}")
-    if bins:
-        axes[0].legend(fontsize=7, ncol=2)
-    for ax in axes[len(bins):]:
-        ax.set_visible(False)
-    return curves
-
-
-def plot_losses(ax, losses, column="loss"):
-    """Every variant's raw training curve on one panel (see :func:`plot_loss_curves` for the
-    binned, smoothed comparison)."""
-    styles = ["-", "--", ":", "-."]
-    colours = {g: f"C{i % 10}" for i, g in enumerate(dict.fromkeys(losses["group"]))}
-    for variant, log in losses.groupby("variant", sort=False):
-        seed_index = list(dict.fromkeys(losses[losses["group"] == log["group"].iloc[0]]["variant"])).index(variant)
-        # A short run logs a point or two, which a bare line would not draw at all.
-        ax.plot(log["step"], log[column], styles[seed_index % len(styles)], color=colours[log["group"].iloc[0]],
-                label=variant, marker="o" if len(log) < 30 else None, markersize=3)
-    ax.set(xlabel="iteration", ylabel=column, yscale="log", title=f"training {column} of every variant")
-    ax.legend(fontsize=7, ncol=2)
-
-
 # --------------------------------------------------------------------------- the size sweep
 
 FRONTIER_METRICS = (("L2P", 30), ("foot_skate", 30), ("arrival_cm", 30), ("L2P", 5), ("L2P", 45))
@@ -355,6 +272,21 @@ def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> 
     return frontier.sort_values("lstm_size") if len(frontier) else frontier
 
 
+def frontier_seeds(table: pd.DataFrame) -> pd.DataFrame:
+    """Each seed's benchmark scores of :data:`FRONTIER_METRICS`, one row per run indexed by its
+    group (columns as :func:`size_frontier` names them): the spread a frontier's points are
+    drawn with."""
+    bench = table[(table["method"] == "model") & (table["section"] == "benchmark")]
+    rows = []
+    for (group, variant), part in bench.groupby(["group", "variant"], sort=False):
+        row = {"group": group}
+        for metric, length in FRONTIER_METRICS:
+            values = part[(part["metric"] == metric) & (part["length"] == length)]["value"]
+            row[f"{metric}@{length}"] = float(values.iloc[0]) if len(values) else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("group") if rows else pd.DataFrame()
+
+
 def budget_text(frontier: pd.DataFrame, budget_ms: float = 1.0, latency: str = "ms_per_frame_median") -> str:
     """The sentence naming the sizes of a :func:`size_frontier` whose ``latency`` is within
     ``budget_ms`` per frame, each with its latency and, where it was retimed in rounds, the
@@ -367,31 +299,6 @@ def budget_text(frontier: pd.DataFrame, budget_ms: float = 1.0, latency: str = "
     fast_enough = frontier[frontier[latency] <= budget_ms]
     named = ", ".join(one(row) for _, row in fast_enough.iterrows()) or "none of the sizes"
     return f"Within {budget_ms:g} ms per frame here (the median over all rounds): {named}."
-
-
-def plot_frontier(ax, frontier: pd.DataFrame, metric: str = "L2P@30", latency: str = "ms_per_frame_median",
-                  budget_ms: float = 1.0, reference: float | None = None, reference_label: str = "interpolation"):
-    """Quality against latency, one point per size (labelled by its LSTM width), joined in size
-    order; the per-frame budget as a vertical line and, when given, a baseline's score as a
-    horizontal one. Where the median latency was retimed in rounds, a bar spans its fastest to
-    its slowest round."""
-    ax.plot(frontier[latency], frontier[metric], "o-")
-    if latency == "ms_per_frame_median" and set(ROUND_LATENCIES) <= set(frontier.columns):
-        best, worst = (frontier[column] for column in ROUND_LATENCIES)
-        known = best.notna() & worst.notna()
-        if known.any():
-            ax.errorbar(frontier[latency][known], frontier[metric][known], fmt="none", ecolor="0.4", capsize=3,
-                        xerr=[(frontier[latency] - best)[known], (worst - frontier[latency])[known]],
-                        label="fastest to slowest round")
-    for group, row in frontier.iterrows():
-        ax.annotate(f"LSTM {int(row['lstm_size'])}" if np.isfinite(row["lstm_size"]) else group,
-                    (row[latency], row[metric]), textcoords="offset points", xytext=(5, 5), fontsize=8)
-    ax.axvline(budget_ms, color="k", ls="--", lw=1, label=f"{budget_ms:g} ms per frame")
-    if reference is not None:
-        ax.axhline(reference, color="0.5", ls=":", label=reference_label)
-    ax.set(xlabel=f"{latency.replace('_', ' ')} (compact int8, batch 1, one thread)", ylabel=metric,
-           title=f"{metric} against real-time latency")
-    ax.legend(fontsize=8)
 
 
 # --------------------------------------------------------------------------- notebooks 04 and 05
