@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 PROFILE ?= tiny
 ARGS ?=
 
-.PHONY: setup study full test benchmark-bvh benchmark-inference benchmark-train clean-build
+.PHONY: setup study full reports test benchmark-bvh benchmark-inference benchmark-train clean-build
 
 setup: $(VENV)/.installed
 
@@ -23,6 +23,12 @@ study: setup
 
 full: setup
 	$(PY) -m motion_transition.study --profile full $(ARGS)
+
+# Re-render, without training, the real reports made from committed results (the sweeps'
+# gathered notebooks; 07 keeps its last quiet latency timing), then the README's headline.
+reports: setup
+	$(PY) -m motion_transition.study --profile full --notebooks 04_ablation_z_target,05_ablation_z_dt,07_size_sweep,08_paper_tables -p run_sweeps=false -p latency_rounds=0
+	$(PY) -m motion_transition.study.front_door
 
 test: setup
 	$(PY) -m pytest -q tests
