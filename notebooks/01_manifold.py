@@ -32,6 +32,10 @@ lr = 1e-3
 lr_final = 1e-4
 # Stage 2 warms up to this rate; 0: back to lr (the paper's schedule).
 stage2_lr = 0.0
+# Fine-tuning (TrainConfig.init_checkpoint): a manifold checkpoint to start from instead of a random
+# initialisation ("" = from scratch), its statistics kept ("keep") or recomputed ("recompute").
+init_checkpoint = ""
+finetune_statistics = "keep"
 # Wall-clock budget of this call in minutes; 0 or None: no budget.
 max_minutes = 2.0
 # Torch threads; 0: leave torch's default.
@@ -146,6 +150,7 @@ config = TrainConfig(
     kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed, split=split,
     batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
     ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final, stage2_lr=stage2_lr,
+    init_checkpoint=init_checkpoint, finetune_statistics=finetune_statistics,
     max_minutes=max_minutes or 0.0, threads=threads, progress=False, device=device, precision=precision,
     kl_weight=kl_weight, kl_normalisation=kl_normalisation, kl_free_bits=kl_free_bits,
     kl_warmup_epochs=kl_warmup_epochs, mirror=mirror,

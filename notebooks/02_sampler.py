@@ -28,6 +28,10 @@ cache_dir = "build/cache"
 # reports/<dataset>-heldout-content/.
 split = "standard"
 manifold_checkpoint = "build/runs/synthetic/manifold/checkpoint.pt"
+# Fine-tuning (TrainConfig.init_checkpoint): a sampler checkpoint to start from instead of a random
+# initialisation ("" = from scratch), its statistics kept ("keep") or recomputed ("recompute").
+init_checkpoint = ""
+finetune_statistics = "keep"
 run_dir = "build/runs/synthetic/sampler"
 batch_size = 8
 iterations = 30
@@ -158,6 +162,7 @@ sampler_fields = dict(lstm_size=lstm_size, encoder_hidden=encoder_hidden, encodi
 config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_dir=run_dir, seed=seed, split=split,
                      batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
+                     init_checkpoint=init_checkpoint, finetune_statistics=finetune_statistics,
                      max_transition=max_transition, max_minutes=max_minutes, checkpoint_every=checkpoint_every,
                      threads=threads, progress=False, device=device, precision=precision, lr_batch_rule=lr_batch_rule,
                      lr_reference_batch=lr_reference_batch, fused_step=fused_step, compile_step=compile_step,

@@ -180,6 +180,46 @@ PROFILES["heldout"]["notebooks"]["02_sampler"].update(iterations=1600,   # its r
 PROFILES["heldout"]["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_RELEASE}/{_HELD}/sampler.pt",
                                                          inference_benchmark="")
 
+# Fine-tuning from the released Bandai-Namco-2 weights (issue 38; TrainConfig.init_checkpoint,
+# training/finetune.py): the manifold, then the sampler on the fine-tuned manifold, each from its
+# release, 15 minutes each at most (2 CPU cores, the full profile's speed settings) and capped in
+# iterations, with the released statistics kept. The data set is any BVH files of the
+# Bandai-Namco-2 skeleton (dataset "bvh"; --data FOLDER_OR_ZIP for your own, whose reports then
+# land in reports/bvh/, apart from the headline's); by default the Bandai-Namco-2 zip itself, read
+# as such files. Literal release paths: "{dataset}" would name checkpoints/bvh/. Nothing exported
+# (release_checkpoint ""), so the released weights are never written over.
+#
+# 01_manifold and 02_sampler declare and pass on the two parameters of FINETUNE_NOTEBOOK_PARAMETERS
+# (the runner drops a parameter a notebook does not declare, so without them the profile would
+# silently train from scratch); tests/test_finetune.py checks that the profile is offered exactly
+# when both notebooks declare them.
+FINETUNE_NOTEBOOK_PARAMETERS = {"01_manifold": ("init_checkpoint", "finetune_statistics"),
+                                "02_sampler": ("init_checkpoint", "finetune_statistics")}
+_FT_RUNS = f"{_RUNS}/finetune"
+_BANDAI_RELEASE = "checkpoints/bandai-namco-2"
+FINETUNE_PROFILE = copy.deepcopy(PROFILES["full"])
+FINETUNE_PROFILE["description"] = ("your own BVH files of the Bandai-Namco-2 skeleton: the released manifold and "
+                                   "sampler fine-tuned on them, 15 minutes each; --data FOLDER_OR_ZIP")
+FINETUNE_PROFILE["common"].update(dataset="bvh", data_path=DATA_PATHS["bandai-namco-2"])
+FINETUNE_PROFILE["notebooks"] = {name: FINETUNE_PROFILE["notebooks"][name] for name in
+                                 ("00_data", "01_manifold", "02_sampler", "03_evaluation")}
+# Scheduled sampling at 1 from the first step (where the released run ended), a short stage 1
+# and a stage 2 (foot and bone terms) warming up over an epoch, at a tenth of the full profile's
+# rates: 900 iterations, about 15 minutes on 2 cores.
+FINETUNE_PROFILE["notebooks"]["01_manifold"].update(
+    run_dir=f"{_FT_RUNS}/manifold", init_checkpoint=f"{_BANDAI_RELEASE}/manifold.pt", finetune_statistics="keep",
+    stage1_iterations=300, stage2_iterations=600, ss_epochs=0, warmup_epochs=1, lr=1e-4, lr_final=1e-5,
+    max_minutes=15.0, release_checkpoint="")
+# At 2.2-2.5 s an iteration, 400 fill the 15 minutes; the rate a quarter of the released run's
+# (2.5e-4 x sqrt(128 / 32) = 5e-4 against 2e-3).
+FINETUNE_PROFILE["notebooks"]["02_sampler"].update(
+    run_dir=f"{_FT_RUNS}/sampler", init_checkpoint=f"{_BANDAI_RELEASE}/sampler.pt", finetune_statistics="keep",
+    manifold_checkpoint=f"{_FT_RUNS}/manifold/checkpoint.pt", iterations=400, lr=2.5e-4, max_minutes=15.0,
+    release_checkpoint="")
+FINETUNE_PROFILE["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_FT_RUNS}/sampler/inference.pt",
+                                                      inference_benchmark="")
+PROFILES["finetune"] = FINETUNE_PROFILE
+
 DEFAULT_PROFILE = "tiny"
 
 # The runner's schema beyond the types of the parameters cells' defaults (which

@@ -54,6 +54,8 @@ class CheckpointMixin:
             "model": model_state,
             "torch_version": str(torch.__version__),  # a plain str: TorchVersion is a class to unpickle
         }
+        if getattr(self, "finetune", None):   # what a fine-tune started from (training/finetune.py)
+            ckpt["init"] = self.finetune.record
         if self.config.kind == "sampler":
             ckpt["manifold"] = self.model.manifold.state_dict()
             ckpt["manifold_config"] = dataclasses.asdict(self.model.manifold.cfg)

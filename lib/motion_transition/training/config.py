@@ -85,6 +85,16 @@ class TrainConfig:
     # or none).
     skeleton_map: str = ""
     bvh_split: str = DEFAULT_SPLIT
+    # Fine-tuning (training/finetune.py): a checkpoint of this run's kind (a release or another
+    # run's checkpoint.pt) whose weights the run starts from instead of a random initialisation;
+    # "" = from scratch. The data set's skeleton must be the checkpoint's (refused otherwise), the
+    # architecture (``model``) is the checkpoint's, the optimiser is new and the step counter
+    # starts at 0; the run has its own folder, log and checkpoints and resumes from its own.
+    init_checkpoint: str = ""
+    # The z-scoring statistics of a fine-tune: "keep" (default) the mean/std the init checkpoint
+    # carries (the released normalisation, so its weights see the inputs they were trained on),
+    # or "recompute" them from this run's training windows, as a run from scratch does.
+    finetune_statistics: str = "keep"
     # sampler
     iterations: int = 2000
     manifold_checkpoint: str = ""
@@ -168,6 +178,7 @@ CHOICES = {
     "precision": ("auto", "float32", "bfloat16"),
     "lr_batch_rule": tuple(LR_BATCH_POWER),
     "sampler_foot_term": ("positions", "rotations"),
+    "finetune_statistics": ("keep", "recompute"),
 }
 # The model's sizes (ManifoldConfig / SamplerConfig fields) for which zero or less is no network.
 POSITIVE_MODEL_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "encoder_hidden",
@@ -281,6 +292,9 @@ def _consistency_problems(config: TrainConfig):
             parse_split_rule(config.bvh_split)
         except DataError:
             yield FieldProblem("bvh_split", f"bvh_split = {_shown_value(config.bvh_split)}: expected {SPLIT_RULE_FORMS}")
+    if not config.init_checkpoint and config.finetune_statistics != "keep":
+        yield FieldProblem("finetune_statistics", f"finetune_statistics = {_shown_value(config.finetune_statistics)}: "
+                                                  "only a fine-tune (init_checkpoint) reads it")
     context = config.model.get("context_frames", SamplerConfig.context_frames)
     if config.kind == "sampler" and context + config.max_transition + 1 > config.window:
         yield FieldProblem("window", f"window = {config.window}: expected at least context_frames + "

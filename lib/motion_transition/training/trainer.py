@@ -20,6 +20,11 @@ Schedules (spec sections 2 and 3), with the paper's values as defaults where it 
 The manifold's terms are divided by their values for the untrained network (the paper's rule;
 the KL per latent dimension, ``kl_normalisation``); the sampler's are in ``loss_units`` (SI).
 
+A run with ``init_checkpoint`` is a fine-tune: it starts from that checkpoint's weights (and, by
+default, its statistics and loss scales) instead of a random initialisation, its step counter
+at 0, after the data set's skeleton was found to be the checkpoint's
+(:mod:`motion_transition.training.finetune`).
+
 The configuration and its speed settings: :mod:`motion_transition.training.config`; the
 loss terms: :mod:`motion_transition.training.losses`.
 """
@@ -46,6 +51,7 @@ from motion_transition.models import checkpoints
 from motion_transition.models.checkpoints import load_manifold
 from motion_transition.models.model import (CharacterState, MotionManifold, TransitionSampler, blend_states,
                                             condition_inputs, state_positions)
+from motion_transition.training import finetune
 from motion_transition.training.checkpointing import CheckpointMixin
 from motion_transition.training.compiled import compiled_step
 from motion_transition.training.config import CENTIMETRES_PER_METRE, LR_BATCH_POWER, TrainConfig, TrainingError
@@ -92,6 +98,11 @@ class Trainer(CheckpointMixin):
             raise TrainingError(f"split must be one of {', '.join(SPLITS)}, not {config.split!r}")
         self.data = select_split(self.data, config.split)
         self.skeleton = self.data.skeleton
+        # A fine-tune (training/finetune.py) is checked here, before any window is cut: the init
+        # checkpoint's kind and skeleton; its model fields become the run's.
+        self.finetune = finetune.start(config, self.skeleton, self.checkpoint_path)
+        if self.finetune:
+            self.config = config = self.finetune.config
         self.frames = training_frames(self.data, config.window, config.window_offset, config.mirror).to(self.device)
         self._seed_everything(config.seed)
         self.generator = torch.Generator().manual_seed(config.seed)
@@ -106,6 +117,8 @@ class Trainer(CheckpointMixin):
         self.lr_factor = (config.batch_size / config.lr_reference_batch) ** LR_BATCH_POWER[config.lr_batch_rule]
         self.step, self.stage, self.elapsed = 0, 1, 0.0
         self.loss_scales: dict[str, float] = {}
+        if self.finetune and not self.finetune.resuming:   # the scales the init weights were trained under
+            self.loss_scales = {k: float(v) for k, v in (self.finetune.init.get("loss_scales") or {}).items()}
         self.contact_counts = None
         self.last_terms: dict[str, float] = {}
 
@@ -144,19 +157,38 @@ class Trainer(CheckpointMixin):
         torch.manual_seed(seed)
 
     def _build_model(self):
-        cfg = self.config
+        cfg, fine = self.config, self.finetune
         # On the run's device before the statistics, which run the model's own z-scorings.
         if cfg.kind == "manifold":
-            model = MotionManifold(self.skeleton, cfg.model_config()).to(self.device)
-            manifold_statistics(model, self.frames)
-            return model
-        if not cfg.manifold_checkpoint:
+            return self._start_weights(MotionManifold(self.skeleton, cfg.model_config()).to(self.device))
+        if cfg.manifold_checkpoint:
+            manifold = load_manifold(cfg.manifold_checkpoint)
+        elif fine:   # a sampler fine-tune without manifold_checkpoint runs on the init sampler's manifold
+            manifold = finetune.own_manifold(fine)
+        else:
             raise TrainingError("a sampler run needs manifold_checkpoint (a trained manifold)")
-        manifold = load_manifold(cfg.manifold_checkpoint)
         if not manifold.skeleton.same_hierarchy(self.skeleton):
             raise TrainingError(f"{cfg.manifold_checkpoint}: trained on another skeleton than {cfg.dataset}'s")
-        model = TransitionSampler(self.skeleton, manifold, cfg.model_config()).to(self.device)
-        sampler_statistics(model, self.frames, torch.Generator().manual_seed(cfg.seed + 1), cfg.max_transition + 1)
+        if fine and not fine.resuming:
+            finetune.check_manifold(manifold, fine, cfg)
+            fine.record["manifold"] = finetune.manifold_record(cfg, fine.record)
+        return self._start_weights(TransitionSampler(self.skeleton, manifold, cfg.model_config()).to(self.device))
+
+    def _start_weights(self, model):
+        """``model`` with its statistics from the training windows or, in a fine-tune, the init
+        checkpoint's weights and statistics (recomputed under ``finetune_statistics="recompute"``;
+        a resumed fine-tune takes both from its own checkpoint)."""
+        cfg, fine = self.config, self.finetune
+        if fine and fine.resuming:
+            return model
+        if fine:
+            finetune.load_init_weights(model, fine, cfg.kind)
+            if cfg.finetune_statistics == "keep":
+                return model
+        if cfg.kind == "manifold":
+            manifold_statistics(model, self.frames)
+        else:
+            sampler_statistics(model, self.frames, torch.Generator().manual_seed(cfg.seed + 1), cfg.max_transition + 1)
         return model
 
     # --- schedules ---
@@ -475,9 +507,12 @@ class Trainer(CheckpointMixin):
         else:
             if self.is_main and self.log_path.exists():
                 self.log_path.unlink()
-            self.measure_loss_scales()
+            if not self.loss_scales:   # a fine-tune has its init checkpoint's
+                self.measure_loss_scales()
         if self.is_main:
             atomic.write_text(self.run_dir / "config.json", json.dumps(dataclasses.asdict(cfg), indent=1))
+            if self.finetune:
+                finetune.write_record(self.run_dir, self.finetune.record)
         self.model.train()
         start = time.perf_counter()
         elapsed0 = self.elapsed
@@ -516,8 +551,11 @@ class Trainer(CheckpointMixin):
         if bar is not None:
             bar.close()
         self.save_checkpoint()
-        return {"step": self.step, "total": self.total_iterations, "finished": self.step >= self.total_iterations,
-                "stopped_by_budget": stopped_by_budget, "elapsed_seconds": self.elapsed}
+        outcome = {"step": self.step, "total": self.total_iterations, "finished": self.step >= self.total_iterations,
+                   "stopped_by_budget": stopped_by_budget, "elapsed_seconds": self.elapsed}
+        if self.finetune:
+            outcome["init"] = self.finetune.record
+        return outcome
 
     def _budget_spent(self, start: float) -> bool:
         """The wall-clock budget, decided by rank 0 so that every rank stops at the same step."""
