@@ -236,15 +236,28 @@ def _write_index(dataset_dir, index):
 
 def front_matter(dataset_dir) -> tuple[str, list]:
     """The index's headline (:func:`front_door.headline` of what the folder holds) and its links:
-    the README, the detailed results, and the other splits of the same data set."""
+    the README and the detailed results (relative to the repository the ``reports`` folder is
+    in), the data set's front page from a sweep's index, and the other splits of the same data
+    set from a data set's."""
+    import os
+
     from motion_transition.study.front_door import headline
 
     root = Path(dataset_dir)
-    links = [("README", "../../README.md"), ("detailed results", "../../docs/results.md")]
-    for other in sorted(root.parent.glob("*/index.html")):
-        name = other.parent.name
-        if name != root.name and (name.startswith(root.name + "-") or root.name.startswith(name + "-")):
-            links.append((f"{name} reports", f"../{name}/index.html"))
+    here = root.resolve()
+    reports_root = next((p for p in (here, *here.parents) if p.name == "reports"), None)
+    links = []
+    if reports_root is not None:
+        repository = reports_root.parent
+        links += [("README", os.path.relpath(repository / "README.md", here)),
+                  ("detailed results", os.path.relpath(repository / "docs" / "results.md", here))]
+        if here.parent != reports_root and (here.parent.parent / "index.html").is_file():
+            links.append(("the study's reports", os.path.relpath(here.parent.parent / "index.html", here)))
+    if reports_root is None or here.parent == reports_root:
+        for other in sorted(root.parent.glob("*/index.html")):
+            name = other.parent.name
+            if name != root.name and (name.startswith(root.name + "-") or root.name.startswith(name + "-")):
+                links.append((f"{name} reports", f"../{name}/index.html"))
     return headline(root.name, root.parent, strict=False), links
 
 
