@@ -100,7 +100,7 @@ def claims_list(root: Path) -> str:
     for _, row in verdicts.iterrows():
         n_a, _, n_b = row["seeds"].partition(" vs ")
         seeds = f"{n_a} against {n_b} seed" + ("" if n_b.strip() == "1" else "s")
-        figures = f"; here {row['this study']}, the paper {row['paper (LaFAN1)']}" if row["this study"] else ""
+        figures = f"; here {row['this study']}; the paper: {row['paper (LaFAN1)']}" if row["this study"] else ""
         lines.append(f"- {row['claim']}: **{row['verdict']}** ({seeds}{figures})")
     return "\n".join(lines)
 

@@ -352,8 +352,12 @@ def readme_claims(dataset: str, reports_dir="reports") -> str:
             if c["of"]:
                 parts.append(f"{sweep} {c['flagged']} of {c['of']} ({100 * c['rate']:.0f} %, 95 % CI up to "
                              f"{100 * c['ci95'][1]:.0f} %)")
-        lines.append("Measured on null comparisons (a seed of a configuration against its other seeds, the null "
-                     "refitted without it), the rule flagged, per family of figures: " + "; ".join(parts) + ".")
+        two = [f"{sweep} {e['per_comparison_two_seeds']['flagged']} of {e['per_comparison_two_seeds']['of']}"
+               for sweep, e in overall.items() if e.get("per_comparison_two_seeds", {}).get("of")]
+        lines.append("Measured on null comparisons (seeds of a configuration against its other seeds, the null "
+                     "refitted without them), the rule flagged, per family of figures: " + "; ".join(parts) + "."
+                     + (" Of those with two seeds or more on each side, the only ones that can give a finding: "
+                        + "; ".join(two) + "." if two else ""))
     return "\n".join(lines).strip() + "\n"
 
 
@@ -369,7 +373,7 @@ def sweep_card(judged: pd.DataFrame, question: str, budget: str, rates_path=None
         n_a, n_b = int(rows["n_seeds"].iloc[0]), int(rows["reference_seeds"].iloc[0])
         by_strength[strongest(rows)].append(f"{group} ({n_a} vs {n_b} seeds)")
     reference = judged["reference"].iloc[0]
-    answer = (f"Against `{reference}`: " + (f"{len(by_strength[FINDING])} finding(s) — "
+    answer = (f"Against {reference}: " + (f"{len(by_strength[FINDING])} finding(s) — "
               + ", ".join(by_strength[FINDING]) if by_strength[FINDING] else "no finding")
               + f"; {len(by_strength[LEAD])} lead(s); {len(by_strength[NOTHING])} with nothing measurable.")
     figures = [(strength, ", ".join(groups)) for strength, groups in by_strength.items() if groups]
