@@ -2,8 +2,8 @@
 
     python benchmarks/bench_fresh_clone.py [--source .] [--json reports/fresh_clone.json] [--keep]
 
-Clones ``--source`` (its committed HEAD, as CI does) into a temporary folder beside it, so that
-``../shared`` is where the tests expect it, then runs ``make study`` and ``make test`` there, one
+Clones ``--source`` (its committed HEAD, as CI does) into a temporary folder beside it, with
+``../shared`` linked to the source's (where the tests expect it), then runs ``make study`` and ``make test`` there, one
 after the other, timing each and reading pytest's count of passed, failed and skipped tests.
 Prints the figures and writes them as JSON (the commit, the machine, its load average before
 and after each command), which the README's set-up sentence is generated from. A command that
@@ -65,6 +65,9 @@ def main(argv=None) -> int:
     where = Path(tempfile.mkdtemp(prefix="fresh-clone-", dir=args.source.resolve().parent))
     clone = where / "repo"
     subprocess.run(["git", "clone", "--quiet", str(args.source.resolve()), str(clone)], check=True)
+    shared = args.source.resolve().parent / "shared"
+    if shared.is_dir():  # the data sets and documents the tests find at ../shared, as CI has them
+        (where / "shared").symlink_to(shared, target_is_directory=True)
     results = {}
     for name in COMMANDS:
         results[name] = run(["make", name], clone)
