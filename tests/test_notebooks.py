@@ -38,7 +38,7 @@ def test_tiny_study_executes_every_notebook(tmp_path):
         assert "Traceback (most recent call last)" not in text, f"{name} shows a traceback"
         assert rows[name]["status"] == "ok"
         # A report, not an executed notebook: no code, no stderr block, nothing from the internet.
-        assert "jp-InputArea-editor" not in text, f"{name} shows code"
+        assert not re.search(r'class="[^"]*\bhighlight\b', text), f"{name} shows code"  # code cells' inputs
         assert 'data-mime-type="application/vnd.jupyter.stderr"' not in text, f"{name} shows a stderr block"
         assert not re.search(r"<(script|link)[^>]*(src|href)=[\"']https?://|import\([\"']https?://", text), \
             f"{name} loads a resource from the internet"
