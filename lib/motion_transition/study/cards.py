@@ -24,6 +24,11 @@ _STYLE = ("border:1px solid #b6c2cf;border-left:6px solid #2f6feb;border-radius:
           "margin:0.5em 0 1.2em 0;background:#f6f8fa;max-width:60em")
 
 
+def slash_join(values, fmt: str = ".2f") -> str:
+    """Figures at several lengths as one cell, ``"0.54 / 0.37 / 0.40"`` (None as a dash)."""
+    return " / ".join("–" if v is None else format(v, fmt) for v in values)
+
+
 def card(question: str, answer: str, figures=None, targets=None, budget: str = "") -> dict:
     """A card as plain values. ``figures``: ``[(name, value text)]``; ``targets``:
     ``[(target, "met" | "missed" | "not measured", detail)]``; ``budget``: one sentence."""
@@ -110,8 +115,7 @@ def evaluation_card(results: dict, trained: dict) -> dict:
     ratio = [model["L2P"][n] / interp["L2P"][n] for n in lengths]
     paper_ratio = [m / i for m, i in zip(PAPER_TABLE1["paper"]["L2P"], PAPER_TABLE1["interp"]["L2P"])]
     skate = [model["foot_skate"][n] / truth[n] for n in lengths if truth.get(n)]
-    def joined(values, fmt=".2f"):
-        return " / ".join(format(v, fmt) for v in values)
+    joined = slash_join
     answer = (f"L2P {joined(ratio)} of Interpolation's at {' / '.join(lengths)} frames (the paper on LaFAN1: "
               f"{joined(paper_ratio)}); its feet skate {joined(skate, '.1f')}× the ground truth's.")
     figures = [("L2P, the sampler against Interpolation", f"{joined(model['L2P'][n] for n in lengths)} against "

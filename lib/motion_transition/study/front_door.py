@@ -13,13 +13,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from motion_transition.study.cards import slash_join as _join
+
 LENGTHS = ("5", "15", "30", "45")
 STANDING = "hand motions"
 LOCOMOTION = ("walk", "turns", "run")
-
-
-def _join(values, fmt: str) -> str:
-    return " / ".join("–" if v is None else format(v, fmt) for v in values)
 
 
 def _read_json(path: Path) -> dict:
@@ -33,7 +31,7 @@ def benchmark_table(root: Path) -> str:
 
     bench = _read_json(root / "03_evaluation_data" / "benchmark.json")
     interp, model, truth = bench["interp"], bench["model"], bench["ground_truth"]["foot_skate"]
-    def row(name, scores, l2p_ratio=True):
+    def row(name, scores):
         return (f"| {name} | {_join([scores['L2P'][n] for n in LENGTHS], '.2f')} | "
                 f"{_join([scores['L2P'][n] / interp['L2P'][n] for n in LENGTHS], '.2f')} | "
                 f"{_join([scores['foot_skate'][n] / truth[n] for n in LENGTHS], '.1f')} | "
