@@ -58,6 +58,12 @@ experts = 6
 # L_kl), or the VAE whose experts are not fed the next hip velocity (notebook 08 compares them).
 variational = True
 hip_condition = True
+# The paper's other manifolds: "full" models every joint (Table 2: c^i adds r_U, the decoder
+# predicts ṙ_U, the sampler then chooses only z and the hip); lower_body "rotations" is Table 1's
+# rotation-based lower body (no p_L, v_L: the legs follow by forward kinematics; [open] its L_rec
+# is the rotation term alone and L_bone is dropped, being zero under forward kinematics).
+body = "lower"
+lower_body = "positions"
 # Empty: do not export; else a path such as checkpoints/bandai-namco-2/manifold.pt.
 release_checkpoint = ""
 # Frames per test sequence for the reconstruction checks: 27 gives horizons 1..25 (frame 0
@@ -156,7 +162,9 @@ config = TrainConfig(
     kl_warmup_epochs=kl_warmup_epochs, mirror=mirror,
     model={"latent_size": latent_size, "experts": experts,
            # only where changed, so that the released run's recorded fields stay as they were
-           **({} if variational else {"variational": False}), **({} if hip_condition else {"hip_condition": False})},
+           **({} if variational else {"variational": False}), **({} if hip_condition else {"hip_condition": False}),
+           **({} if body == "lower" else {"body": body}),
+           **({} if lower_body == "positions" else {"lower_body": lower_body})},
 )
 
 # Trainer resumes from run_dir/checkpoint.pt (or returns at once when that run is finished);

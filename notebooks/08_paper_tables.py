@@ -106,6 +106,18 @@ ratio_table.to_csv(out / "ratios.csv")
 ratio_table.round(2)
 
 # %% [markdown]
+# ## Table 2: a manifold of the whole body
+#
+# The full-body manifold models every joint (its condition adds the upper body's rotations, its
+# decoder predicts their change), so the sampler chooses only `z` and the hip; the paper finds it
+# less accurate than the lower-body manifold. Shown once its row has trained.
+
+# %%
+table_two = paper_tables.table2(table)
+table_two.to_csv(out / "table2.csv")
+table_two if "Full-body manifold" in table_two.index else Markdown("_The full-body row has not trained yet._")
+
+# %% [markdown]
 # ## Table 7: foot skate when the duration changes
 #
 # The 30-frame transition of each test window asked for in 8 frames (the paper's 4×), 15 (2×)

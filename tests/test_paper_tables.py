@@ -43,6 +43,18 @@ def test_table_one_cells_are_the_mean_and_range_over_seeds_and_ratios_are_per_ru
     assert ratios.loc[("The method", "foot skate / ground truth"), ("paper (LaFAN1)", 30)] == pytest.approx(.469 / .143)
 
 
+def test_table_two_sets_the_full_body_manifold_beside_the_method_once_it_has_trained():
+    method = {("paper", 0): _run(1.0, 0.40), ("paper", 1): _run(1.2, 0.50)}
+    assert "Full-body manifold" not in paper_tables.table2(_long(method), lengths=(30,)).index
+    cells = paper_tables.table2(_long({**method, ("full_body", 0): _run(1.5, 0.45)}), lengths=(30,))
+    assert list(cells.index) == ["The method", "Full-body manifold"]
+    assert cells.loc["The method", "L2P 30"] == "1.100 (1.000–1.200)"
+    assert cells.loc["Full-body manifold", "L2P 30"] == "1.500"
+    # The paper's Table 2 on LaFAN1 at 30 frames: 1.143 against the method's 1.12.
+    assert cells.loc["Full-body manifold", "paper L2P 30"] == "1.143"
+    assert cells.loc["The method", "paper L2P 30"] == "1.120"
+
+
 def _judged(differences, strengths, reference_mean=1.0, half_width=1.0, null_scale=0.01, seeds=(3, 3)):
     return pd.DataFrame({"figure": [f"f{k}" for k in range(len(differences))], "difference": differences,
                          "strength": strengths, "n_seeds": seeds[0], "reference_seeds": seeds[1],

@@ -36,7 +36,7 @@ from motion_transition.data.features import MotionFrames, motion_frames, next_hi
 from motion_transition.data.skeleton import Skeleton, forward_kinematics_quat
 from motion_transition.evaluation import metrics
 from motion_transition.evaluation.benchmark import planted_toe_height
-from motion_transition.models.model import CharacterState, MotionManifold, advance, condition_inputs
+from motion_transition.models.model import CharacterState, MotionManifold
 
 LATENTS = ("posterior", "prior")
 METHODS = ("posterior", "prior", "constant_velocity")
@@ -128,16 +128,13 @@ def _rollout_batch(model: MotionManifold, frames: MotionFrames, latent: str, gen
     for i in range(1, T - 1):
         true_next = CharacterState.from_frames(frames, i + 1)
         if latent == "posterior":
-            cond_true, _ = condition_inputs(CharacterState.from_frames(frames, i), sk)
-            cond_next, _ = condition_inputs(true_next, sk)
+            cond_true, _ = model.condition(CharacterState.from_frames(frames, i))
+            cond_next, _ = model.condition(true_next)
             z, _ = model.encode(cond_true, cond_next)
         else:
             z = torch.randn((state.hip_position.shape[0], model.cfg.latent_size), generator=generator)
         v_h, r6_h = next_hip_in_current_axes(state, true_next, sk)
-        # decode_next's step spelled out, to keep the gate it does not return.
-        cond, psi = condition_inputs(state, sk)
-        v_l, dr_l, gate = model.decode(cond, v_h, z, return_gate=True)
-        state = advance(state, psi, sk, v_h, r6_h, v_l, state.rot6[:, sk.lower] + dr_l)
+        state, gate = model.decode_next(state, v_h, r6_h, z, return_gate=True)
         hips.append(state.hip_position)
         rotations.append(state.hip_rotation)
         lowers.append(state.lower_positions)
@@ -240,7 +237,6 @@ def toe_ground_height(data: MotionData, window: int = 50, offset: int = 20, batc
 def kl_per_dimension(model: MotionManifold, sequences: MotionFrames, batch_size: int = 512) -> np.ndarray:
     """``-0.5 (1 + σ - μ² - e^σ)`` of each latent dimension, averaged over every ground-truth
     step ``(c^i, c^{i+1})``, ``i = 1 .. T-2``, of the sequences (latent,)."""
-    sk = model.skeleton
     n, T = sequences.hip_position.shape[:2]
     total = torch.zeros(model.cfg.latent_size, dtype=torch.float64)
     count = 0
@@ -248,8 +244,8 @@ def kl_per_dimension(model: MotionManifold, sequences: MotionFrames, batch_size:
         for b in _batches(n, batch_size):
             frames = sequences[b]
             for i in range(1, T - 1):
-                cond, _ = condition_inputs(CharacterState.from_frames(frames, i), sk)
-                cond_next, _ = condition_inputs(CharacterState.from_frames(frames, i + 1), sk)
+                cond, _ = model.condition(CharacterState.from_frames(frames, i))
+                cond_next, _ = model.condition(CharacterState.from_frames(frames, i + 1))
                 mu, logvar = model.encode(cond, cond_next)
                 kl = -0.5 * (1 + logvar - mu.pow(2) - logvar.exp())
                 total += kl.double().sum(0)

@@ -80,7 +80,8 @@ IMPLEMENTED_SAMPLER_FIELDS = frozenset({
     "time_embedding_size", "time_embedding_clamp", "context_frames",
     "target_noise", "target_noise_std", "t_zero", "t_period", "noise_decay", "noise_on", "next_frame"})
 IMPLEMENTED_MANIFOLD_FIELDS = frozenset({"latent_size", "hidden_size", "experts", "gate_hidden", "gate_input", "blend",
-                                         "variational", "hip_condition"})  # hip_condition False refused
+                                         "variational", "hip_condition", "body", "lower_body"})
+# (the Table 1/2 variants hip_condition False, body "full" and lower_body "rotations" are refused)
 
 
 def _affine(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:

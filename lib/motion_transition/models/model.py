@@ -25,9 +25,18 @@ import torch.nn.functional as F
 from torch.profiler import record_function
 
 from motion_transition.data import rotations as rot
-from motion_transition.data.features import (from_character, heading, rotation_from_character, rotation_to_character,
-                                             to_character)
-from motion_transition.data.skeleton import Skeleton, forward_kinematics
+from motion_transition.data.features import heading, rotation_to_character, to_character
+from motion_transition.data.skeleton import Skeleton
+# The kinematic bookkeeping lives in its own module; its names are part of this one's API (__all__).
+from motion_transition.models.character import CharacterState, advance, blend_states, state_positions, with_fk_legs
+
+__all__ = [
+    "CharacterState", "advance", "blend_states", "state_positions", "with_fk_legs", "ManifoldConfig",
+    "SamplerConfig", "PLU", "Standardizer", "target_noise_scale", "time_to_arrival_embedding",
+    "TimeEmbeddingTable", "time_embedding_table", "noise_mask", "noise_schedule", "StepperRefusal",
+    "require_implemented", "require_manifold_path", "condition_inputs", "decoded_joints", "condition_size",
+    "ExpertLayer", "MixtureDecoder", "MotionManifold", "TransitionSampler",
+]
 
 # --- configs ---------------------------------------------------------------------------------
 
@@ -45,6 +54,19 @@ class ManifoldConfig:
     # condition (v_h^{i+1} not fed to the experts, so z alone must carry where the hip goes).
     variational: bool = True       # [paper] a conditional VAE
     hip_condition: bool = True     # [paper] v_h^{i+1} fed to every expert layer
+    # Table 2's full-body manifold ("full"): c^i adds r_U^i and the decoder predicts ṙ_U too, so
+    # the sampler chooses only z and the hip. Table 1's rotation-based lower body ("rotations"):
+    # c^i = {v_h, r_h, r_L} and the decoder predicts ṙ_L only, the leg positions following by FK;
+    # [open] its L_rec is the rotation term alone (it has no positions to compare), L_foot reads
+    # the FK feet, and L_bone is dropped (FK keeps every bone its length, so the term is zero).
+    body: str = "lower"            # [paper] "lower" (the method) or "full"
+    lower_body: str = "positions"  # [paper] "positions" (p_L, v_L and r_L: the method) or "rotations"
+
+    def __post_init__(self):
+        if self.body not in ("lower", "full"):
+            raise ValueError(f"ManifoldConfig.body must be 'lower' or 'full', not {self.body!r}")
+        if self.lower_body not in ("positions", "rotations"):
+            raise ValueError(f"ManifoldConfig.lower_body must be 'positions' or 'rotations', not {self.lower_body!r}")
 
 
 @dataclass
@@ -186,124 +208,58 @@ def require_implemented(config, implemented, stepper: str) -> None:
 
 def require_manifold_path(config, stepper: str, manifold_config=None) -> None:
     """Refuse a sampler whose decoder drives no manifold (RTN, ``next_frame="direct"``), or drives
-    one whose experts are not fed the hip (``hip_condition`` False): the fast steppers implement
+    one other than the method's (experts not fed the hip, a full-body or rotation-based one): the fast steppers implement
     the method's step only; the paper's other rows run in the eager model. (An auto-encoder
     manifold steps as the VAE does: a step decodes the sampler's ``z`` either way.)"""
     if getattr(config, "next_frame", "manifold") != "manifold":
         raise StepperRefusal(f"{stepper} implements the method's manifold step, not next_frame={config.next_frame!r} "
                          f"(RTN): use the eager TransitionSampler")
-    if manifold_config is not None and not getattr(manifold_config, "hip_condition", True):
+    if manifold_config is None:
+        return
+    if not getattr(manifold_config, "hip_condition", True):
         raise StepperRefusal(f"{stepper} implements the manifold whose experts are fed the hip, not hip_condition=False: "
-                         f"use the eager TransitionSampler")
+                             f"use the eager TransitionSampler")
+    for name, method in (("body", "lower"), ("lower_body", "positions")):
+        if getattr(manifold_config, name, method) != method:
+            raise StepperRefusal(f"{stepper} implements the method's manifold ({name}={method!r}), not "
+                                 f"{name}={getattr(manifold_config, name)!r}: use the eager TransitionSampler")
 
 
-# --- the character state ---------------------------------------------------------------------
+# --- the manifold's condition ------------------------------------------------------------
 
 
-@dataclass
-class CharacterState:
-    """One frame of a batch of characters, in world terms.
+def condition_inputs(state: CharacterState, skeleton: Skeleton, cfg: ManifoldConfig | None = None):
+    """``c^i`` in frame ``i``'s character axes and the heading ``ψ_i``: ``(v_h, v_L, r_h, r_L)``
+    for the method's manifold (``cfg`` None or default); without ``v_L`` for a rotation-based
+    lower body; with ``r_U`` appended for a full-body manifold.
 
-    hip_position (B, 3), hip_rotation (B, 3, 3), rot6 (B, J, 6) local 6-D rotations (row 0
-    unused: the hip is ``hip_rotation``), lower_positions (B, 6, 3) hip-relative world-axis
-    positions of the positional leg joints, hip_velocity (B, 3) and lower_velocity (B, 6, 3)
-    the displacements that produced this frame (world axes).
+    Returns (condition (B, :func:`condition_size`), psi (B,)); (B, 3 + 18 + 6 + 48) for the method.
     """
-
-    hip_position: torch.Tensor
-    hip_rotation: torch.Tensor
-    rot6: torch.Tensor
-    lower_positions: torch.Tensor
-    hip_velocity: torch.Tensor
-    lower_velocity: torch.Tensor
-
-    @classmethod
-    def from_frames(cls, frames, i: int) -> "CharacterState":
-        """Frame ``i`` (>= 1) of :class:`~motion_transition.data.features.MotionFrames` (B, T, ...)."""
-        return cls(
-            hip_position=frames.hip_position[:, i],
-            hip_rotation=frames.hip_rotation[:, i],
-            rot6=frames.rot6[:, i],
-            lower_positions=frames.lower_positions[:, i],
-            hip_velocity=frames.hip_position[:, i] - frames.hip_position[:, i - 1],
-            lower_velocity=frames.lower_positions[:, i] - frames.lower_positions[:, i - 1],
-        )
-
-    def detach(self) -> "CharacterState":
-        return CharacterState(*(getattr(self, f.name).detach() for f in fields(self)))
-
-
-def blend_states(a: CharacterState, b: CharacterState, use_a) -> CharacterState:
-    """Per-sample choice between two states (``use_a`` (B,) bool): scheduled sampling."""
-    out = []
-    for f in fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        mask = use_a.view((-1,) + (1,) * (x.dim() - 1))
-        out.append(torch.where(mask, x, y))
-    return CharacterState(*out)
-
-
-def condition_inputs(state: CharacterState, skeleton: Skeleton):
-    """``c^i`` in frame ``i``'s character axes and the heading ``ψ_i``.
-
-    Returns (condition (B, 3 + 18 + 6 + 48), psi (B,)).
-    """
+    cfg = cfg or ManifoldConfig()
     psi = heading(state.hip_rotation, skeleton)
     v_h = to_character(state.hip_velocity[:, None], psi)[:, 0]
-    v_l = to_character(state.lower_velocity, psi)
     r_h = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi))
-    r_l = state.rot6[:, skeleton.lower]
-    cond = torch.cat((v_h, v_l.flatten(1), r_h, r_l.flatten(1)), dim=-1)
-    return cond, psi
+    parts = [v_h]
+    if cfg.lower_body == "positions":
+        parts.append(to_character(state.lower_velocity, psi).flatten(1))
+    parts += [r_h, state.rot6[:, decoded_joints(skeleton, cfg)].flatten(1)]
+    return torch.cat(parts, dim=-1), psi
 
 
-def condition_size(skeleton: Skeleton) -> int:
-    return 3 + 3 * len(skeleton.lower_positional) + 6 + 6 * len(skeleton.lower)
+def decoded_joints(skeleton: Skeleton, cfg: ManifoldConfig | None = None) -> list[int]:
+    """The joints whose local rotation the manifold's condition holds and its decoder changes:
+    the legs, then (full body) every upper-body joint."""
+    cfg = cfg or ManifoldConfig()
+    return list(skeleton.lower) + (list(skeleton.upper) if cfg.body == "full" else [])
 
 
-def advance(state: CharacterState, psi, skeleton: Skeleton, hip_velocity_c, hip_rot6_c, lower_velocity_c,
-            lower_rot6, upper_rot6=None) -> CharacterState:
-    """The next frame from quantities predicted in the current frame's character axes.
-
-    hip_velocity_c (B, 3) and hip_rot6_c (B, 6): the next hip displacement and rotation in
-    frame ``i``'s axes; lower_velocity_c (B, 6, 3): next hip-relative leg displacements in
-    the same axes; lower_rot6 (B, 8, 6) and upper_rot6 (B, |U|, 6): next local rotations
-    (``None`` keeps the upper body).
-    """
-    hip_velocity = from_character(hip_velocity_c[:, None], psi)[:, 0]
-    lower_velocity = from_character(lower_velocity_c, psi)
-    hip_rotation = rotation_from_character(rot.sixd_to_matrix(hip_rot6_c), psi)
-    rot6 = state.rot6.clone()
-    rot6[:, skeleton.lower] = lower_rot6
-    if upper_rot6 is not None:
-        rot6[:, skeleton.upper] = upper_rot6
-    rot6[:, 0] = rot.matrix_to_sixd(hip_rotation)
-    return CharacterState(
-        hip_position=state.hip_position + hip_velocity,
-        hip_rotation=hip_rotation,
-        rot6=rot6,
-        lower_positions=state.lower_positions + lower_velocity,
-        hip_velocity=hip_velocity,
-        lower_velocity=lower_velocity,
-    )
-
-
-def state_positions(state: CharacterState, skeleton: Skeleton):
-    """Global joint positions (B, J, 3) of a state by FK of its rotations (cm)."""
-    local = rot.sixd_to_matrix(state.rot6)
-    local = torch.cat((state.hip_rotation[:, None], local[:, 1:]), dim=1)
-    _, pos = forward_kinematics(local, state.hip_position, skeleton.offsets, skeleton.parents)
-    return pos
+def condition_size(skeleton: Skeleton, cfg: ManifoldConfig | None = None) -> int:
+    cfg = cfg or ManifoldConfig()
+    velocities = 3 * len(skeleton.lower_positional) if cfg.lower_body == "positions" else 0
+    return 3 + velocities + 6 + 6 * len(decoded_joints(skeleton, cfg))
 
 
 # --- the motion manifold ---------------------------------------------------------------------
-
-
-def _mlp(sizes, activation):
-    layers = []
-    for a, b in zip(sizes[:-1], sizes[1:]):
-        layers += [nn.Linear(a, b), activation()]
-    return nn.Sequential(*layers[:-1])
 
 
 class ExpertLayer(nn.Module):
@@ -373,9 +329,10 @@ class MotionManifold(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.skeleton = skeleton
-        cond = condition_size(skeleton)
-        self.n_pos = len(skeleton.lower_positional)
-        self.n_rot = len(skeleton.lower)
+        cond = condition_size(skeleton, cfg)
+        self.n_pos = len(skeleton.lower_positional) if cfg.lower_body == "positions" else 0
+        self.joints = decoded_joints(skeleton, cfg)
+        self.n_rot = len(self.joints)
         out = 3 * self.n_pos + 6 * self.n_rot
         h = cfg.hidden_size
         self.encoder = nn.Sequential(nn.Linear(2 * cond, h), nn.ELU(), nn.Linear(h, h), nn.ELU(), nn.Linear(h, 2 * cfg.latent_size))
@@ -384,29 +341,54 @@ class MotionManifold(nn.Module):
         self.hip_velocity_norm = Standardizer(3)
         self.out_norm = Standardizer(out)
 
+    @property
+    def full_body(self) -> bool:
+        return self.cfg.body == "full"
+
+    def condition(self, state: CharacterState):
+        """(``c^i`` of ``state`` as this manifold reads it, ``ψ_i``): :func:`condition_inputs`."""
+        return condition_inputs(state, self.skeleton, self.cfg)
+
     def encode(self, cond, cond_next):
         mu, logvar = self.encoder(torch.cat((self.cond_norm(cond), self.cond_norm(cond_next)), -1)).chunk(2, dim=-1)
         return mu, logvar
 
     def decode(self, cond, hip_velocity_next_c, z, return_gate: bool = False):
-        """Raw decoder: (B, cond), (B, 3), (B, latent) -> lower_velocity_c (B, 6, 3),
-        lower_rot6_delta (B, 8, 6) [, gate (B, E)]."""
+        """Raw decoder: (B, cond), (B, 3), (B, latent) -> lower_velocity_c (B, 6, 3) (None for a
+        rotation-based lower body), rot6_delta (B, |decoded_joints|, 6) [, gate (B, E)]."""
         res = self.decoder(self.cond_norm(cond), self.hip_velocity_norm(hip_velocity_next_c), z, return_gate)
         out, gate = res if return_gate else (res, None)
         out = self.out_norm.inverse(out)
-        v = out[:, : 3 * self.n_pos].reshape(-1, self.n_pos, 3)
+        v = out[:, : 3 * self.n_pos].reshape(-1, self.n_pos, 3) if self.n_pos else None
         dr = out[:, 3 * self.n_pos:].reshape(-1, self.n_rot, 6)
         return (v, dr, gate) if return_gate else (v, dr)
 
+    def step_targets(self, state: CharacterState, nxt: CharacterState, psi):
+        """The raw decoder output (B, out) of a ground-truth step ``state -> nxt`` (``ψ`` of
+        ``state``): what the output z-scoring is fitted to."""
+        parts = [to_character(nxt.lower_velocity, psi).flatten(1)] if self.n_pos else []
+        parts.append((nxt.rot6[:, self.joints] - state.rot6[:, self.joints]).flatten(1))
+        return torch.cat(parts, -1)
+
     def decode_next(self, state: CharacterState, hip_velocity_next_c, hip_rot6_next_c, z, upper_rot6=None,
-                    condition=None):
+                    condition=None, return_gate: bool = False):
         """One step of the manifold: the current frame, the next hip (velocity and 6-D rotation
-        in the current character axes) and ``z`` -> the next :class:`CharacterState`.
-        ``condition``: :func:`condition_inputs` of ``state`` when the caller has it already."""
-        cond, psi = condition if condition is not None else condition_inputs(state, self.skeleton)
-        v_l, dr_l = self.decode(cond, hip_velocity_next_c, z)
-        r_l = state.rot6[:, self.skeleton.lower] + dr_l
-        return advance(state, psi, self.skeleton, hip_velocity_next_c, hip_rot6_next_c, v_l, r_l, upper_rot6)
+        in the current character axes) and ``z`` -> the next :class:`CharacterState` [, gate].
+        ``upper_rot6``: the sampler's upper body (ignored by a full-body manifold, which makes
+        its own; ``None`` keeps the current one). ``condition``: :meth:`condition` of ``state``
+        when the caller has it already."""
+        sk = self.skeleton
+        cond, psi = condition if condition is not None else self.condition(state)
+        v_l, dr, gate = self.decode(cond, hip_velocity_next_c, z, return_gate=True)
+        r = state.rot6[:, self.joints] + dr
+        n_lower = len(sk.lower)
+        if self.full_body:
+            upper_rot6 = r[:, n_lower:]
+        placeholder = v_l if v_l is not None else torch.zeros_like(state.lower_velocity)
+        nxt = advance(state, psi, sk, hip_velocity_next_c, hip_rot6_next_c, placeholder, r[:, :n_lower], upper_rot6)
+        if v_l is None:
+            nxt = with_fk_legs(state, nxt, sk)
+        return (nxt, gate) if return_gate else nxt
 
 
 # --- the transition sampler ------------------------------------------------------------------
@@ -444,7 +426,9 @@ class TransitionSampler(nn.Module):
         self.latent_size = 0 if self.direct else manifold.cfg.latent_size
         self.n_upper = n_u
         self.n_lower = len(skeleton.lower)
-        frame_size = 3 + 6 * n_u + 6 + (6 * self.n_lower if self.direct else 0)
+        # On a full-body manifold the sampler chooses z and the hip only (Table 2).
+        self.predicts_upper = self.direct or not manifold.full_body
+        frame_size = 3 + (6 * n_u if self.predicts_upper else 0) + 6 + (6 * self.n_lower if self.direct else 0)
         self.head = nn.Linear(sizes[-1], self.latent_size + frame_size)
         self.state_norm = Standardizer(state_size)
         self.target_norm = Standardizer(target_size)
@@ -531,15 +515,16 @@ class TransitionSampler(nn.Module):
             elif self.latent_override == "prior":
                 z = torch.randn_like(z)
             rest = self.out_norm.inverse(out[:, self.latent_size:])
-        hip_velocity_c = rest[:, :3]
-        upper_delta = rest[:, 3: 3 + 6 * self.n_upper].reshape(-1, self.n_upper, 6)
-        hip_rot_delta = rest[:, 3 + 6 * self.n_upper: 3 + 6 * self.n_upper + 6]
         if teacher is not None:
             return teacher, (h, c), z
-        hip_rot6_c = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi)) + hip_rot_delta
-        upper = state.rot6[:, self.skeleton.upper] + upper_delta
+        hip_velocity_c, at = rest[:, :3], 3
+        upper = None  # a full-body manifold makes the upper body itself
+        if self.predicts_upper:
+            upper_delta = rest[:, at: at + 6 * self.n_upper].reshape(-1, self.n_upper, 6)
+            upper, at = state.rot6[:, self.skeleton.upper] + upper_delta, at + 6 * self.n_upper
+        hip_rot6_c = rot.matrix_to_sixd(rotation_to_character(state.hip_rotation, psi)) + rest[:, at: at + 6]
         if self.direct:
-            lower_delta = rest[:, 3 + 6 * self.n_upper + 6:].reshape(-1, self.n_lower, 6)
+            lower_delta = rest[:, at + 6:].reshape(-1, self.n_lower, 6)
             return self.direct_next(state, psi, hip_velocity_c, hip_rot6_c, lower_delta, upper), (h, c), z
         with record_function("sampler.frozen_decoder"):
             nxt = self.manifold.decode_next(state, hip_velocity_c, hip_rot6_c, z, upper)
@@ -552,9 +537,7 @@ class TransitionSampler(nn.Module):
         lower_rot6 = state.rot6[:, sk.lower] + lower_delta
         placeholder = torch.zeros_like(state.lower_velocity)
         nxt = advance(state, psi, sk, hip_velocity_c, hip_rot6_c, placeholder, lower_rot6, upper_rot6)
-        lower_positions = state_positions(nxt, sk)[:, sk.lower_positional] - nxt.hip_position[:, None]
-        return CharacterState(nxt.hip_position, nxt.hip_rotation, nxt.rot6, lower_positions, nxt.hip_velocity,
-                              lower_positions - state.lower_positions)
+        return with_fk_legs(state, nxt, sk)
 
     def encodings(self, state: CharacterState, target: CharacterState, dt, noise):
         """The three encodings of a step, ``z_dt`` and ``z_target`` added, with ``dt`` and ``ψ_i``."""

@@ -125,6 +125,23 @@ def ratios(table: pd.DataFrame, lengths=PAPER_LENGTHS) -> pd.DataFrame:
     return wide.dropna(how="all", subset=[c for c in wide.columns if c[0] != "seeds"])
 
 
+def table2(table: pd.DataFrame, lengths=PAPER_LENGTHS) -> pd.DataFrame:
+    """Table 2's layout: L2P of the method and of the full-body manifold (the manifold models every
+    joint, the sampler only ``z`` and the hip), each cell the mean over seeds with their range,
+    beside the paper's LaFAN1 figures; a row not trained yet is left out."""
+    seeds = seeds_of(table)
+    rows = {}
+    for row in ("paper", "full_body"):
+        if row not in seeds:
+            continue
+        values = _benchmark(table[table["group"] == row], "L2P")
+        cells = {f"L2P {length}": _cell(values.loc[values["length"] == length, "value"], 3) for length in lengths}
+        paper = dict(zip(PAPER_LENGTHS, PAPER_TABLE1[row]["L2P"]))
+        cells.update({f"paper L2P {length}": (f"{paper[length]:.3f}" if length in paper else "–") for length in lengths})
+        rows[ROWS[row]] = {**cells, "seeds": str(seeds[row])}
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
 def table7(table: pd.DataFrame, lengths=TABLE7_LENGTHS) -> pd.DataFrame:
     """Table 7's layout: foot skate when the 30-frame transition is asked for in other numbers of
     frames (the sweep's changed-duration figures), per configuration, Interpolation and the
@@ -145,9 +162,9 @@ def table7(table: pd.DataFrame, lengths=TABLE7_LENGTHS) -> pd.DataFrame:
         if source.empty:
             continue
         cells = {f"{length} frames": _cell(source.loc[source["length"] == length, "value"], 3) for length in lengths}
-        paper = PAPER_TABLE7.get(row)
-        cells.update({f"paper {length} frames": (f"{paper[k]:.3f}" if paper else "–") for k, length in
-                      enumerate(lengths)})
+        paper = dict(zip(TABLE7_LENGTHS, PAPER_TABLE7.get(row, ())))
+        cells.update({f"paper {length} frames": (f"{paper[length]:.3f}" if length in paper else "–")
+                      for length in lengths})
         rows[label] = cells
     return pd.DataFrame.from_dict(rows, orient="index")
 

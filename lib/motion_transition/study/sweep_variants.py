@@ -159,6 +159,10 @@ PAPER_TABLE_VARIANTS = (
              seeds=range(3)),
     *manifold_row("ae", {"variational": False}, "the method on an auto-encoder manifold (z = mu, no KL)"),
     *manifold_row("no_hip", {"hip_condition": False}, "the method on a VAE manifold without the hip condition"),
+    *manifold_row("full_body", {"body": "full"},
+                  "the method on a full-body manifold (Table 2): the sampler chooses z and the hip only"),
+    *manifold_row("rotation_legs", {"lower_body": "rotations"},
+                  "the method on a rotation-based lower body (no p_L, v_L: the legs by forward kinematics)"),
 )
 
 # Issue 35's model fixes for a standing character's drifting feet, each against the method's

@@ -49,8 +49,7 @@ from motion_transition.data.datasets import SPLITS, MotionData, load_motion_data
 from motion_transition.data.features import MotionFrames, next_hip_in_current_axes
 from motion_transition.models import checkpoints
 from motion_transition.models.checkpoints import load_manifold
-from motion_transition.models.model import (CharacterState, MotionManifold, TransitionSampler, blend_states,
-                                            condition_inputs, state_positions)
+from motion_transition.models.model import CharacterState, MotionManifold, TransitionSampler, blend_states, state_positions
 from motion_transition.training import finetune
 from motion_transition.training.checkpointing import CheckpointMixin
 from motion_transition.training.compiled import compiled_step
@@ -286,13 +285,14 @@ class Trainer(CheckpointMixin):
         steps = T - 2
         cfg = self.config
         variational = model.cfg.variational
+        positional = model.cfg.lower_body == "positions"
         B = frames.hip_position.shape[0]
         # The ground truth's c^{i+1} of every step in one call (windows first, frames 1 .. T-1).
-        truth_conditions = condition_inputs(states_at(frames, torch.arange(1, T)), sk)[0].view(B, T - 1, -1)
+        truth_conditions = model.condition(states_at(frames, torch.arange(1, T)))[0].view(B, T - 1, -1)
         for i in range(1, T - 1):
             true_next = CharacterState.from_frames(frames, i + 1)
             # The encoder sees the c^i the decoder is given: under scheduled sampling, the fed-back frame.
-            condition = condition_inputs(state, sk)
+            condition = model.condition(state)
             mu, logvar = model.encode(condition[0], truth_conditions[:, i])
             if variational:
                 z = mu + self.randn(mu.shape[-1], generator=generator).to(mu.dtype) * torch.exp(0.5 * logvar)
@@ -300,18 +300,24 @@ class Trainer(CheckpointMixin):
                 z = mu  # the auto-encoder of Table 1: a deterministic code
             v_h, r6_h = next_hip_in_current_axes(state, true_next, sk)
             pred = model.decode_next(state, v_h, r6_h, z, condition=condition)
-            rec = (pred.lower_positions - true_next.lower_positions).pow(2).mean() + \
-                  (pred.rot6[:, sk.lower] - true_next.rot6[:, sk.lower]).pow(2).mean()
+            # L_rec over what the manifold represents: the positional legs (unless rotation-based)
+            # and the rotations it changes (the upper body's too on a full-body manifold).
+            rec = (pred.rot6[:, model.joints] - true_next.rot6[:, model.joints]).pow(2).mean()
+            if positional:
+                rec = rec + (pred.lower_positions - true_next.lower_positions).pow(2).mean()
             terms["rec"] = terms["rec"] + rec / steps
             if variational:
                 terms["kl"] = terms["kl"] + kl_loss(mu, logvar, cfg.kl_normalisation, cfg.kl_free_bits) / steps
             if stage >= 2 or not self.loss_scales:
                 terms["foot"] = terms["foot"] + foot_loss(pred, frames.contacts[:, i + 1], self.contact_count(i + 1)) / steps
-                terms["bone"] = terms["bone"] + bone_loss(pred, true_next.hip_rotation, sk) / steps
+                if positional:  # forward kinematics keeps every bone its length: no term to learn
+                    terms["bone"] = terms["bone"] + bone_loss(pred, true_next.hip_rotation, sk) / steps
             use_pred = self.rand(generator) < p
             state = blend_states(pred, true_next, use_pred)
         if stage < 2 and self.loss_scales:
             terms.pop("foot"), terms.pop("bone")
+        if not positional:
+            terms.pop("bone", None)
         if not variational:
             terms.pop("kl")
         return terms

@@ -12,7 +12,7 @@ from motion_transition.data.datasets import MotionData
 from motion_transition.data.features import (MotionFrames, heading, motion_frames, next_hip_in_current_axes,
                                              rotation_to_character, to_character)
 from motion_transition.data.mirror import mirror_motion
-from motion_transition.models.model import CharacterState, MotionManifold, TransitionSampler, condition_inputs
+from motion_transition.models.model import CharacterState, MotionManifold, TransitionSampler
 from motion_transition.training.config import TrainingError
 
 
@@ -52,11 +52,9 @@ def manifold_statistics(model: MotionManifold, frames: MotionFrames):
         T = frames.hip_position.shape[1]
         cur = states_at(frames, torch.arange(1, T - 1))
         nxt = states_at(frames, torch.arange(2, T))
-        cond, psi = condition_inputs(cur, sk)
+        cond, psi = model.condition(cur)
         v_h, _ = next_hip_in_current_axes(cur, nxt, sk)
-        v_l = to_character(nxt.lower_velocity, psi).flatten(1)
-        dr = (nxt.rot6[:, sk.lower] - cur.rot6[:, sk.lower]).flatten(1)
-        out = torch.cat((v_l, dr), -1)
+        out = model.step_targets(cur, nxt, psi)
         model.cond_norm.set(cond.mean(0), cond.std(0))
         model.hip_velocity_norm.set(v_h.mean(0), v_h.std(0))
         model.out_norm.set(out.mean(0), out.std(0))
@@ -83,8 +81,10 @@ def sampler_statistics(model: TransitionSampler, frames: MotionFrames, generator
         model.offset_norm.set(o.mean(0), o.std(0))
         v_h, r6_next = next_hip_in_current_axes(cur, nxt, sk)
         r6_cur = rot.matrix_to_sixd(rotation_to_character(cur.hip_rotation, psi))
-        du = (nxt.rot6[:, sk.upper] - cur.rot6[:, sk.upper]).flatten(1)
-        parts = [v_h, du, r6_next - r6_cur]
+        parts = [v_h]
+        if model.predicts_upper:
+            parts.append((nxt.rot6[:, sk.upper] - cur.rot6[:, sk.upper]).flatten(1))
+        parts.append(r6_next - r6_cur)
         if getattr(model, "direct", False):  # RTN predicts the leg rotations' change too
             parts.append((nxt.rot6[:, sk.lower] - cur.rot6[:, sk.lower]).flatten(1))
         out = torch.cat(parts, -1)
