@@ -5,7 +5,7 @@ Usage: python benchmarks/bench_inference.py [--checkpoint CKPT] [--frames N] [--
 
 Prints a table and writes a JSON (default build/bench_inference.json):
 
-(a) latency of one character (batch 1) on one thread: median and 99th percentile over
+(a) latency of one character (batch 1) on one thread: median, 90th and 99th percentile over
     ``--frames`` generated frames after warm-up, for the eager model (the
     TransitionGenerator path: ``sampler.step`` + ``state_positions``), the fast path
     (motion_transition.inference.fast.FastStepper), TorchScript (script and trace),
@@ -14,7 +14,12 @@ Prints a table and writes a JSON (default build/bench_inference.json):
     bound once: realtime.BoundLoop) on four graphs: ``onnx`` (the exact mirror of the eager
     model), ``compact-onnx`` (the compact graph, float32), ``compact-int8`` (int8 weights, the
     products reading input features float32: the default) and ``compact-int8-all``. Each frame
-    is timed alone, wall clock and thread CPU time;
+    is timed alone, wall clock and thread CPU time, by the library's benchmark
+    (motion_transition.evaluation.latency.time_frames); the JSON's ``latency_batch1_1thread``
+    holds one LatencyRecord per path (its ``as_dict()``: the figures, the CPU, the load average
+    before and after, this thread's memory read rate, measured once, and the bytes of weights
+    a frame of that path reads, whose quotient is the path's floor), and
+    ``amortised_generate`` two more for whole ``generate`` calls spread over their frames;
 (b) throughput in character-frames per second at each batch size, on one thread and on all
     cores;
 (c) FLOPs per frame from the layer shapes (per component), the matrix-multiply rate of this
@@ -45,6 +50,7 @@ left next to the JSON (bench_inference_*.onnx).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -58,13 +64,15 @@ import torch.nn.functional as F
 
 from motion_transition.data import rotations as rot
 from motion_transition.data.features import motion_frames
-from motion_transition.inference.cost import count_flops, gemm_shapes, weight_bytes
+from motion_transition.evaluation.latency import LatencyRecord, measure_read_rate, time_frames
+from motion_transition.inference.cost import count_flops, gemm_shapes, graph_weight_bytes, weight_bytes
 from motion_transition.inference.export import compile_stepper, export_onnx, script_stepper, trace_stepper
 from motion_transition.inference.fast import FastGenerator
 from motion_transition.inference.stepper import FastStepper
 from motion_transition.models.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
 from motion_transition.inference.realtime import MIN_QUANTIZED_WEIGHTS, BoundLoop, CompactStepper, export_compact_onnx
 from motion_transition.data.skeleton import Skeleton, forward_kinematics
+from motion_transition.util.hardware import cpu_name
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CHECKPOINT = REPO_ROOT / "checkpoints" / "bandai-namco-2" / "sampler.pt"
@@ -130,71 +138,87 @@ class Scenario:
 
 
 # --- per-backend frame loops ----------------------------------------------------------------------
-# Each returns a function run(n_frames, record) that generates n_frames frames (transitions of
-# TRANSITION frames back to back) and, when record is a list, appends (wall_ns, cpu_ns) per frame.
+# Each is a frame loop for motion_transition.evaluation.latency.time_frames: frame(i) makes frame
+# i alone (the part that is timed), before_frame(i) does the untimed bookkeeping between frames
+# (a new transition of TRANSITION frames every TRANSITION frames, the last frame's outputs
+# carried into the next one's inputs); run(n) makes n frames untimed in between, for the throughput.
 
 
-def eager_loop(sampler: TransitionSampler, sc: Scenario):
-    sk = sampler.skeleton
-    start = CharacterState(*sc.state)
-    tgt = sc.target_state
+class FrameLoop:
+    batch = 1
 
-    def run(n, record=None):
-        with torch.no_grad():
-            k, state, hidden = 0, start, (sc.h, sc.c)
-            for _ in range(n):
-                if k == TRANSITION:
-                    k, state, hidden = 0, start, (sc.h, sc.c)
-                t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-                state, hidden, _ = sampler.step(state, tgt, sc.dts[k], hidden)
-                state_positions(state, sk)
-                if record is not None:
-                    record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - c0))
-                k += 1
+    def mode(self):
+        """The autograd mode the frames run in (entered once around a timing, not per frame)."""
+        return torch.inference_mode()
 
-    return run
+    def before_frame(self, i):
+        raise NotImplementedError
 
+    def frame(self, i):
+        raise NotImplementedError
 
-def torch_loop(step, sc: Scenario):
-    def run(n, record=None):
-        with torch.inference_mode():
-            k, state, h, c = 0, sc.state, sc.h, sc.c
-            for _ in range(n):
-                if k == TRANSITION:
-                    k, state, h, c = 0, sc.state, sc.h, sc.c
-                t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-                out = step(*state, *sc.target, sc.dts[k], h, c)
-                if record is not None:
-                    record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - c0))
-                state, h, c = out[:6], out[6], out[7]
-                k += 1
-
-    return run
+    def run(self, n):
+        with self.mode():
+            for i in range(n):
+                self.before_frame(i)
+                self.frame(i)
 
 
-def onnx_loop(path, sc: Scenario, n_threads: int = 1):
+class EagerLoop(FrameLoop):
+    """The TransitionGenerator path: ``sampler.step`` + ``state_positions``."""
+
+    def __init__(self, sampler: TransitionSampler, sc: "Scenario"):
+        self.sampler, self.sc, self.batch = sampler, sc, sc.batch
+        self.start = CharacterState(*sc.state)
+
+    def mode(self):
+        return torch.no_grad()
+
+    def before_frame(self, i):
+        if i % TRANSITION == 0:
+            self.state, self.hidden = self.start, (self.sc.h, self.sc.c)
+
+    def frame(self, i):
+        self.state, self.hidden, _ = self.sampler.step(self.state, self.sc.target_state, self.sc.dts[i % TRANSITION],
+                                                       self.hidden)
+        state_positions(self.state, self.sampler.skeleton)
+
+
+class TorchLoop(FrameLoop):
+    """A step module of the FastStepper's signature (the stepper, scripted, traced, compiled, compact)."""
+
+    def __init__(self, step, sc: "Scenario"):
+        self.step, self.sc, self.batch = step, sc, sc.batch
+        self.out = None
+
+    def before_frame(self, i):
+        if i % TRANSITION == 0:
+            self.state, self.h, self.c = self.sc.state, self.sc.h, self.sc.c
+        else:
+            self.state, self.h, self.c = self.out[:6], self.out[6], self.out[7]
+
+    def frame(self, i):
+        self.out = self.step(*self.state, *self.sc.target, self.sc.dts[i % TRANSITION], self.h, self.c)
+
+
+class OnnxLoop(FrameLoop):
     """The deployment loop of onnxruntime (:class:`~motion_transition.inference.realtime.BoundLoop`):
     buffers bound once, each frame's recurrent outputs written into the next frame's inputs."""
-    loop = BoundLoop(path, sc.batch, threads=n_threads)
-    start = [t.numpy() for t in sc.state]
-    target = [t.numpy() for t in sc.target]
-    h0, c0_ = sc.h.numpy(), sc.c.numpy()
-    dts = [float(d[0]) for d in sc.dts]
 
-    def run(n, record=None):
-        k = 0
-        loop.start(start, target, h0, c0_)
-        for _ in range(n):
-            if k == TRANSITION:
-                k = 0
-                loop.start(start, target, h0, c0_)
-            t0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
-            loop.step(dts[k])
-            if record is not None:
-                record.append((time.perf_counter_ns() - t0, time.thread_time_ns() - cpu0))
-            k += 1
+    def __init__(self, path, sc: "Scenario", n_threads: int = 1):
+        self.loop, self.batch = BoundLoop(path, sc.batch, threads=n_threads), sc.batch
+        self.start = ([t.numpy() for t in sc.state], [t.numpy() for t in sc.target], sc.h.numpy(), sc.c.numpy())
+        self.dts = [float(d[0]) for d in sc.dts]
 
-    return run
+    def mode(self):
+        return contextlib.nullcontext()
+
+    def before_frame(self, i):
+        if i % TRANSITION == 0:
+            self.loop.start(*self.start)
+
+    def frame(self, i):
+        self.loop.step(self.dts[i % TRANSITION])
 
 
 def resized(sampler: TransitionSampler, lstm: bool = False, rest: bool = False) -> TransitionSampler:
@@ -216,32 +240,12 @@ def resized(sampler: TransitionSampler, lstm: bool = False, rest: bool = False) 
     return TransitionSampler(sampler.skeleton, manifold, sampler_cfg).eval()
 
 
-def initializer_bytes(path) -> dict:
-    """Bytes of an ONNX graph's initializers (what a frame reads besides its activations), by
-    element type."""
-    import onnx
-    from onnx import numpy_helper
-
-    model = onnx.load(str(path))
-    tensors = list(model.graph.initializer)
-    tensors += [a.t for n in model.graph.node if n.op_type == "Constant" for a in n.attribute if a.name == "value"]
-    out = {}
-    for t in tensors:
-        a = numpy_helper.to_array(t)
-        out[str(a.dtype)] = out.get(str(a.dtype), 0) + a.nbytes
-    out["total"] = sum(out.values())
-    return out
-
-
-def latency(run, frames: int, warmup: int):
-    run(warmup)
-    rec = []
-    run(frames, rec)
-    wall = np.array([r[0] for r in rec]) / 1e6
-    cpu = np.array([r[1] for r in rec]) / 1e6
-    return {"frames": frames, "median_ms": float(np.median(wall)), "p99_ms": float(np.percentile(wall, 99)),
-            "mean_ms": float(wall.mean()), "min_ms": float(wall.min()),
-            "cpu_median_ms": float(np.median(cpu)), "cpu_p99_ms": float(np.percentile(cpu, 99))}
+def latency(loop: FrameLoop, name: str, frames: int, warmup: int, read_rate_gbs: float,
+            weights: int | None) -> LatencyRecord:
+    """Batch-1 latency of one loop: the library's benchmark (one thread, as main sets it)."""
+    with loop.mode():
+        return time_frames(loop.frame, frames, warmup, backend=name, batch=loop.batch, threads=1,
+                           before_frame=loop.before_frame, weight_bytes=weights, read_rate_gbs=read_rate_gbs)
 
 
 def throughput(run, batch: int, min_seconds: float, min_frames: int = 3):
@@ -307,19 +311,17 @@ def matmul_rates(sampler, batches, min_seconds: float) -> dict:
 
 
 def memory_rates(working_set_bytes: int, min_seconds: float) -> dict:
-    """GB/s of reading (``torch.dot`` of a tensor with itself: MKL, memory-bound) a tensor of
-    the model's weight size — as the weights are read at batch 1, from cache where they fit —
-    and one of 512 MiB (DRAM); and of copying (read + write) at both sizes."""
+    """GB/s of reading (the library's :func:`~motion_transition.evaluation.latency.measure_read_rate`,
+    on torch's threads as they are set) a tensor of the model's weight size — as the weights are
+    read at batch 1, from cache where they fit — and one of 512 MiB (DRAM); and of copying
+    (read + write) at both sizes."""
     out = {}
     for label, n in (("weights_size", max(1024, working_set_bytes // 4)), ("dram", 128 * 2 ** 20)):
-        a = torch.ones(n)
-        s = time_call(lambda: torch.dot(a, a), min_seconds)
-        out[f"read_{label}_gbs"] = n * 4 / s / 1e9
+        out[f"read_{label}_gbs"] = measure_read_rate(n * 4, min_seconds, threads=torch.get_num_threads())
         n_copy = n if label == "weights_size" else n // 2      # 2 x 256 MiB for DRAM
-        src, dst = a[:n_copy], torch.empty(n_copy)
+        src, dst = torch.ones(n_copy), torch.empty(n_copy)
         s = time_call(lambda: dst.copy_(src), min_seconds)
         out[f"copy_{label}_gbs"] = 2 * n_copy * 4 / s / 1e9
-        del a, src, dst
     return out
 
 
@@ -353,16 +355,6 @@ def tiny_op_us(min_seconds: float) -> float:
 
 
 # --- main ----------------------------------------------------------------------------------------
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def parse_ints(text: str, all_cores: int) -> list:
@@ -420,13 +412,13 @@ def main(argv=None) -> int:
 
     # --- backends ---
     backends, notes = {}, {}
-    backends["eager"] = lambda sc: eager_loop(sampler, sc)
-    backends["fast"] = lambda sc: torch_loop(stepper, sc)
+    backends["eager"] = lambda sc: EagerLoop(sampler, sc)
+    backends["fast"] = lambda sc: TorchLoop(stepper, sc)
     t0 = time.perf_counter()
     try:
         scripted = script_stepper(stepper)
         notes["script_build_s"] = time.perf_counter() - t0
-        backends["script"] = lambda sc: torch_loop(scripted, sc)
+        backends["script"] = lambda sc: TorchLoop(scripted, sc)
     except Exception as err:  # noqa: BLE001
         notes["script_error"] = f"{type(err).__name__}: {err}"
     traced = {}
@@ -434,7 +426,7 @@ def main(argv=None) -> int:
     def trace_backend(sc):
         if sc.batch not in traced:
             traced[sc.batch] = trace_stepper(stepper, sc.batch)
-        return torch_loop(traced[sc.batch], sc)
+        return TorchLoop(traced[sc.batch], sc)
 
     try:
         trace_backend(sc1)
@@ -442,7 +434,7 @@ def main(argv=None) -> int:
     except Exception as err:  # noqa: BLE001
         notes["trace_error"] = f"{type(err).__name__}: {err}"
     compact = CompactStepper(sampler).eval()
-    backends["compact"] = lambda sc: torch_loop(compact, sc)
+    backends["compact"] = lambda sc: TorchLoop(compact, sc)
     # ONNX graphs, run by onnxruntime in the bound loop: the exact mirror of the eager model,
     # the compact graph in float32, in int8 with the feature products float32 (the default)
     # and all in int8
@@ -461,7 +453,7 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 exporters[name](path)
                 notes[f"{name}_export_s"] = time.perf_counter() - t0
-                backends[name] = lambda sc, n_threads=1, path=path: onnx_loop(path, sc, n_threads)
+                backends[name] = lambda sc, n_threads=1, path=path: OnnxLoop(path, sc, n_threads)
             except Exception as err:  # noqa: BLE001
                 notes[f"{name}_error"] = f"{type(err).__name__}: {err}"
                 del onnx_graphs[name]
@@ -495,9 +487,16 @@ def main(argv=None) -> int:
     # --- (a) latency at batch 1, one thread ---
     print(f"checkpoint {args.checkpoint}: {sk.num_joints} joints, blend by {sampler.manifold.cfg.blend}; "
           f"{all_cores} CPU(s): {cpu_name()}")
+    # one thread's read rate from memory, measured once for every record: with the bytes of
+    # weights a frame reads (the model's float32 ones; an ONNX graph's initializers) it gives
+    # each path's floor
+    read_rate = measure_read_rate()
+    wbytes = weight_bytes(sampler)
+    graph_bytes = {name: graph_weight_bytes(path) for name, path in onnx_graphs.items()}
+    frame_weights = {name: graph_bytes[name]["total"] if name in graph_bytes else wbytes["total"] for name in backends}
     lat = {}
     for name, make in backends.items():
-        lat[name] = latency(make(sc1), args.frames, warmup)
+        lat[name] = latency(make(sc1), name, args.frames, warmup, read_rate, frame_weights[name])
     if try_compile:
         try:
             compiled = compile_stepper(stepper)
@@ -505,7 +504,8 @@ def main(argv=None) -> int:
             with torch.inference_mode():
                 compiled(*sc1.state, *sc1.target, sc1.dts[0], sc1.h, sc1.c)
             notes["compile_s"] = time.perf_counter() - t0
-            lat["compile"] = latency(torch_loop(compiled, sc1), args.frames, warmup)
+            lat["compile"] = latency(TorchLoop(compiled, sc1), "compile", args.frames, warmup, read_rate,
+                                     wbytes["total"])
         except Exception as err:  # noqa: BLE001
             notes["compile_error"] = f"{type(err).__name__}: {err}"[:500]
     else:
@@ -513,24 +513,29 @@ def main(argv=None) -> int:
     # the whole TransitionGenerator call, amortised per frame (input conversion, warm-up, FK, quats)
     gen_e, gen_f = TransitionGenerator(sampler), FastGenerator(sampler, backend="eager")
     ctx, tgt = walking_context(sk, sampler.cfg.context_frames, TRANSITION)
-    amort = {
-        "eager_generate_transition_ms_per_frame": time_call(lambda: gen_e.generate_transition(ctx, tgt, TRANSITION),
-                                                            measure_s) / TRANSITION * 1e3,
-        "fast_generate_ms_per_frame": time_call(lambda: gen_f.generate(ctx, tgt, TRANSITION), measure_s) / TRANSITION * 1e3,
-    }
-    result["latency_batch1_1thread"] = lat
-    result["amortised_generate"] = amort
+    calls = 3 if args.quick else 10
+    amort = {name: time_frames(lambda i, call=call: call(ctx, tgt, TRANSITION), calls * TRANSITION, TRANSITION,
+                               backend=name, frames_per_call=TRANSITION, weight_bytes=wbytes["total"],
+                               read_rate_gbs=read_rate)
+             for name, call in (("eager-generate_transition", gen_e.generate_transition),
+                                ("fast-generate", gen_f.generate))}
+    result["latency_batch1_1thread"] = {name: record.as_dict() for name, record in lat.items()}
+    result["amortised_generate"] = {name: record.as_dict() for name, record in amort.items()}
     print("  largest |global position| difference from the eager model over a 100-frame transition (cm): "
           + ", ".join(f"{k} {v:.2e}" if isinstance(v, float) else f"{k} {v}" for k, v in equivalence.items())
           + f"  (positions up to {result['equivalence_max_abs_position_cm']:.0f} cm)")
     print(f"\n(a) latency per frame, batch 1, 1 thread ({args.frames} frames after {warmup} warm-up; wall clock, "
-          f"thread CPU time in brackets)")
-    print(f"  {'backend':16s} {'median ms':>10s} {'p99 ms':>10s}   {'(cpu median':>12s} {'cpu p99)':>9s}")
+          f"thread CPU time in brackets; floor: the weights a frame reads at {read_rate:.1f} GB/s, this thread's "
+          f"read rate from memory)")
+    print(f"  {'backend':16s} {'median ms':>10s} {'p90 ms':>8s} {'p99 ms':>8s}   {'(cpu median':>12s} {'cpu p99)':>9s}"
+          f" {'weights MB':>11s} {'floor ms':>9s}")
     for name, r in lat.items():
-        print(f"  {name:16s} {r['median_ms']:10.3f} {r['p99_ms']:10.3f}   ({r['cpu_median_ms']:11.3f} {r['cpu_p99_ms']:8.3f})")
-    print(f"  whole generate_transition, per frame: eager {amort['eager_generate_transition_ms_per_frame']:.3f} ms, "
-          f"fast {amort['fast_generate_ms_per_frame']:.3f} ms ({TRANSITION}-frame transitions)")
-    torch_variants = {k: v["median_ms"] for k, v in lat.items() if k in ("fast", "script", "trace", "compile")}
+        print(f"  {name:16s} {r.ms_per_frame_median:10.3f} {r.ms_per_frame_p90:8.3f} {r.ms_per_frame_p99:8.3f}   "
+              f"({r.cpu_ms_per_frame_median:11.3f} {r.cpu_ms_per_frame_p99:8.3f}) {r.weight_bytes / 1e6:11.1f} "
+              f"{r.read_floor_ms:9.3f}" + ("" if r.quiet else "  (not a quiet host)"))
+    print(f"  whole generate_transition, per frame: eager {amort['eager-generate_transition'].ms_per_frame_median:.3f} ms, "
+          f"fast {amort['fast-generate'].ms_per_frame_median:.3f} ms ({TRANSITION}-frame transitions)")
+    torch_variants = {k: v.ms_per_frame_median for k, v in lat.items() if k in ("fast", "script", "trace", "compile")}
     kept = min(torch_variants, key=torch_variants.get)
     result["kept_torch_variant"] = kept
     print(f"  fastest PyTorch variant: {kept}" + (f"; torch.compile took {notes['compile_s']:.0f} s to compile"
@@ -545,8 +550,8 @@ def main(argv=None) -> int:
         for name in tp_backends:
             for b, sc in scenarios.items():
                 make = backends[name]
-                run = make(sc, n_threads) if name in onnx_graphs else make(sc)
-                thr.setdefault(str(n_threads), {}).setdefault(name, {})[b] = throughput(run, b, args.seconds)
+                loop = make(sc, n_threads) if name in onnx_graphs else make(sc)
+                thr.setdefault(str(n_threads), {}).setdefault(name, {})[b] = throughput(loop.run, b, args.seconds)
     torch.set_num_threads(1)
     result["throughput"] = thr
     print("\n(b) throughput, character-frames per second")
@@ -590,7 +595,6 @@ def main(argv=None) -> int:
     result["efficiency"] = eff
 
     # --- (d) what bounds batch 1 ---
-    wbytes = weight_bytes(sampler)
     mem = {}
     for n_threads in threads:
         torch.set_num_threads(n_threads)
@@ -606,28 +610,28 @@ def main(argv=None) -> int:
     graph_nodes = {}
     if 1 in traced:
         graph_nodes["trace"] = sum(1 for _ in traced[1].graph.nodes())
-    graph_bytes, toy_ms, parts_ms = {}, None, {}
+    toy_ms, parts_ms = None, {}
     if onnx_graphs:
         import onnx
 
         for name, path in onnx_graphs.items():
             graph_nodes[name] = len(onnx.load(str(path)).graph.node)
-            graph_bytes[name] = initializer_bytes(path)
         for part, sizes in (("16_wide", {}), ("lstm_only", {"lstm": True}), ("all_but_lstm", {"rest": True})):
             model = resized(sampler, **sizes)
             part_path = folder / f"bench_inference_{part}_int8.onnx"
             export_compact_onnx(CompactStepper(model).eval(), part_path, weights="int8",
                                 min_quantized_weights=0 if part == "16_wide" else MIN_QUANTIZED_WEIGHTS)
-            parts_ms[part] = latency(onnx_loop(part_path, Scenario(model, 1)), args.frames, warmup)["median_ms"]
+            parts_ms[part] = latency(OnnxLoop(part_path, Scenario(model, 1)), f"compact-int8 {part}", args.frames, warmup,
+                                     read_rate, graph_weight_bytes(part_path)["total"]).ms_per_frame_median
             part_path.unlink()
         toy_ms = parts_ms["16_wide"]
     one = mem[str(min(threads))]
-    fast_ms = lat["fast"]["median_ms"]
+    fast_ms = lat["fast"].ms_per_frame_median
     seq_ms = rates[str(min(threads))][1]["model_sequence_ms"]
     floor_cache = wbytes["total"] / (one["read_weights_size_gbs"] * 1e9) * 1e3
     floor_dram = wbytes["total"] / (one["read_dram_gbs"] * 1e9) * 1e3
     dispatch = {k: v.get("top_level_ops", 0) * overhead / 1e3 for k, v in ops.items()}
-    best_b1 = min(lat, key=lambda k: lat[k]["median_ms"])
+    best_b1 = min(lat, key=lambda k: lat[k].ms_per_frame_median)
     bound = {
         "weight_bytes": wbytes, "memory_gbs": mem, "tiny_op_us": overhead, "ops_per_frame": ops,
         "weights_read_ms_at_weight_size_rate": floor_cache, "weights_read_ms_at_dram_rate": floor_dram,
@@ -663,21 +667,21 @@ def main(argv=None) -> int:
     verdict = ("memory: the frame is dominated by streaming the weights (the LSTM's above all) through the GEMVs"
                if seq_ms >= 0.5 * fast_ms else
                "overhead: operator dispatch and small element-wise kernels cost more than the weights' GEMVs")
-    note = (f"batch 1, fast path: {fast_ms:.3f} ms/frame (best backend {best_b1}: {lat[best_b1]['median_ms']:.3f} ms); "
+    note = (f"batch 1, fast path: {fast_ms:.3f} ms/frame (best backend {best_b1}: {lat[best_b1].ms_per_frame_median:.3f} ms); "
             f"its GEMVs take {seq_ms:.3f} ms (weights {wbytes['total'] / 1e6:.1f} MB: {floor_cache:.3f} ms at the measured "
             f"read rate), the remaining {rest:.3f} ms is the ~{ops.get('fast', {}).get('top_level_ops', '?')} other "
             f"operator calls (dispatch ~{dispatch.get('fast', 0):.3f} ms). Bound by {verdict}.")
     if best_b1 in graph_bytes and toy_ms is not None:
         b = graph_bytes[best_b1]["total"]
         stream = b / (one["read_dram_gbs"] * 1e9) * 1e3
-        note += (f" Fastest: {best_b1}, {lat[best_b1]['median_ms']:.3f} ms, {'within' if lat[best_b1]['median_ms'] <= 1.0 else 'above'}"
+        note += (f" Fastest: {best_b1}, {lat[best_b1].ms_per_frame_median:.3f} ms, {'within' if lat[best_b1].ms_per_frame_median <= 1.0 else 'above'}"
                  f" the 1 ms goal: its graph reads {b / 1e6:.1f} MB of weights a frame ({stream:.3f} ms at the "
                  f"{one['read_dram_gbs']:.1f} GB/s this core reads from memory) and the same graph with 16-wide layers "
                  f"takes {toy_ms:.3f} ms (operator calls); {stream + toy_ms:.3f} ms together, the remaining "
-                 f"{lat[best_b1]['median_ms'] - stream - toy_ms:.3f} ms is the int8 kernels' own work beyond streaming "
+                 f"{lat[best_b1].ms_per_frame_median - stream - toy_ms:.3f} ms is the int8 kernels' own work beyond streaming "
                  f"their weights (quantizing each activation, the integer products, rescaling).")
     note += (f" The paper reports 2.1 ms per frame on an RTX 2080 GPU + AMD 3950X; this CPU at batch 1: "
-             f"{lat[best_b1]['median_ms']:.3f} ms ({best_b1}), and it amortises a frame over a batch: "
+             f"{lat[best_b1].ms_per_frame_median:.3f} ms ({best_b1}), and it amortises a frame over a batch: "
              f"{max(r[max(batches)]['char_frames_per_s'] for per in thr.values() for r in per.values()):.0f} "
              f"character-frames/s at batch {max(batches)}.")
     result["note"] = note

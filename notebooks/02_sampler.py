@@ -364,15 +364,18 @@ elif evaluate:
 #
 # What a game would run per character and frame: the compact graph with int8 weights (the
 # products that read input features stay float32) in onnxruntime's bound-buffer loop, batch 1,
-# one thread, on one benchmark window; median and 90th percentile over 20 transitions of 30
-# frames, on the machine named below. This is the latency axis of the size sweep; the full
-# comparison of inference paths is `benchmarks/bench_inference.py`.
+# one thread, on one benchmark window; median, 90th and 99th percentile over 20 transitions of
+# 30 frames (the study's one latency benchmark, `evaluation.latency`), on the machine named
+# below, with the floor its weights set at the memory read rate measured here. This is the
+# latency axis of the size sweep; the full comparison of inference paths is
+# `benchmarks/bench_inference.py`.
 
 # %%
 if realtime_latency:
     try:
-        summary["realtime"] = {**evaluation.realtime_latency(ckpt_for_eval, bench), "processor": hardware["processor"]}
-        display(pd.Series(summary["realtime"]).to_frame("value"))
+        latency = evaluation.realtime_latency(ckpt_for_eval, bench)  # a LatencyRecord: its CPU, loads, read rate
+        summary["realtime"] = latency.as_dict()
+        display(Markdown(latency.describe()))
     except StepperRefusal as refused:  # RTN, or a manifold row the compact path does not implement
         display(Markdown(f"Not timed: {refused}."))
 

@@ -58,6 +58,7 @@ from IPython.display import Markdown, display
 
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
+from motion_transition.evaluation.latency import bench_records, latency_table
 from motion_transition.models.checkpoints import read_checkpoint
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
@@ -237,29 +238,23 @@ far.round(3)
 # %% [markdown]
 # ## Time per generated frame
 #
-# Wall time of `generate_transition` (sampler + frozen decoder + pose assembly + FK), batch 1,
-# 30 frames, on this machine's CPU, with PyTorch's eager execution. The paper reports 2.1 ms per
+# Wall time of whole `generate_transition` calls (sampler + frozen decoder + pose assembly + FK),
+# batch 1, 30 frames each, on this machine's CPU, with PyTorch's eager execution, spread over
+# the frames a call makes: `timing_repeats` calls after an untimed one, on the first test window,
+# by the library's one latency benchmark (`evaluation.latency`). The paper reports 2.1 ms per
 # frame on an RTX 2080 with an AMD 3950X.
 
 # %%
 gen = TransitionGenerator.from_checkpoint(sampler_checkpoint)
-C = bench.context
-q, p = bench.local_quats[:1], bench.root_positions[:1]
-
-
-def one_call():
-    gen.generate_transition((q[:, :C], p[:, :C]), (q[:, C + 30], p[:, C + 30]), 30)
-    return 30
-
-
-timing = evaluation.time_per_frame(one_call, repeats=timing_repeats)
-timing.update({**hardware_record(), "note": "includes the 9 warm-up frames of context per call"})
+call_latency = evaluation.transition_call_latency(gen, bench, n_frames=30, repeats=timing_repeats)
+timing = {**call_latency.as_dict(), "hardware": hardware_record(),
+          "note": "includes the 9 warm-up frames of context per call"}
 atomic.write_text(out / "timing.json", json.dumps(timing, indent=1))
 summary = {"trained": trained, "n_windows": bench.num_windows, "benchmark": results,
            "model_beats_interp_L2P": {str(k): bool(v) for k, v in beats.items()},
            "model_beats_interp_foot_skate": {str(k): bool(v) for k, v in beats_skate.items()}, "timing": timing}
 atomic.write_text(out / "summary.json", json.dumps(summary, indent=1))  # a sweep reads it as "done"
-pd.Series(timing)
+Markdown(call_latency.describe())
 
 # %% [markdown]
 # ## Inference benchmark
@@ -296,7 +291,7 @@ divergence.round(3)
 # %%
 if inference_benchmark and Path(inference_benchmark).exists():
     bench_json = json.loads(Path(inference_benchmark).read_text())
-    display(pd.DataFrame(bench_json["latency_batch1_1thread"]).T.round(3))
+    display(latency_table(bench_records(bench_json)).round(3))  # a file of any age, by CPU and path
     throughput = pd.DataFrame({(f"{threads} thread(s)", f"batch {batch}"): {name: r[batch]["char_frames_per_s"]
                                                                            for name, r in per.items() if batch in r}
                                for threads, per in bench_json["throughput"].items() for batch in next(iter(per.values()))})

@@ -74,7 +74,7 @@ out = sweep.out
 # run this notebook while nothing else trains. A variant whose run folder is gone is timed on
 # the weights of another finished variant with the same sampler sizes (the step's cost depends on
 # its shapes, not on its weights), and keeps its report's figure only when there is none; column
-# `timed` says which.
+# `timed` says which, and `condition` the CPU that timed it.
 
 # %%
 from motion_transition.data.datasets import load_motion_data
@@ -85,13 +85,15 @@ table = sweep.retime(table, bench, rounds=latency_rounds, previous=out / f"{swee
 table.to_csv(out / f"{sweep.sweep}_table.csv", index=False)
 timed = table[table["section"] == "realtime"]
 timed[timed["metric"].isin(["ms_per_frame_median", "ms_per_frame_p90", *sweep_results.ROUND_LATENCIES])][
-    ["variant", "metric", "value", "timed"]].round(4)
+    ["variant", "metric", "value", "condition", "timed"]].round(4)
 
 # %% [markdown]
 # ## The frontier
 #
 # Means over each size's seeds. Latency: the median (and 90th percentile) milliseconds per
-# frame of the real-time path, as timed above (the bar: its fastest to its slowest round).
+# frame of the real-time path, as timed above (the bar: its fastest to its slowest round), over
+# the seeds timed on one CPU (`latency_cpu`, the one that timed most of them; `latency_seeds`
+# counts them): a seed timed on another processor is left out, never averaged in.
 # Quality: the benchmark's L2P at 30 frames (left) and foot skate (right), with Interpolation's
 # L2P for scale. The dashed line is the per-frame budget.
 

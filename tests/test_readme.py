@@ -90,8 +90,10 @@ def test_the_training_speed_table_is_the_committed_benchmark(model):
 
 
 def test_the_inference_table_is_the_committed_benchmark():
-    latency = json.loads((ROOT / "reports" / "bandai-namco-2" / "bench_inference.json").read_text())
-    latency = latency["latency_batch1_1thread"]
+    from motion_transition.evaluation.latency import bench_records
+
+    # read as latency records: the committed file of any age
+    latency = bench_records(json.loads((ROOT / "reports" / "bandai-namco-2" / "bench_inference.json").read_text()))
     names = {"eager PyTorch": "eager", "`eager`": "fast", "`trace`": "trace", "`onnx`": "onnx",
              "`compact-onnx`": "compact-onnx", "`compact-int8`": "compact-int8", "`compact-int8-all`": "compact-int8-all"}
     rows = markdown_table("| path (`FastGenerator")
@@ -100,7 +102,7 @@ def test_the_inference_table_is_the_committed_benchmark():
         path = row["path (`FastGenerator(backend=...)`)"]
         key = next(key for prefix, key in names.items() if path.startswith(prefix + " ") or path == prefix)
         median, p99 = re.fullmatch(r"([\d.]+) \(([\d.]+)\)", row["ms per frame"]).groups()
-        assert (median, p99) == (f"{latency[key]['median_ms']:.2f}", f"{latency[key]['p99_ms']:.2f}"), path
+        assert (median, p99) == (f"{latency[key].ms_per_frame_median:.2f}", f"{latency[key].ms_per_frame_p99:.2f}"), path
 
 
 def test_the_claims_are_the_committed_effects():

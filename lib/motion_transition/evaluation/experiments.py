@@ -10,7 +10,9 @@ by the same code.
   data took (Table 7: the 30-frame transition done in 8, 15, 60 frames, and 100 times slower).
 * :func:`far_targets` — the target moved further forward or behind the character; foot skate
   and how far from the target the last generated frame lands.
-* :func:`time_per_frame` — wall time per generated frame.
+* :func:`realtime_latency` / :func:`realtime_frame_latency` — the latency of each frame of the
+  real-time loop, and :func:`transition_call_latency` that of whole eager calls, as
+  :class:`~motion_transition.evaluation.latency.LatencyRecord` (one benchmark for every latency).
 * :func:`compare_paths` — the benchmark for other implementations of one model (the fast or
   int8 inference paths), with how far each one's transitions are from the reference's.
 """
@@ -28,6 +30,8 @@ from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.evaluation import metrics
 from motion_transition.evaluation.benchmark import (CONTENT_GROUPS, BenchmarkSet, content_group,  # noqa: F401
                                                     evaluate, ground_truth_foot_skate, lift_above_ground, score)
+from motion_transition.evaluation.latency import LatencyRecord, time_frames
+from motion_transition.inference.cost import graph_weight_bytes, weight_bytes
 from motion_transition.inference.fast import FastGenerator
 from motion_transition.models.model import CharacterState
 
@@ -160,18 +164,6 @@ def far_targets(bench: BenchmarkSet, methods: dict, n_frames: int = 30, factors=
     return pd.DataFrame(rows)
 
 
-def time_per_frame(generate_fn, repeats: int = 5) -> dict:
-    """Median wall time of ``generate_fn()`` (which returns the number of frames it made)."""
-    generate_fn()
-    times, frames = [], 1
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        frames = generate_fn()
-        times.append(time.perf_counter() - t0)
-    median = float(np.median(times))
-    return {"seconds_per_call": median, "frames": frames, "ms_per_frame": 1000.0 * median / max(1, frames)}
-
-
 def noise_loudness(sampler, bench: BenchmarkSet, dts=range(0, 61, 2), n_frames: int = 30, draws: int = 8,
                    seed: int = 0) -> pd.DataFrame:
     """How loud ``z_target`` is as the sampler receives it: per ``dt``, the mean norm of the
@@ -206,46 +198,29 @@ def noise_loudness(sampler, bench: BenchmarkSet, dts=range(0, 61, 2), n_frames: 
     return pd.DataFrame(rows)
 
 
-def realtime_frame_times(gen: FastGenerator, bench: BenchmarkSet, n_frames: int = 30, repeats: int = 20,
-                         window: int = 0) -> np.ndarray:
-    """Milliseconds of each frame of ``gen``'s real-time loop
-    (:class:`~motion_transition.inference.realtime.BoundLoop`, batch 1) on the benchmark window
-    ``window``: ``repeats`` transitions of ``n_frames`` after one untimed one, the context read
-    once before each, as a game reads it when the request arrives. Shape ``(repeats * n_frames,)``."""
+def realtime_frame_latency(gen: FastGenerator, bench: BenchmarkSet, n_frames: int = 30, repeats: int = 20,
+                           window: int = 0, read_rate_gbs: float | None = None) -> LatencyRecord:
+    """The latency of each frame of ``gen``'s real-time loop
+    (:class:`~motion_transition.inference.realtime.BoundLoop`, batch 1, ``gen``'s threads) on the
+    benchmark window ``window``, by :func:`~motion_transition.evaluation.latency.time_frames`:
+    ``repeats`` transitions of ``n_frames`` after one untimed one, each transition's start (the
+    context read, as a game reads it when the request arrives) untimed; the weights a frame
+    reads are the graph's initializers. ``read_rate_gbs``: measured when None."""
     c = bench.context
     q, p = bench.local_quats[window:window + 1], bench.root_positions[window:window + 1]
     context, target = (q[:, :c], p[:, :c]), (q[:, c + n_frames], p[:, c + n_frames])
-    times = []
-    for repeat in range(repeats + 1):
-        loop = gen.start_loop(context, target, n_frames)
-        for k in range(n_frames):
-            t0 = time.perf_counter()
-            loop.step(n_frames + 1 - k)
-            if repeat:
-                times.append(time.perf_counter() - t0)
-    return 1000.0 * np.asarray(times)
+    running = []
 
+    def start_transition(i):
+        if i % n_frames == 0:
+            running[:] = [gen.start_loop(context, target, n_frames)]
 
-# A timing is taken on a quiet host when the 1-minute load average stays under the threads it
-# uses plus this margin, before and after (the rule benchmarks/bench_inference.py warns by).
-QUIET_LOAD_MARGIN = 0.5
+    def step(i):
+        running[0].step(n_frames + 1 - i % n_frames)   # frames from this one to the target
 
-
-def latency_figures(ms: np.ndarray, backend: str = "compact-int8", load_before=None, load_after=None) -> dict:
-    """The summary of per-frame milliseconds ``ms`` (batch 1, one thread) that reports carry:
-    median, 90th and 99th percentiles and maximum, with the host that measured them (its
-    processor, and the 1-minute load average before and after, when given, and whether both
-    were quiet), so that figures from different hosts or a busy one are never read as one."""
-    from motion_transition.util.hardware import cpu_name
-
-    out = {"backend": backend, "batch": 1, "threads": 1, "frames": int(ms.size),
-           "ms_per_frame_median": float(np.median(ms)), "ms_per_frame_p90": float(np.percentile(ms, 90)),
-           "ms_per_frame_p99": float(np.percentile(ms, 99)), "ms_per_frame_max": float(ms.max()),
-           "host_processor": cpu_name()}
-    if load_before is not None and load_after is not None:
-        out.update(load_average_before=float(load_before[0]), load_average_after=float(load_after[0]),
-                   quiet_host=bool(max(load_before[0], load_after[0]) < 1 + QUIET_LOAD_MARGIN))
-    return out
+    return time_frames(step, repeats * n_frames, n_frames, backend=gen.backend, batch=1, threads=gen.threads,
+                       before_frame=start_transition, weight_bytes=graph_weight_bytes(gen.onnx_path)["total"],
+                       read_rate_gbs=read_rate_gbs)
 
 
 def realtime_generator(checkpoint, backend: str = "compact-int8") -> FastGenerator:
@@ -254,15 +229,29 @@ def realtime_generator(checkpoint, backend: str = "compact-int8") -> FastGenerat
 
 
 def realtime_latency(checkpoint, bench: BenchmarkSet, backend: str = "compact-int8", n_frames: int = 30,
-                     repeats: int = 20, window: int = 0) -> dict:
+                     repeats: int = 20, window: int = 0) -> LatencyRecord:
     """Per-frame latency of the real-time path (:func:`realtime_generator`, batch 1, one thread)
-    over the frames of :func:`realtime_frame_times`: :func:`latency_figures`. Milliseconds."""
-    import os
+    over the frames of :func:`realtime_frame_latency`."""
+    return realtime_frame_latency(realtime_generator(checkpoint, backend), bench, n_frames, repeats, window)
 
-    generator = realtime_generator(checkpoint, backend)
-    load_before = os.getloadavg()
-    ms = realtime_frame_times(generator, bench, n_frames, repeats, window)
-    return latency_figures(ms, backend, load_before, os.getloadavg())
+
+def transition_call_latency(generator, bench: BenchmarkSet, n_frames: int = 30, repeats: int = 5,
+                            window: int = 0, read_rate_gbs: float | None = None) -> LatencyRecord:
+    """Wall time of whole ``generator.generate_transition`` calls (a
+    :class:`~motion_transition.inference.transition.TransitionGenerator`: the eager model,
+    batch 1, torch's threads as they are) on the benchmark window ``window``, each call's time
+    spread over the ``n_frames`` it makes (its reading of the context included), after one
+    untimed call: what an application calling it once per transition pays a frame. A generator
+    on a GPU says so in the backend's name (the record's CPU is then only the host's)."""
+    device = getattr(generator, "device", None)
+    backend = "eager-generate_transition" + ("" if device is None or device.type == "cpu" else f" ({device})")
+    c = bench.context
+    q, p = bench.local_quats[window:window + 1], bench.root_positions[window:window + 1]
+    context, target = (q[:, :c], p[:, :c]), (q[:, c + n_frames], p[:, c + n_frames])
+    return time_frames(lambda i: generator.generate_transition(context, target, n_frames), repeats * n_frames,
+                       n_frames, backend=backend, batch=1, threads=torch.get_num_threads(),
+                       frames_per_call=n_frames, weight_bytes=weight_bytes(generator.sampler)["total"],
+                       read_rate_gbs=read_rate_gbs)
 
 
 def compare_paths(bench: BenchmarkSet, methods: dict, reference: str = "model", lengths=(5, 15, 30, 45)):

@@ -1,6 +1,7 @@
 """What one frame of the sampler costs, counted from the layer shapes: floating-point
 operations (:func:`count_flops`), the GEMM shapes (:func:`gemm_shapes`) and the bytes of the
-weights (:func:`weight_bytes`). Used by the inference benchmark and the size sweep."""
+weights (:func:`weight_bytes`; of an exported graph, :func:`graph_weight_bytes`). Used by the
+inference benchmark and the latency records of the real-time path."""
 
 from __future__ import annotations
 
@@ -102,5 +103,22 @@ def weight_bytes(sampler: TransitionSampler) -> dict:
            "encoders": size(sampler.state_encoder) + size(sampler.target_encoder) + size(sampler.offset_encoder),
            "decoder_head": size(sampler.decoder) + size(sampler.head),
            "manifold_decoder": size(man.decoder)}
+    out["total"] = sum(out.values())
+    return out
+
+
+def graph_weight_bytes(onnx_path) -> dict:
+    """Bytes of an ONNX graph's initializers and constants (what a frame of the exported step
+    reads besides its activations), by element type, and their ``total``."""
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(onnx_path))
+    tensors = list(model.graph.initializer)
+    tensors += [a.t for n in model.graph.node if n.op_type == "Constant" for a in n.attribute if a.name == "value"]
+    out = {}
+    for tensor in tensors:
+        array = numpy_helper.to_array(tensor)
+        out[str(array.dtype)] = out.get(str(array.dtype), 0) + array.nbytes
     out["total"] = sum(out.values())
     return out

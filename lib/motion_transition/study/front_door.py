@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from motion_transition.evaluation.latency import bench_records
 from motion_transition.study.cards import slash_join as _join
 
 LENGTHS = ("5", "15", "30", "45")
@@ -130,14 +131,16 @@ def ablation_sentence(root: Path) -> str:
 
 
 def latency_sentence(root: Path) -> str:
+    """The real-time step's latency as the committed inference benchmark recorded it, read
+    through :func:`~motion_transition.evaluation.latency.bench_records` (a file of any age)."""
     bench = _read_json(root / "bench_inference.json")
-    step = bench["latency_batch1_1thread"]["compact-int8"]
-    machine = bench["machine"]
-    load = machine.get("loadavg_start", [None])[0]
+    step = bench_records(bench)["compact-int8"]
+    load = step.load_average_before
     load_text = f", load average {load:.1f} when it started" if load is not None else ""
-    return (f"Real time: the compact int8 step of the paper-size sampler takes {step['median_ms']:.2f} ms a frame "
-            f"(median, p99 {step['p99_ms']:.2f} ms; batch 1, one thread, {step['frames']:,} frames) on a "
-            f"{machine['cpu_count']}-core {machine['cpu']}{load_text} (`benchmarks/bench_inference.py`).")
+    return (f"Real time: the compact int8 step of the paper-size sampler takes {step.ms_per_frame_median:.2f} ms a "
+            f"frame (median, p99 {step.ms_per_frame_p99:.2f} ms; batch {step.batch}, "
+            f"{'one thread' if step.threads == 1 else f'{step.threads} threads'}, {step.frames:,} frames) on a "
+            f"{bench['machine']['cpu_count']}-core {step.cpu_model}{load_text} (`benchmarks/bench_inference.py`).")
 
 
 def setup_sentence(reports_dir="reports") -> str:

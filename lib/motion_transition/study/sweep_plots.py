@@ -172,7 +172,11 @@ def plot_frontier(ax, frontier: pd.DataFrame, metric: str = "L2P@30", latency: s
         else:
             ax.text(0.98, 0.97, f"{reference_label}: {reference:.3g} (off the scale)", transform=ax.transAxes,
                     ha="right", va="top", fontsize=8, color="0.3")
-    ax.set(xlabel=f"{latency.replace('ms_per_frame_', '').replace('_', ' ')} ms per frame (compact int8, batch 1, one thread)",
+    # the frontier's latencies come from one CPU (size_frontier): the axis names it
+    cpus = set(frontier["latency_cpu"].dropna()) - {""} if "latency_cpu" in frontier else set()
+    host = f" on {cpus.pop()}" if len(cpus) == 1 else ""
+    ax.set(xlabel=f"{latency.replace('ms_per_frame_', '').replace('_', ' ')} ms per frame (compact int8, batch 1, "
+                  f"one thread{host})",
            ylabel=f"{UNITS.get(base, base)} at {metric.split('@')[1]} frames" if "@" in metric else metric,
            title=f"{metric} against real-time latency")
     legend_beside(ax)

@@ -6,13 +6,13 @@ with their seed spread: :mod:`motion_transition.study.sweep_effects`."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from motion_transition.evaluation.experiments import latency_figures, realtime_frame_times, realtime_generator
+from motion_transition.evaluation.experiments import realtime_frame_latency, realtime_generator
+from motion_transition.evaluation.latency import measure_read_rate, pool_records, read_latency
 from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
 from motion_transition.study.sweeps import (DONE_MARKER, SWEEP_PROFILES, SWEEPS, Variant, base_parameters, failures, group_of,
@@ -67,8 +67,12 @@ def summary_rows(variant, summary, losses=None):
     for record in summary.get("noise_loudness", []):
         for metric in ("noise_to_target", "noise_to_offset"):
             add("noise", "model", metric, record.get(metric), length=int(record["dt"]))
-    for metric, value in summary.get("realtime", {}).items():
-        add("realtime", "model", metric, value)
+    if summary.get("realtime"):
+        # the real-time latency, of whichever form the report holds, with the CPU that timed it
+        # as its condition: figures of two processors are not one measurement
+        latency = read_latency(summary["realtime"])
+        for metric, value in latency.as_dict().items():
+            add("realtime", "model", metric, value, condition=latency.cpu_model)
     config = summary.get("config", {})
     for metric in ("lstm_size", "encoder_hidden", "encoding_size"):
         add("size", "model", metric, config.get(metric))
@@ -84,10 +88,11 @@ def collect_sweep(sweep_name, dataset, reports_dir="reports", variants=None):
     """Every variant's ``summary.json`` of a sweep in one long table.
 
     Columns: ``variant``, ``group`` (the name without its seed suffix), ``seed``, ``section``
-    ("benchmark", "far_targets", "changed_duration", "training"), ``method`` ("model",
-    "interp", "ground_truth"), ``metric``, ``length`` (transition frames: the benchmark length,
-    or the requested duration), ``condition`` (the far target's factor, "2x", or the duration's
-    speed), ``value``. ``variants``: names (or :class:`Variant`) to keep; None keeps all found.
+    ("benchmark", "far_targets", "changed_duration", "realtime", "training"), ``method``
+    ("model", "interp", "ground_truth"), ``metric``, ``length`` (transition frames: the
+    benchmark length, or the requested duration), ``condition`` (the far target's factor, "2x",
+    the duration's speed, or the CPU that timed a real-time latency), ``value``. ``variants``:
+    names (or :class:`Variant`) to keep; None keeps all found.
     """
     rows = []
     for name, data_dir, summary in _summaries(sweep_name, dataset, reports_dir, variants):
@@ -248,20 +253,40 @@ FRONTIER_METRICS = (("L2P", 30), ("foot_skate", 30), ("arrival_cm", 30), ("L2P",
 ROUND_LATENCIES = ("ms_per_frame_best_round", "ms_per_frame_worst_round")
 
 
-def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> pd.DataFrame:
+def timing_cpu(table: pd.DataFrame, latency: str = "ms_per_frame_median") -> str:
+    """The CPU that timed the most of ``table``'s real-time ``latency`` rows (their ``condition``;
+    "" for rows that do not name one), the first by name among equals; "" when there are none."""
+    rows = table[(table["section"] == "realtime") & (table["metric"] == latency)]
+    if rows.empty:
+        return ""
+    counts = rows["condition"].where(rows["condition"].notna(), "").astype(str).value_counts()
+    return min(counts.index, key=lambda cpu: (-counts[cpu], cpu))
+
+
+def size_frontier(table: pd.DataFrame, latency: str = "ms_per_frame_median", cpu: str | None = None) -> pd.DataFrame:
     """One row per group of the size sweep, means over its seeds: the sampler's widths, the
     real-time latency (ms per frame) and the benchmark scores of :data:`FRONTIER_METRICS`
     (columns "L2P@30" and so on), smallest LSTM first; ``n_seeds`` counts the seeds. The
-    latencies of :data:`ROUND_LATENCIES` are NaN for a group no round of :meth:`SweepNotebook.retime` timed."""
+    latencies are means over the seeds timed on one CPU only, ``cpu`` or by default
+    :func:`timing_cpu` (column ``latency_cpu``; ``latency_seeds`` counts those seeds): another
+    processor prices the sizes differently, so a seed timed elsewhere is left out, never
+    averaged in. The latencies of :data:`ROUND_LATENCIES` are NaN for a group no round of
+    :meth:`SweepNotebook.retime` timed."""
     model = table[table["method"] == "model"]
+    cpu = timing_cpu(model, latency) if cpu is None else cpu
+    host = model["condition"].where(model["condition"].notna(), "").astype(str)
+    timed_here = model[(model["section"] == "realtime") & (host == cpu)]
     rows = {}
     for group, part in model.groupby("group", sort=False):
         row = {"n_seeds": int(part["seed"].nunique())}
         for metric in ("lstm_size", "encoder_hidden", "encoding_size"):
             values = part[(part["section"] == "size") & (part["metric"] == metric)]["value"]
             row[metric] = int(values.iloc[0]) if len(values) else np.nan
+        timings = timed_here[timed_here["group"] == group]
+        row["latency_cpu"] = cpu
+        row["latency_seeds"] = int(timings[timings["metric"] == latency]["seed"].nunique())
         for metric in (latency, "ms_per_frame_p90", *ROUND_LATENCIES):
-            values = part[(part["section"] == "realtime") & (part["metric"] == metric)]["value"]
+            values = timings[timings["metric"] == metric]["value"]
             row[metric] = float(values.mean()) if len(values) else np.nan
         for metric, length in FRONTIER_METRICS:
             values = part[(part["section"] == "benchmark") & (part["metric"] == metric) & (part["length"] == length)]["value"]
@@ -290,7 +315,7 @@ def frontier_seeds(table: pd.DataFrame) -> pd.DataFrame:
 def budget_text(frontier: pd.DataFrame, budget_ms: float = 1.0, latency: str = "ms_per_frame_median") -> str:
     """The sentence naming the sizes of a :func:`size_frontier` whose ``latency`` is within
     ``budget_ms`` per frame, each with its latency and, where it was retimed in rounds, the
-    range of its rounds' medians."""
+    range of its rounds' medians; the CPU that timed them, where the frontier names one."""
     def one(row):
         rounds = (f"; its rounds {row[ROUND_LATENCIES[0]]:.3f}-{row[ROUND_LATENCIES[1]]:.3f}"
                   if np.isfinite(row.get(ROUND_LATENCIES[0], np.nan)) else "")
@@ -298,7 +323,9 @@ def budget_text(frontier: pd.DataFrame, budget_ms: float = 1.0, latency: str = "
 
     fast_enough = frontier[frontier[latency] <= budget_ms]
     named = ", ".join(one(row) for _, row in fast_enough.iterrows()) or "none of the sizes"
-    return f"Within {budget_ms:g} ms per frame here (the median over all rounds): {named}."
+    cpus = set(frontier["latency_cpu"].dropna()) - {""} if "latency_cpu" in frontier else set()
+    host = f", on {cpus.pop()}" if len(cpus) == 1 else ""
+    return f"Within {budget_ms:g} ms per frame here (the median over all rounds{host}): {named}."
 
 
 # --------------------------------------------------------------------------- notebooks 04 and 05
@@ -409,12 +436,14 @@ class SweepNotebook:
         variant alike instead of on whichever ran then; rows :data:`ROUND_LATENCIES` give the
         fastest and slowest round's median. A variant whose run folder is gone is timed on the
         weights of a stand-in of the same sizes (:meth:`stand_in_of`), and keeps its report's
-        figure only when there is none; column ``timed`` says which is which.
+        figure only when there is none; column ``timed`` says which is which, and ``condition``
+        names the CPU each figure was timed on.
 
         ``rounds`` 0 times nothing (the host is busy): each variant keeps the latencies an
         earlier run of this notebook timed here, read from ``previous`` (the table it wrote), and
         its report's figure where there are none."""
         table = table.copy()
+        table["condition"] = table["condition"].astype(object)     # it takes the CPU's name
         table["timed"] = np.where(table["section"] == "realtime", "in its report", "")
         if rounds == 0:
             return self._kept_timing(table, previous)
@@ -430,27 +459,28 @@ class SweepNotebook:
                 how = f"here, alone, on the weights of {stand_in[0]} (the same sizes; its own are gone)"
                 checkpoint = stand_in[1]
             timed[name] = (realtime_generator(checkpoint), f"{how}, {rounds} interleaved rounds")
-        frames = {name: [] for name in timed}
+        rounds_of = {name: [] for name in timed}
         names = list(timed)
-        load_before = os.getloadavg()
+        read_rate = measure_read_rate() if names else None    # once, for every timing
         for round_index in range(rounds if names else 0):
             shift = round_index % len(names)
             for name in names[shift:] + names[:shift]:
-                frames[name].append(realtime_frame_times(timed[name][0], bench, repeats=repeats))
-        load_after = os.getloadavg()
+                rounds_of[name].append(realtime_frame_latency(timed[name][0], bench, repeats=repeats,
+                                                              read_rate_gbs=read_rate))
         added = []
         for name, (_, how) in timed.items():
-            figures = latency_figures(np.concatenate(frames[name]), load_before=load_before, load_after=load_after)
-            if not figures["quiet_host"]:
-                how += f" (load average {max(load_before[0], load_after[0]):.1f}: not a quiet host)"
+            pooled = pool_records(rounds_of[name])     # every frame of its rounds, on this one host
+            if pooled.quiet is False:
+                how += (f" (load average {max(pooled.load_average_before, pooled.load_average_after):.1f}: "
+                        f"not a quiet host)")
             for metric in ("ms_per_frame_median", "ms_per_frame_p90"):
                 rows = (table["variant"] == name) & (table["section"] == "realtime") & (table["metric"] == metric)
-                table.loc[rows, ["value", "timed"]] = [figures[metric], how]
-            round_medians = [float(np.median(ms)) for ms in frames[name]]
+                table.loc[rows, ["value", "timed", "condition"]] = [getattr(pooled, metric), how, pooled.cpu_model]
+            round_medians = [record.ms_per_frame_median for record in rounds_of[name]]
             row = table[(table["variant"] == name)].iloc[0]
             for metric, value in zip(ROUND_LATENCIES, (min(round_medians), max(round_medians))):
                 added.append({**{column: row[column] for column in ("variant", "group", "seed")}, "section": "realtime",
-                              "method": "model", "metric": metric, "length": np.nan, "condition": np.nan,
+                              "method": "model", "metric": metric, "length": np.nan, "condition": pooled.cpu_model,
                               "value": value, "timed": how})
         return pd.concat([table, pd.DataFrame(added, columns=table.columns)], ignore_index=True) if added else table
 
@@ -469,7 +499,8 @@ class SweepNotebook:
             rows = (table["variant"] == row["variant"]) & (table["section"] == "realtime") & \
                    (table["metric"] == row["metric"])
             if rows.any():
-                table.loc[rows, ["value", "timed"]] = [row["value"], str(row["timed"]) + note]
+                table.loc[rows, ["value", "timed", "condition"]] = [row["value"], str(row["timed"]) + note,
+                                                                     row["condition"]]
         added = earlier[earlier["metric"].isin(ROUND_LATENCIES)].assign(timed=lambda f: f["timed"].astype(str) + note)
         return pd.concat([table, added[table.columns]], ignore_index=True) if len(added) else table
 
