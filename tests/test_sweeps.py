@@ -562,12 +562,21 @@ def test_a_variant_whose_run_folder_is_gone_is_timed_on_weights_of_its_own_sizes
 
     timed_on = []
 
-    def frame_times(gen, bench, repeats):  # the k-th turn's frames all take k ms
+    def frame_latency(gen, bench, repeats, read_rate_gbs):  # the k-th turn's frames all take k ms
+        from motion_transition.evaluation.latency import time_frames
+
         timed_on.append(gen)
-        return np.full(repeats * 30, float(len(timed_on) - 1))
+        clock, k = [0], len(timed_on) - 1
+
+        def frame(i):
+            clock[0] += k * 1_000_000
+
+        return time_frames(frame, repeats * 30, 0, backend="compact-int8", clock=lambda: clock[0], cpu_clock=None,
+                           read_rate_gbs=read_rate_gbs, cpu_model="Test CPU")
 
     monkeypatch.setattr(sweep_results, "realtime_generator", lambda checkpoint: checkpoint)
-    monkeypatch.setattr(sweep_results, "realtime_frame_times", frame_times)
+    monkeypatch.setattr(sweep_results, "realtime_frame_latency", frame_latency)
+    monkeypatch.setattr(sweep_results, "measure_read_rate", lambda: 10.0)  # measured once, passed to every turn
     table = pd.DataFrame([{"variant": v, "group": sweeps.group_of(v), "seed": 0, "section": "realtime", "method": "model",
                            "metric": "ms_per_frame_median", "length": None, "condition": None, "value": 9.0}
                           for v in ("paper-s0", "none-s0")])
@@ -581,6 +590,8 @@ def test_a_variant_whose_run_folder_is_gone_is_timed_on_weights_of_its_own_sizes
     # turns p, n | n, p | p, n: paper-s0 gets turns 0, 3, 4 and none-s0 1, 2, 5 (one after the
     # other, not interleaved, the medians would be 1 and 4)
     assert retimed.loc["paper-s0", "value"] == 3.0 and retimed.loc["none-s0", "value"] == 2.0
+    # every figure timed here names the CPU it was timed on
+    assert set(retimed_table[retimed_table["section"] == "realtime"]["condition"]) == {"Test CPU"}
     # (a busy host, as the test's may be, is said after it)
     assert retimed.loc["none-s0", "timed"].startswith("here, alone, 3 interleaved rounds")
     assert "on the weights of z_target/none-s0" in retimed.loc["paper-s0", "timed"]
@@ -810,8 +821,8 @@ def test_a_variant_finished_in_a_worktree_lands_with_its_row_and_an_unfinished_o
     folder = source / "synthetic" / "ablations" / "z_target"
     (folder / "done-s1_data").mkdir(parents=True)
     (folder / "done-s1_data" / sweeps.DONE_MARKER).write_text("{}")
-    (folder / "done-s1_data" / "summary.json").write_text('{"seed": 1}')
-    (folder / "done-s1.html").write_text("<html>done</html>")
+    (folder / "done-s1_data" / "summary.json").write_text(json.dumps(_summary(1)))
+    (folder / "done-s1.html").write_text("<html>the full notebook-02 page</html>")
     (folder / "half-s1_data").mkdir()
     row = {"status": "ok", "wall_s": 12.0}
     (folder / "index.json").write_text(json.dumps({"dataset": "x", "notebooks": {"done-s1": row,
@@ -821,8 +832,10 @@ def test_a_variant_finished_in_a_worktree_lands_with_its_row_and_an_unfinished_o
     assert not (target / "synthetic" / "ablations" / "z_target").exists()  # nothing landed
     assert sweeps.land_variants("z_target", ["done-s1"], "synthetic", source, target) == ["done-s1"]
     landed = target / "synthetic" / "ablations" / "z_target"
-    assert (landed / "done-s1.html").read_text() == "<html>done</html>"
-    assert json.loads((landed / "done-s1_data" / "summary.json").read_text()) == {"seed": 1}
+    # Landed as the variant's light page, rendered from the data folder it brought.
+    page = (landed / "done-s1.html").read_text()
+    assert "z_target / done-s1" in page and 'class="result-card"' in page and "notebook-02" not in page
+    assert json.loads((landed / "done-s1_data" / "summary.json").read_text()) == _summary(1)
     assert json.loads((landed / "index.json").read_text())["notebooks"] == {"done-s1": row}
     assert (landed / "index.html").is_file() and not list(landed.glob(".*landing"))
 
@@ -850,13 +863,40 @@ def test_a_retime_of_zero_rounds_keeps_the_latencies_an_earlier_quiet_run_timed(
     assert b["value"] == 8.0 and b["timed"] == "in its report"
 
 
-def test_latency_figures_name_their_host_and_whether_it_was_quiet():
-    import numpy as np
+def test_the_frontier_never_averages_latencies_of_two_cpus():
+    from motion_transition.evaluation.latency import LatencyRecord
 
-    from motion_transition.evaluation.experiments import latency_figures
+    def summary(seed, cpu, median, legacy):
+        if legacy:   # the form notebook 02 committed before the latency records
+            realtime = {"backend": "compact-int8", "batch": 1, "threads": 1, "frames": 600,
+                        "ms_per_frame_median": median, "ms_per_frame_p90": 2 * median, "processor": cpu}
+        else:
+            realtime = LatencyRecord("compact-int8", cpu, 600, 1, 1, median, ms_per_frame_p90=2 * median).as_dict()
+        return {"seed": seed, "realtime": realtime, "config": {"lstm_size": 256}}
 
-    ms = np.arange(1, 101, dtype=float)   # 1 .. 100 ms
-    quiet = latency_figures(ms, load_before=(0.2, 0, 0), load_after=(1.1, 0, 0))
-    assert quiet["ms_per_frame_median"] == 50.5 and quiet["ms_per_frame_p99"] == pytest.approx(99.01)
-    assert quiet["quiet_host"] and quiet["host_processor"]
-    assert not latency_figures(ms, load_before=(0.2, 0, 0), load_after=(2.3, 0, 0))["quiet_host"]
+    runs = [("lstm=256", 0, "CPU A", 0.5, True), ("lstm=256-s1", 1, "CPU A", 0.7, False),
+            ("lstm=256-s2", 2, "CPU B", 0.3, True)]
+    table = pd.DataFrame([row for name, seed, cpu, median, legacy in runs
+                          for row in sweep_results.summary_rows(name, summary(seed, cpu, median, legacy))],
+                         columns=sweep_results.TABLE_COLUMNS)
+    medians = table[table["metric"] == "ms_per_frame_median"].set_index("variant")
+    assert medians["condition"].to_dict() == {"lstm=256": "CPU A", "lstm=256-s1": "CPU A", "lstm=256-s2": "CPU B"}
+    assert sweep_results.timing_cpu(table) == "CPU A"      # the CPU that timed the most seeds
+    frontier = sweep_results.size_frontier(table)
+    assert frontier.loc["lstm=256", "ms_per_frame_median"] == pytest.approx(0.6)  # CPU B's 0.3 left out
+    assert frontier.loc["lstm=256", "ms_per_frame_p90"] == pytest.approx(1.2)
+    assert frontier.loc["lstm=256", "latency_cpu"] == "CPU A" and frontier.loc["lstm=256", "latency_seeds"] == 2
+    assert frontier.loc["lstm=256", "n_seeds"] == 3
+    other = sweep_results.size_frontier(table, cpu="CPU B")
+    assert other.loc["lstm=256", "ms_per_frame_median"] == pytest.approx(0.3)
+    assert other.loc["lstm=256", "latency_seeds"] == 1
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    sweep_plots.plot_frontier(ax, frontier, "ms_per_frame_p90")
+    assert ax.get_xlabel().endswith("one thread on CPU A)")    # the axis names the one CPU it shows
+    assert sweep_results.budget_text(frontier, 1.0) == (
+        "Within 1 ms per frame here (the median over all rounds, on CPU A): LSTM 256 (0.600 ms).")
+    plt.close(fig)

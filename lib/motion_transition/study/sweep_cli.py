@@ -13,8 +13,8 @@ from pathlib import Path
 from motion_transition.study import runner as study
 from motion_transition.study.sweep_results import collect_sweep
 from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, land_variants,
-                                            profile_jobs, profile_variants, retire_variants, run_sweep,
-                                            select_variants, sweep_dir)
+                                            profile_jobs, profile_variants, render_variant_pages, retire_variants,
+                                            run_sweep, select_variants, sweep_dir)
 from motion_transition.util import paths, repository
 
 # --------------------------------------------------------------------------- command line
@@ -41,6 +41,8 @@ def build_parser():
         "(a worktree's), into --reports-dir with their index rows, then stop")
     add("--retire", metavar="NAMES", help="comma-separated variants whose rendered reports a changed recipe "
         "superseded: delete them and their index rows (their run folders stay), then stop")
+    add("--render-pages", action="store_true", help="write every finished variant's page again from its "
+        "committed data folder (no run folder, no training), then stop")
     return parser
 
 
@@ -73,6 +75,11 @@ def main(argv=None):
         except ValueError as err:
             print(f"sweeps: {err}", file=sys.stderr)
             return 2
+        return 0
+    if args.render_pages:
+        dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
+        pages = render_variant_pages(args.sweep, dataset, args.reports_dir)
+        print(f"wrote {len(pages)} variant page(s) of {args.sweep} on {dataset}")
         return 0
     if args.retire:
         dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]

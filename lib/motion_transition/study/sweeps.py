@@ -65,6 +65,7 @@ from motion_transition.study import reports as study_reports
 from motion_transition.study import runner as study
 from motion_transition.study.notebooks import parameter_defaults
 from motion_transition.study.profiles import DATA_PATHS, expand_paths
+from motion_transition.study.variant_pages import write_variant_page
 from motion_transition.util import atomic, repository
 from motion_transition.study.sweep_variants import (LSTM_SIZE_VARIANTS, SEED_SUFFIX, SWEEP_PROFILES, SWEEPS,
                                                     Z_DT_VARIANTS, Z_TARGET_VARIANTS, Variant, at_scale, get_sweep,
@@ -311,9 +312,30 @@ def land_variants(sweep_name, names, dataset, source_reports_dir, reports_dir="r
             shutil.rmtree(staging)
         shutil.copytree(source / f"{name}_data", staging)
         atomic.swap_in_folder(staging, target / f"{name}_data")
-        atomic.write_bytes(target / f"{name}.html", (source / f"{name}.html").read_bytes())
+    render_variant_pages(sweep_name, dataset, reports_dir, names)
     study_reports.add_to_index(target, {name: rows[name] for name in names})
     return list(names)
+
+
+def _descriptions(sweep_name) -> dict:
+    """``{variant: description}`` of every variant the sweep defines, at every scale it runs at."""
+    out = {}
+    for profile in ("full", "tiny", None):
+        for variant in profile_variants(sweep_name, profile):
+            out.setdefault(variant.name, variant.description)
+    return out
+
+
+def render_variant_pages(sweep_name, dataset, reports_dir="reports", names=None) -> list:
+    """(Re)write the page of each finished variant of a sweep (all of them, or ``names``) from its
+    committed data folder alone (:mod:`motion_transition.study.variant_pages`): no run folder,
+    no training. Returns the pages written."""
+    target = sweep_dir(sweep_name, dataset, reports_dir)
+    if names is None:
+        names = sorted(d.name[: -len("_data")] for d in target.glob("*_data") if (d / "summary.json").is_file())
+    descriptions = _descriptions(sweep_name)
+    return [write_variant_page(target / f"{name}_data", target / f"{name}.html", sweep_name, name,
+                               descriptions.get(name, "")) for name in names]
 
 
 def _variant_source(sampler_py, target):
@@ -427,6 +449,7 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
             marker = {"trained_in": twin_marker["parameters"].get("run_dir"), **twin_marker, "sweep": sweep_name,
                       "variant": variant.name, "parameters": _canonical(parameters), "copied_from": paths.for_notebook(twin)}
             atomic.write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
+            html = render_variant_pages(sweep_name, dataset, reports_dir, [variant.name])[0]
             record.update(status="copied", wall_s=marker.get("wall_s", 0.0),
                           summary=paths.for_notebook(data_dir / "summary.json"),
                           html=paths.for_notebook(html) if html else None)
@@ -460,8 +483,10 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
                       "inputs": _canonical(inputs), "trained_in": parameters["run_dir"],
                       "date": result.date, "wall_s": round(result.wall_s, 1), "notebook_sha256": source_sha}
             atomic.write_text(data_dir / DONE_MARKER, json.dumps(marker, indent=1, sort_keys=True) + "\n")
+            # The full notebook-02 page gives way to the variant's light page (its numbers and card).
+            page = render_variant_pages(sweep_name, dataset, reports_dir, [variant.name])[0]
             record.update(status="ok", summary=paths.for_notebook(data_dir / "summary.json"),
-                          html=paths.for_notebook(result.html) if result.html else None)
+                          html=paths.for_notebook(page))
         else:
             record["status"] = "failed"
             record["error"] = result.message() if not result.ok else f"{variant.name}: no summary.json written"

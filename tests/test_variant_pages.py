@@ -1,0 +1,80 @@
+"""A sweep variant's light page, rendered from its data folder alone: its card's figures against
+figures worked out by hand, nothing loaded from outside the page, and bad folders refused."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from motion_transition.study.variant_pages import render_variant_page, variant_card, write_variant_page
+
+
+def _summary():
+    lengths = ("5", "15", "30", "45")
+    return {
+        "config": {"lstm_size": 512, "target_noise_std": 0.5},
+        "schedule": {"iterations_done": 1500, "iterations_planned": 2000, "paper_iterations": 300000,
+                     "fraction_of_paper": 0.005, "batch_size": 128, "training_seconds": 1800.0,
+                     "hardware": {"processor": "Test CPU", "torch_threads": 1}},
+        "benchmark": {"model": {"L2P": dict(zip(lengths, (0.5, 1.0, 1.5, 2.0))),
+                                "foot_skate": dict(zip(lengths, (0.4, 0.6, 0.8, 1.0))),
+                                "arrival_cm": dict(zip(lengths, (1.0, 2.0, 3.0, 4.0)))},
+                      "interp": {"L2P": dict(zip(lengths, (1.0, 2.5, 3.0, 4.0))),
+                                 "arrival_cm": dict(zip(lengths, (0.5, 0.5, 0.5, 0.5)))},
+                      "ground_truth": {"foot_skate": dict(zip(lengths, (0.2, 0.2, 0.4, 0.5)))},
+                      "n_windows": 7},
+        "changed_duration": [{"method": "model", "frames": 45, "speed": "0.666667x", "foot_skate": 0.3,
+                              "last_frame_to_target_cm": 2.0, "frames_late": 1.0}],
+    }
+
+
+def _folder(tmp_path, summary=None, losses=True):
+    data = tmp_path / "v-s0_data"
+    data.mkdir(parents=True)
+    (data / "summary.json").write_text(json.dumps(summary or _summary()))
+    (data / "sweep_done.json").write_text(json.dumps({"date": "2026-12-23", "trained_in": "build/runs/x/v-s0"}))
+    if losses:
+        (data / "losses.csv").write_text("step,loss\n" + "".join(f"{10 * k},{1.0 / k}\n" for k in range(1, 30)))
+    return data
+
+
+def test_the_card_gives_the_run_s_ratios_and_its_budget():
+    entry = variant_card(_summary())
+    # By hand: L2P 0.5/1.0, 1.0/2.5, 1.5/3.0; foot skate 0.4/0.2, 0.6/0.2, 0.8/0.4.
+    assert entry["answer"].startswith("L2P 0.50 / 0.40 / 0.50 of Interpolation's at 5 / 15 / 30 frames")
+    assert "2.0 / 3.0 / 2.0× the ground truth's" in entry["answer"]
+    assert "1,500 of 2,000 iterations of batch 128 (0.50 % of the paper's 300,000), 30.0 min" in entry["budget"]
+
+
+def test_the_page_holds_its_figures_and_loads_nothing_from_outside(tmp_path):
+    page = render_variant_page(_folder(tmp_path), "z_target", "v-s0", "a variant")
+    assert "<script" not in page and not re.search(r"(src|href)=\"https?://", page)
+    assert "0.67×" in page and "0.666667x" not in page      # the speed factor, readable
+    assert "<p>a variant</p>" in page and "<td>1.500</td>" in page and "<td>0.400</td>" in page
+    assert "data:image/png;base64," in page                 # the loss figure travels inside the page
+    assert "build/runs/x/v-s0" in page and "Test CPU" in page
+    assert "<img" not in render_variant_page(_folder(tmp_path / "no-log", losses=False), "z_target", "v-s0")
+
+
+def test_a_folder_without_a_readable_summary_is_refused_by_name(tmp_path):
+    data = tmp_path / "broken_data"
+    data.mkdir()
+    (data / "summary.json").write_text("{not json")
+    with pytest.raises(ValueError, match="summary.json"):
+        render_variant_page(data, "z_target", "broken")
+    empty = dict(_summary(), benchmark={})
+    with pytest.raises(ValueError, match="no benchmark"):
+        render_variant_page(_folder(tmp_path / "empty", empty), "z_target", "empty")
+
+
+def test_writing_a_page_never_replaces_what_is_not_a_regular_file(tmp_path):
+    data = _folder(tmp_path)
+    folder = tmp_path / "v-s0.html"
+    folder.mkdir()
+    with pytest.raises(ValueError, match="not a regular file"):
+        write_variant_page(data, folder, "z_target", "v-s0")
+    assert folder.is_dir()
+    page = write_variant_page(data, tmp_path / "page.html", "z_target", "v-s0")
+    assert page.read_text().startswith("<!DOCTYPE html>")
