@@ -97,3 +97,44 @@ def test_the_evaluation_card_computes_its_ratios_and_targets_by_hand():
     assert "1.5 / 1.0 / 2.0×" in entry["answer"]                           # 0.3/0.2, 0.2/0.2, 0.4/0.2
     states = {target: state for target, state, _ in entry["targets"]}
     assert list(states.values()) == ["met", "missed", "missed"]           # 0.40 <= 0.40; 3 cm > 2.5; 2.0x > 1.5x
+
+
+def _figure_png() -> bytes:
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 2.5), dpi=100)
+    ax = fig.subplots()
+    for k in range(5):
+        ax.plot(range(50), [((i * (k + 1)) % 17) / 17 for i in range(50)], label=f"line {k}")
+    ax.legend()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    return buffer.getvalue()
+
+
+def test_embedded_figures_and_animation_frames_are_stored_smaller_and_look_the_same():
+    import base64
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    png = _figure_png()
+    encoded = base64.b64encode(png).decode("ascii")
+    # An animation player (matplotlib's to_jshtml) breaks a frame's base64 with backslash-newline.
+    framed = "\\\n".join(encoded[k:k + 76] for k in range(0, len(encoded), 76))
+    page = (f'<img src="data:image/png;base64,{encoded}"><script>frames[0] = "data:image/png;base64,{framed}";'
+            f'</script><img src="data:image/png;base64,bm90IGFuIGltYWdl">')
+    out = reports.compress_images(page)
+    assert len(out) < 0.8 * len(page)
+    assert "bm90IGFuIGltYWdl" in out            # base64 that is no picture is left as it was
+    found = re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", out)
+    original = np.asarray(Image.open(io.BytesIO(png)).convert("RGBA"), float)
+    for shrunk in found[:2]:
+        image = np.asarray(Image.open(io.BytesIO(base64.b64decode(shrunk))).convert("RGBA"), float)
+        assert image.shape == original.shape
+        assert np.abs(image - original).mean() < 2.0   # of 255: the same picture to the eye

@@ -78,3 +78,16 @@ def test_writing_a_page_never_replaces_what_is_not_a_regular_file(tmp_path):
     assert folder.is_dir()
     page = write_variant_page(data, tmp_path / "page.html", "z_target", "v-s0")
     assert page.read_text().startswith("<!DOCTYPE html>")
+
+
+def test_a_sampler_experiment_gets_the_same_page_linking_the_study(tmp_path):
+    from motion_transition.study.variant_pages import write_experiment_pages
+
+    experiment = tmp_path / "experiments" / "loss-units-cm"
+    data = _folder(experiment)
+    data.rename(experiment / "02_sampler_data")
+    (tmp_path / "experiments" / "kl-warmup" / "01_manifold_data").mkdir(parents=True)  # a manifold's: not a sampler page
+    pages = write_experiment_pages(tmp_path)
+    assert pages == [experiment / "02_sampler.html"]
+    page = pages[0].read_text()
+    assert 'href="../../index.html"' in page and "sweep" not in page.split("<h1>")[0]

@@ -161,8 +161,10 @@ def _changed_duration_table(rows: list) -> str:
     return _table_html(frame.set_index(["frames", "speed", "method"]), 2)
 
 
-def render_variant_page(data_dir, sweep: str, variant: str, description: str = "") -> str:
-    """The page of ``variant`` of ``sweep`` from its data folder (see the module docstring)."""
+def render_variant_page(data_dir, sweep: str, variant: str, description: str = "", links=None) -> str:
+    """The page of ``variant`` of ``sweep`` from its data folder (see the module docstring).
+    ``links``: ``[(text, relative href)]`` above the title; by default the sweep's index and the
+    study's (a sweep's pages sit in ``reports/<dataset>/ablations/<sweep>/``)."""
     data_dir = Path(data_dir)
     summary = _read_json(data_dir / "summary.json")
     marker = _read_json(data_dir / DONE_MARKER) if (data_dir / DONE_MARKER).is_file() else {}
@@ -170,8 +172,9 @@ def render_variant_page(data_dir, sweep: str, variant: str, description: str = "
     entry = variant_card(summary)
     parts = ["<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
              f"<title>{esc(sweep)} / {esc(variant)}</title>{_STYLE}</head><body>",
-             f'<p class="note"><a href="index.html">the {esc(sweep)} sweep</a> · '
-             f'<a href="../../index.html">the study</a></p>',
+             '<p class="note">' + " · ".join(f'<a href="{esc(href)}">{esc(text)}</a>' for text, href in
+                                             (links or [(f"the {sweep} sweep", "index.html"),
+                                                        ("the study", "../../index.html")])) + "</p>",
              f"<h1>{esc(sweep)} / {esc(variant)}</h1>",
              f"<p>{esc(description)}</p>" if description else "", card_html(entry),
              "<h2>The benchmark</h2>",
@@ -196,12 +199,46 @@ def render_variant_page(data_dir, sweep: str, variant: str, description: str = "
     return "".join(parts)
 
 
-def write_variant_page(data_dir, html_path, sweep: str, variant: str, description: str = "") -> Path:
+def write_variant_page(data_dir, html_path, sweep: str, variant: str, description: str = "", links=None) -> Path:
     """Render :func:`render_variant_page` into ``html_path`` (replaced whole, never half-written;
     a path that exists and is not a regular file is refused)."""
     html_path = Path(html_path)
     if html_path.exists() and not html_path.is_file():
         raise ValueError(f"{html_path}: exists and is not a regular file; not replaced")
-    page = render_variant_page(data_dir, sweep, variant, description)
+    page = render_variant_page(data_dir, sweep, variant, description, links)
     atomic.write_text(html_path, page)
     return html_path
+
+
+def write_experiment_pages(dataset_dir) -> list[Path]:
+    """The same page for each sampler experiment of a data set (``experiments/<name>/02_sampler``,
+    a one-off run that decided a recipe choice): rendered from its data folder, in place of the
+    full notebook report. Returns the pages written."""
+    pages = []
+    for data_dir in sorted(Path(dataset_dir).glob("experiments/*/02_sampler_data")):
+        if not (data_dir / "summary.json").is_file():
+            continue
+        name = data_dir.parent.name
+        pages.append(write_variant_page(data_dir, data_dir.parent / "02_sampler.html", "experiment", name,
+                                        f"the sampler experiment {name} (docs/results.md says what it decided)",
+                                        links=[("the study", "../../index.html")]))
+    return pages
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m motion_transition.study.variant_pages",
+                                     description="Write the sampler experiments' pages of a data set's reports "
+                                                 "from their data folders (the sweeps' own: sweeps --render-pages).")
+    parser.add_argument("dataset_dir", help="a data set's reports, e.g. reports/bandai-namco-2")
+    args = parser.parse_args(argv)
+    if not Path(args.dataset_dir).is_dir():
+        parser.error(f"{args.dataset_dir}: no such reports folder")
+    pages = write_experiment_pages(args.dataset_dir)
+    print(f"wrote {len(pages)} experiment page(s) under {args.dataset_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
