@@ -66,6 +66,10 @@ body = "lower"
 lower_body = "positions"
 # Empty: do not export; else a path such as checkpoints/bandai-namco-2/manifold.pt.
 release_checkpoint = ""
+# True: draw this report again without training or a run folder: when run_dir holds no
+# checkpoint, the weights are release_checkpoint's and the training log and hardware are those
+# this report committed (Trainer.restore_release); nothing is exported. `make reports` sets it.
+restore_release = False
 # Frames per test sequence for the reconstruction checks: 27 gives horizons 1..25 (frame 0
 # gives the first velocity, frame 1 is the ground-truth start).
 eval_sequence_length = 27
@@ -89,9 +93,11 @@ from IPython.display import Markdown, display
 from motion_transition import conventions
 from motion_transition.util import atomic
 from motion_transition.evaluation import manifold as manifold_eval
-from motion_transition.study import plots
+from motion_transition.study import plots, training_plots
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
+from motion_transition.study.runner import report_folder
+from motion_transition.study.committed import committed_stage1
 from motion_transition.util.atomic import file_sha256
 from motion_transition.models.checkpoints import load_manifold, read_checkpoint
 from motion_transition.training.config import PAPER_MANIFOLD_ITERATIONS, TrainConfig
@@ -102,7 +108,7 @@ output_dir = Path(output_dir)
 output_dir.mkdir(parents=True, exist_ok=True)
 torch.manual_seed(seed)
 pd.set_option("display.precision", 3)
-print(f"dataset {dataset} from {data_path}; run folder {run_dir}; figure data in {output_dir}")
+display(Markdown(f"Data set `{dataset}` from `{data_path}`; run folder `{run_dir}`."))
 
 # %% [markdown]
 # ## Choices the paper leaves open
@@ -174,8 +180,19 @@ if checkpoint_path.exists():
     print(f"found {checkpoint_path}: resuming (or loading, if finished)")
 
 trainer = Trainer(config, data)
-outcome = trainer.run()
-print(outcome)
+committed = Path("reports") / report_folder({"dataset": dataset, "split": split}) / output_dir.name
+restored = bool(restore_release) and not checkpoint_path.exists()
+if restored:
+    outcome = trainer.restore_release(release_checkpoint, committed / "losses.csv")
+    checkpoint_path = Path(release_checkpoint)
+    trained_on = json.loads((committed / "summary.json").read_text())["hardware"]
+    display(Markdown(f"**Drawn again from the release** `{release_checkpoint}` (sha256 "
+                     f"`{outcome['release_sha256'][:12]}…`) and the training log this report committed: "
+                     f"no training here; the training time and hardware below are the run's."))
+else:
+    outcome = trainer.run()
+    trained_on = None
+    print(outcome)
 
 # %%
 train_contacts = trainer.frames.contacts.mean(dim=(0, 1)).numpy()
@@ -197,7 +214,7 @@ print(f"contact: speed below {conventions.CONTACT_SPEED_CM_PER_FRAME} cm/frame "
 # %%
 final = read_checkpoint(checkpoint_path, "manifold")
 per_epoch = trainer.iterations_per_epoch
-hardware = hardware_record(trainer.device)
+hardware = trained_on or hardware_record(trainer.device)
 budget = pd.DataFrame({
     "iterations": [stage1_iterations, stage2_iterations, stage1_iterations + stage2_iterations],
     "epochs": [stage1_iterations / per_epoch, stage2_iterations / per_epoch, (stage1_iterations + stage2_iterations) / per_epoch],
@@ -237,22 +254,26 @@ display(pd.Series(final["loss_scales"], name="loss scale (untrained value of eac
 log = pd.read_csv(trainer.log_path)
 shutil.copy(trainer.log_path, output_dir / "losses.csv")
 terms = ["loss", "rec", "kl", "foot", "bone"]
-fig, axes = plt.subplots(1, len(terms), figsize=(3.2 * len(terms), 2.8), sharex=True)
+fig, axes = plt.subplots(1, len(terms), figsize=(3.3 * len(terms), 3.0), sharex=True)
+ramp = (ss_epochs * per_epoch, 2 * ss_epochs * per_epoch)  # scheduled sampling rises from 0 to 1 here
 for ax, term in zip(axes, terms):
-    for stage, part in log.groupby("stage"):
-        values = pd.to_numeric(part[term], errors="coerce")
-        ax.plot(part["step"], values.where(values > 0), label=f"stage {stage}", color=f"C{stage - 1}")
-    ax.axvline(stage1_iterations, color="k", linestyle="--", linewidth=0.8)
-    if (pd.to_numeric(log[term], errors="coerce") > 0).any():
-        ax.set_yscale("log")
-    else:
-        # A budget that ended in stage 1 leaves the stage-2 terms unlogged.
+    values = pd.to_numeric(log[term], errors="coerce")
+    logged = log.assign(**{term: values.where(values > 0)}).dropna(subset=[term])
+    if logged.empty:  # a budget that ended in stage 1 leaves the stage-2 terms unlogged
         ax.text(0.5, 0.5, "not logged", transform=ax.transAxes, ha="center", color="grey")
-    ax.set_title(term)
-    ax.set_xlabel("iteration")
-axes[0].legend(fontsize=8)
+    else:
+        training_plots.training_curves(ax, logged, [term], ylabel=f"{term} (raw, before its scale)")
+    ax.axvspan(*ramp, color="#f2cc60", alpha=0.25, linewidth=0)
+    training_plots.mark_stages(ax, log, {2: "stage 2"})
+    ax.set_title(term, fontsize=10)
+training_plots.wall_clock_axis(axes[0], log)
 fig.tight_layout()
 plt.show()
+display(Markdown(
+    f"Faint: each logged point; line: a running mean. Shaded: the scheduled-sampling ramp "
+    f"({ramp[0]:.0f}–{ramp[1]:.0f} it.), where the decoder is fed its own predictions more and more often, "
+    f"so the reconstruction error *rises* there by design (it is measured on harder inputs), not a divergence. "
+    f"Dashed: stage 2 begins, adding the foot and bone terms (their scales enter the total, so `loss` jumps)."))
 
 # %%
 steps = np.arange(stage1_iterations + stage2_iterations)
@@ -301,7 +322,11 @@ stage1_eval = (manifold_eval.evaluate_manifold(stage1_model, data, toe_height=to
                if stage1_model is not None else None)
 print(f"{evaluation.num_sequences} test sequences of {eval_sequence_length} frames; "
       f"planted toe height {toe_height:.2f} cm")
-if stage1_model is None:
+if stage1_model is None and restored:  # its checkpoint lived in the run folder: the figures it committed
+    stage1_eval = committed_stage1(committed)
+    print(f"stage 1: the measures this report committed in {committed} (its checkpoint is not kept)"
+          if stage1_eval is not None else "stage 1: none committed; the comparison is skipped")
+elif stage1_model is None:
     print(f"no {stage1_path}: the stage 1 vs stage 2 comparison is skipped")
 
 # %%
@@ -320,7 +345,7 @@ ax.set_title("autoregressive reconstruction, test split")
 ax.legend()
 fig.tight_layout()
 plt.show()
-display(horizons)
+display(horizons.loc[[h for h in horizons.index if h == 1 or h % 5 == 0]])  # every horizon in horizon_errors.csv
 
 first_compared = 5
 verdict = evaluation.beats_baseline("posterior", "constant_velocity", first=first_compared)
@@ -350,7 +375,7 @@ quality = measures_table(evaluation)
 if stage1_eval is not None:
     quality = pd.concat({"stage 2 (final)": quality, "stage 1": measures_table(stage1_eval)}, axis=1)
 quality.to_csv(output_dir / "bone_and_foot_skate.csv")
-display(quality)
+display(quality.style.format("{:.3f}"))
 if stage1_eval is not None:
     display(Markdown(
         f"Foot skate of the posterior rollout: stage 1 {stage1_eval.foot_skate['posterior']:.3f} → "
@@ -373,7 +398,7 @@ for ax, seq, gate in zip(axes[0], shown, gates):
     frames_ahead = np.arange(1, gate.shape[0] + 1)
     ax.stackplot(frames_ahead, gate.T, labels=[f"expert {e}" for e in range(gate.shape[1])])
     clip = data.clips[evaluation.clip_of[seq]]["name"]
-    ax.set_title(f"sequence {seq} ({clip})", fontsize=9)
+    ax.set_title(f"sequence {seq}\n{Path(clip).stem}", fontsize=8)  # two lines: the clip names are long
     ax.set_xlabel("frames ahead")
     rows += [{"sequence": int(seq), "clip": clip, "frame_ahead": int(t), **{f"expert_{e}": float(w) for e, w in enumerate(g)}}
              for t, g in zip(frames_ahead, gate)]
@@ -413,7 +438,7 @@ if (kl["kl"] > 0).any():
     ax.set_yscale("log")
 ax.set_xlabel("latent dimension")
 ax.set_ylabel("KL (nats)")
-ax.legend(fontsize=8)
+ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
 fig.tight_layout()
 plt.show()
 collapsed = evaluation.collapsed_dimensions()
@@ -443,7 +468,11 @@ for seq in shown[:2]:
 # ## Release and summary
 
 # %%
-if release_checkpoint:
+if restored:  # the release record the run wrote stays as it was
+    if (committed / "release.json").is_file():
+        shutil.copy(committed / "release.json", output_dir / "release.json")
+    print(f"drawn again from {release_checkpoint}: nothing exported")
+elif release_checkpoint:
     sha256 = trainer.export(release_checkpoint)
     release = {"path": str(release_checkpoint), "sha256": sha256, "step": final["step"],
                "dataset": dataset, "train_config": json.loads(json.dumps(dataclasses.asdict(config))),
@@ -471,3 +500,9 @@ summary = {
 atomic.write_text(output_dir / "summary.json", json.dumps(summary, indent=1))
 display(pd.DataFrame({m: {"mean error (cm)": v["mean"], f"error at {evaluation.horizons[-1]} frames (cm)": v["last"]}
                       for m, v in summary["evaluation"]["position_error_cm"].items()}).T)
+
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import manifold_card, show_card
+
+card = show_card(output_dir, **manifold_card(summary))

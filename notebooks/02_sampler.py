@@ -81,6 +81,10 @@ max_transition = 30
 evaluate = True
 robustness = True
 release_checkpoint = ""
+# True: draw this report again without training or a run folder: when run_dir holds no
+# checkpoint, the weights are release_checkpoint's and the training log and hardware are those
+# this report committed (Trainer.restore_release); nothing is exported. `make reports` sets it.
+restore_release = False
 n_examples = 2  # animated transitions (0: none: the sweeps' variant reports stay light)
 n_samples = 4
 # Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
@@ -109,7 +113,8 @@ from IPython.display import Markdown, display
 
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
-from motion_transition.study import plots
+from motion_transition.study import plots, training_plots
+from motion_transition.study.runner import report_folder
 from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.util.hardware import hardware_record
 from motion_transition.data.datasets import load_motion_data, select_split
@@ -171,10 +176,19 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "
       f"precision {trainer.precision} on {trainer.device}")
+committed = Path("reports") / report_folder({"dataset": dataset, "split": split}) / out.name
+restored = bool(restore_release) and not (Path(run_dir) / "checkpoint.pt").exists()
 t0 = time.perf_counter()
-run = trainer.run()
+if restored:
+    run = trainer.restore_release(release_checkpoint, committed / "losses.csv")
+    hardware = json.loads((committed / "summary.json").read_text())["schedule"]["hardware"]
+    display(Markdown(f"**Drawn again from the release** `{release_checkpoint}` (sha256 `{run['release_sha256'][:12]}…`) "
+                     f"and the training log this report committed: no training here; the training time and "
+                     f"hardware below are the run's."))
+else:
+    run = trainer.run()
+    hardware = hardware_record(trainer.device)
 print(run, f"(this call: {time.perf_counter() - t0:.0f} s)")
-hardware = hardware_record(trainer.device)
 display(pd.Series(trainer.effective_weights(), name="effective weight of each raw term").to_frame())
 schedule = {"iterations_done": trainer.step, "iterations_planned": iterations,
             "paper_iterations": PAPER_SAMPLER_ITERATIONS,
@@ -191,15 +205,18 @@ pd.Series(schedule)
 log = pd.read_csv(Path(run_dir) / "log.csv")
 log.to_csv(out / "losses.csv", index=False)
 terms = [c for c in ("rot", "leg", "pos", "bone", "foot") if c in log]
-fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-for term in terms:
-    axes[0].plot(log["step"], log[term] * trainer.effective_weights()[term], marker=".", label=term)
-axes[0].set(yscale="log", xlabel="iteration", ylabel="weighted term", title="loss terms as weighted in the total")
-axes[0].legend()
-axes[1].plot(log["step"], log["loss"], marker=".")
-axes[1].set(yscale="log", xlabel="iteration", ylabel="weighted total", title="total loss")
+fig, axes = plt.subplots(1, 2, figsize=(13, 4), gridspec_kw={"width_ratios": [1.25, 1]})
+window = training_plots.training_curves(axes[0], log, terms, scale=trainer.effective_weights(), ylabel="weighted term")
+axes[0].set_title("loss terms as weighted in the total", fontsize=10)
+axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
+training_plots.training_curves(axes[1], log, ["loss"], ylabel="weighted total")
+axes[1].set_title("total loss", fontsize=10)
+for ax in axes:
+    training_plots.wall_clock_axis(ax, log)
 plt.tight_layout()
 plt.show()
+display(Markdown(f"Faint: each logged point (a random transition length each step, so the loss jumps); line: "
+                 f"the running mean of {window} points. Top axis: minutes of training on {hardware['processor']}."))
 
 # %% [markdown]
 # ## The noise decay `λ(dt)`
@@ -380,7 +397,9 @@ if realtime_latency:
         display(Markdown(f"Not timed: {refused}."))
 
 # %%
-if release_checkpoint:
+if restored:
+    summary["release"] = {"path": release_checkpoint, "sha256": run["release_sha256"], "drawn_again": True}
+elif release_checkpoint:
     sha = trainer.export(release_checkpoint)
     summary["release"] = {"path": release_checkpoint, "sha256": sha}
 atomic.write_text(out / "summary.json", json.dumps(summary, indent=1, default=str))  # a sweep reads it as "done"

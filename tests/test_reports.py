@@ -138,3 +138,20 @@ def test_embedded_figures_and_animation_frames_are_stored_smaller_and_look_the_s
         image = np.asarray(Image.open(io.BytesIO(base64.b64decode(shrunk))).convert("RGBA"), float)
         assert image.shape == original.shape
         assert np.abs(image - original).mean() < 2.0   # of 255: the same picture to the eye
+
+
+def test_the_manifold_card_states_its_figures_and_budget_as_computed_by_hand():
+    summary = {"dataset": "bandai-namco-2", "model": {"latent_size": 32}, "hardware": {"processor": "Test CPU"},
+               "iterations": {"steps_done": 3000, "batch_size": 256, "percent_of_paper_50000": 6.0,
+                              "elapsed_seconds": 2400.0},
+               "evaluation": {"horizons": [1, 25], "kl_total": 9.84, "active_dimensions": list(range(14)),
+                              "position_error_cm": {"posterior": {"first": 0.18, "last": 3.5},
+                                                    "prior": {"first": 0.3, "last": 6.0},
+                                                    "constant_velocity": {"first": 0.5, "last": 48.2}},
+                              "foot_skate_cm_per_frame": {"posterior": 0.36, "prior": 0.37, "ground_truth": 0.20}}}
+    card = cards.manifold_card(summary)
+    assert "within 3.5 cm" in card["answer"] and "drifts 48 cm" in card["answer"]
+    assert "1.8× the ground truth's" in card["answer"]        # 0.36 / 0.20
+    assert "14 of 32 latent dimensions" in card["answer"]
+    assert card["budget"] == "3,000 iterations of batch 256 (6.0 % of the paper's 50,000), 40 min of training on " \
+                             "Test CPU (bandai-namco-2)."

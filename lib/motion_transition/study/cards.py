@@ -139,3 +139,32 @@ def evaluation_card(results: dict, trained: dict) -> dict:
               f"{trained['training_hours']:.1f} h of training on {trained['dataset']}.")
     return card("How close are the released manifold and sampler to the ground truth, against Interpolation and "
                 "the paper?", answer, figures, targets, budget)
+
+
+def manifold_card(summary: dict) -> dict:
+    """The result card of notebook 01 (keyword arguments of :func:`show_card`) from the summary
+    it writes: how far the decoder's rollouts drift from held-out motion against a
+    constant-velocity guess, how much its legs skate against the ground truth's, how much of its
+    latent space it uses, and the budget against the paper's 50,000 iterations."""
+    evaluation, iterations = summary["evaluation"], summary["iterations"]
+    error = evaluation["position_error_cm"]
+    last = evaluation["horizons"][1]
+    skate = evaluation["foot_skate_cm_per_frame"]
+    active, latent = len(evaluation["active_dimensions"]), summary["model"]["latent_size"]
+    answer = (f"Rolled out {last} frames on the test split, the posterior decoder stays within "
+              f"{error['posterior']['last']:.1f} cm of the legs (prior z: {error['prior']['last']:.1f} cm; a "
+              f"constant-velocity guess drifts {error['constant_velocity']['last']:.0f} cm); its feet skate "
+              f"{skate['posterior'] / skate['ground_truth']:.1f}× the ground truth's, with {active} of {latent} latent "
+              f"dimensions in use.")
+    figures = [("leg position error at 1 / %d frames (cm), posterior z" % last,
+                f"{error['posterior']['first']:.2f} / {error['posterior']['last']:.2f}"),
+               ("foot skate (cm/frame): posterior / prior / ground truth",
+                slash_join((skate["posterior"], skate["prior"], skate["ground_truth"]), ".3f")),
+               ("KL over all dimensions (nats)", f"{evaluation['kl_total']:.1f}")]
+    hardware = summary.get("hardware", {})
+    budget = (f"{iterations['steps_done']:,} iterations of batch {iterations['batch_size']} "
+              f"({iterations['percent_of_paper_50000']:.1f} % of the paper's 50,000), "
+              f"{iterations['elapsed_seconds'] / 60:.0f} min of training on {hardware.get('processor', 'a CPU')} "
+              f"({summary['dataset']}).")
+    return {"question": "Does the manifold's decoder reproduce held-out motion, and with feet that stay put?",
+            "answer": answer, "figures": figures, "budget": budget}

@@ -84,30 +84,7 @@ class CheckpointMixin:
             ckpt = checkpoints.safe_load(self.checkpoint_path, map_location=self.device, what="training checkpoint")
         except checkpoints.CheckpointError as err:
             raise TrainingError(str(err)) from None
-        if ckpt["kind"] != self.config.kind:
-            raise TrainingError(f"{self.checkpoint_path}: a {ckpt['kind']} checkpoint, not a {self.config.kind} one")
-        current = json.loads(json.dumps(dataclasses.asdict(self.config)))
-        stored = json.loads(json.dumps(ckpt["train_config"]))
-        # Model settings compare with their defaults filled in: {} and the defaults are the same run.
-        current["model"] = json.loads(json.dumps(dataclasses.asdict(self.config.model_config())))
-        stored["model"] = json.loads(json.dumps(ckpt["model_config"]))
-        # A model setting since removed (read by nothing) is not a difference either.
-        stored["model"] = {k: v for k, v in stored["model"].items() if k in current["model"]}
-        # A field the checkpoint does not know was added later, at its default: not a difference.
-        ignored = set(self.BOOKKEEPING)
-        if ckpt["kind"] == "manifold" and ckpt["step"] <= stored.get("stage1_iterations", 0):
-            ignored |= self.STAGE2_ONLY   # not yet used: stage 2 may start from here with other settings
-        differ = sorted(k for k in current if k not in ignored and k in stored and current[k] != stored[k])
-        if differ:
-            raise TrainingError(f"{self.checkpoint_path} was trained with other settings ({', '.join(differ)}); "
-                                f"use another run_dir or the same settings")
-        try:
-            if "manifold" in ckpt:
-                checkpoints.load_weights(self.checkpoint_path, self.model.manifold, ckpt["manifold"], "manifold")
-            checkpoints.load_weights(self.checkpoint_path, self.model, ckpt["model"], "model",
-                                     ignore_prefix="manifold." if self.config.kind == "sampler" else "")
-        except checkpoints.CheckpointError as err:
-            raise TrainingError(str(err)) from None
+        self._take_weights(ckpt, self.checkpoint_path)
         self.optimizer.load_state_dict(ckpt["optimizer"])
         self.step, self.stage, self.elapsed = ckpt["step"], ckpt["stage"], ckpt["elapsed_seconds"]
         self.loss_scales = ckpt["loss_scales"]
@@ -117,6 +94,68 @@ class CheckpointMixin:
         random.setstate(ckpt["rng"]["python"])
         if self.is_main:
             self._truncate_log(self.step)
+
+    def restore_release(self, release_path, log_csv) -> dict:
+        """Take a finished run back from what the repository keeps of it, without training: the
+        weights, step, stage, training time and loss scales of its release ``release_path`` (made
+        by :meth:`export` from a run of these same settings, which is checked as a resume is), and
+        its training log ``log_csv`` (the copy a report committed), written as this run's log. So a
+        report can be rendered again with no run folder. The run folder gets the log only; a
+        later :meth:`run` starts from scratch, never from a release (it has no optimiser state)."""
+        release_path, log_csv = Path(release_path), Path(log_csv)
+        try:
+            ckpt = checkpoints.safe_load(release_path, map_location=self.device, what="release")
+        except checkpoints.CheckpointError as err:
+            raise TrainingError(str(err)) from None
+        self._take_weights(ckpt, release_path)
+        if not log_csv.is_file():
+            raise TrainingError(f"{log_csv}: the committed training log of {release_path} is missing")
+        raw = log_csv.read_bytes()  # written back byte for byte (the trainer's log ends its lines with CRLF)
+        header, *rows = raw.decode("utf-8").splitlines()
+        if "step" not in header.split(",") or not rows:
+            raise TrainingError(f"{log_csv}: not a training log (no 'step' column, or no rows)")
+        last = int(float(rows[-1].split(",")[header.split(",").index("step")]))
+        if last > ckpt["step"]:
+            raise TrainingError(f"{log_csv}: logs step {last}, past its release's step {ckpt['step']}: "
+                                f"not the log of {release_path}")
+        self.step, self.stage, self.elapsed = ckpt["step"], ckpt["stage"], ckpt["elapsed_seconds"]
+        self.loss_scales = ckpt["loss_scales"]
+        if self.is_main:
+            atomic.write_bytes(self.log_path, raw)
+        return {"restored_from": str(release_path), "step": self.step, "finished": self.step >= self.total_iterations,
+                "elapsed_seconds": self.elapsed, "release_sha256": atomic.file_sha256(release_path)}
+
+    def _take_weights(self, ckpt: dict, source: Path):
+        """Load ``ckpt``'s weights into the model after checking it is of this run's kind and
+        settings (those that may differ without changing what is trained aside)."""
+        if ckpt["kind"] != self.config.kind:
+            raise TrainingError(f"{source}: a {ckpt['kind']} checkpoint, not a {self.config.kind} one")
+        current = json.loads(json.dumps(dataclasses.asdict(self.config)))
+        stored = json.loads(json.dumps(ckpt["train_config"]))
+        # Model settings compare with their defaults filled in: {} and the defaults are the same run.
+        current["model"] = json.loads(json.dumps(dataclasses.asdict(self.config.model_config())))
+        stored["model"] = json.loads(json.dumps(ckpt["model_config"]))
+        # A model setting since removed (read by nothing) is not a difference either.
+        stored["model"] = {k: v for k, v in stored["model"].items() if k in current["model"]}
+        # A model setting added since, left at its default, is the model the checkpoint has.
+        defaults = json.loads(json.dumps(dataclasses.asdict(type(self.config.model_config())())))
+        stored["model"].update({k: v for k, v in current["model"].items()
+                                if k not in stored["model"] and v == defaults.get(k)})
+        # A field the checkpoint does not know was added later, at its default: not a difference.
+        ignored = set(self.BOOKKEEPING)
+        if ckpt["kind"] == "manifold" and ckpt["step"] <= stored.get("stage1_iterations", 0):
+            ignored |= self.STAGE2_ONLY   # not yet used: stage 2 may start from here with other settings
+        differ = sorted(k for k in current if k not in ignored and k in stored and current[k] != stored[k])
+        if differ:
+            raise TrainingError(f"{source} was trained with other settings ({', '.join(differ)}); "
+                                f"use another run_dir or the same settings")
+        try:
+            if "manifold" in ckpt:
+                checkpoints.load_weights(source, self.model.manifold, ckpt["manifold"], "manifold")
+            checkpoints.load_weights(source, self.model, ckpt["model"], "model",
+                                     ignore_prefix="manifold." if self.config.kind == "sampler" else "")
+        except checkpoints.CheckpointError as err:
+            raise TrainingError(str(err)) from None
 
     def export(self, path, inference_only: bool = True) -> str:
         """Write a release checkpoint (weights, configs, statistics; no optimiser), enter it in

@@ -1,0 +1,52 @@
+"""What a report committed of a run, read back for drawing the report again when the run
+folder (and the models only it held) is gone: notebook 01's stage-1 measures, whose checkpoint
+lived in the run folder only. The figures come from the report's own data files, so the
+re-drawn report states what the run measured, not a new measurement."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+STAGE1 = "stage 1"
+
+
+@dataclass
+class CommittedEvaluation:
+    """The manifold measures a report committed for one model: what notebook 01's tables read
+    of an evaluation (``position_error`` per method and horizon in cm, ``bone_error`` and
+    ``foot_skate`` per method), and its committed ``summary()``."""
+
+    position_error: dict
+    bone_error: dict
+    foot_skate: dict
+    recorded: dict = field(repr=False)
+
+    def summary(self) -> dict:
+        return self.recorded
+
+
+def committed_stage1(data_dir) -> CommittedEvaluation | None:
+    """The stage-1 measures notebook 01 committed in ``data_dir`` (``horizon_errors.csv``'s
+    ``(stage 1)`` columns, ``bone_and_foot_skate.csv``'s stage-1 half and ``summary.json``'s
+    ``stage1``), or None when the report holds none."""
+    data_dir = Path(data_dir)
+    paths = [data_dir / name for name in ("horizon_errors.csv", "bone_and_foot_skate.csv", "summary.json")]
+    if not all(p.is_file() for p in paths):
+        return None
+    recorded = json.loads(paths[2].read_text(encoding="utf-8")).get("stage1")
+    if not recorded:
+        return None
+    horizons = pd.read_csv(paths[0], index_col="horizon")
+    suffix = f" ({STAGE1})"
+    position_error = {c[: -len(suffix)]: horizons[c].to_numpy(dtype=np.float64) for c in horizons if c.endswith(suffix)}
+    quality = pd.read_csv(paths[1], header=[0, 1], index_col=0)
+    if STAGE1 not in quality.columns.get_level_values(0) or not position_error:
+        raise ValueError(f"{data_dir}: summary.json records a stage 1, but its tables do not")
+    stage1 = quality[STAGE1]
+    return CommittedEvaluation(position_error, stage1["bone-length error (cm)"].to_dict(),
+                               stage1["foot skate (cm/frame)"].to_dict(), recorded)
