@@ -384,6 +384,11 @@ summary = {
 atomic.write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
 print("wrote", ", ".join(sorted(p.name for p in out.iterdir())), "to", output_dir)
 
+# %% tags=["result-card"]
+from motion_transition.study.cards import data_card, show_card
+
+card = show_card(out, **data_card(summary, results))
+
 # %% [markdown]
 # ---
 # **Data credits.**

@@ -85,7 +85,7 @@ release_checkpoint = ""
 # checkpoint, the weights are release_checkpoint's and the training log and hardware are those
 # this report committed (Trainer.restore_release); nothing is exported. `make reports` sets it.
 restore_release = False
-n_examples = 2  # animated transitions (0: none: the sweeps' variant reports stay light)
+n_examples = 4  # content groups drawn as filmstrips and GIFs (0: none: the sweeps' variant reports stay light)
 n_samples = 4
 # Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
 # (another count may split the products differently, and a long rollout grows the difference).
@@ -113,8 +113,9 @@ from IPython.display import Markdown, display
 
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
-from motion_transition.study import plots, training_plots
+from motion_transition.study import filmstrip, training_plots
 from motion_transition.study.runner import report_folder
+from motion_transition.study.variant_pages import budget_sentence, readable
 from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.util.hardware import hardware_record
 from motion_transition.data.datasets import load_motion_data, select_split
@@ -127,7 +128,8 @@ from motion_transition.evaluation.benchmark import benchmark_method
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
 data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
-print(data.summary())
+display(Markdown(", ".join(f"{k.replace('_', ' ')} {v:,}" if isinstance(v, int) else f"{k} `{v}`"
+                           for k, v in data.summary().items()) + "."))
 
 # %% [markdown]
 # ## Training
@@ -188,14 +190,16 @@ if restored:
 else:
     run = trainer.run()
     hardware = hardware_record(trainer.device)
-print(run, f"(this call: {time.perf_counter() - t0:.0f} s)")
+display(Markdown(f"Step {run['step']:,} of {iterations:,}"
+                 + (" (finished)" if run.get("finished") else " (stopped by its wall-clock budget)" if
+                    run.get("stopped_by_budget") else "") + f"; this call took {time.perf_counter() - t0:.0f} s."))
 display(pd.Series(trainer.effective_weights(), name="effective weight of each raw term").to_frame())
 schedule = {"iterations_done": trainer.step, "iterations_planned": iterations,
             "paper_iterations": PAPER_SAMPLER_ITERATIONS,
             "fraction_of_paper": trainer.step / PAPER_SAMPLER_ITERATIONS,
             "epochs": trainer.step / trainer.iterations_per_epoch, "batch_size": batch_size,
             "training_seconds": trainer.elapsed, "hardware": hardware}
-pd.Series(schedule)
+Markdown(budget_sentence({"schedule": schedule}))
 
 # %% [markdown]
 # The paper trains for 300,000 iterations (about a day on an RTX 2080). The line above says how
@@ -241,8 +245,12 @@ plt.show()
 # %% [markdown]
 # ## Transitions beside the ground truth and the interpolation
 #
-# Test-split benchmark windows (centred, facing +X at the last context frame), 30-frame
-# transitions. Each animation shows the context, the transition and the target frame.
+# One test-split benchmark window per content group, picked by rule: the window whose hip
+# travels over the 30-frame transition nearest its group's median (not at random, not by eye).
+# Each strip: the last context frames (grey, given), the transition (blue, darker as time goes
+# on), the target frame (red) and the ground truth's target pose (dashed red, so that a miss
+# shows), the hip's trail and the floor; seen from 40° off the side. Beside the report, a GIF of
+# each (`02_sampler_data/motion/`), a file to keep.
 
 # %%
 ckpt_for_eval = Path(run_dir) / "inference.pt"
@@ -251,27 +259,15 @@ generator = TransitionGenerator.from_checkpoint(ckpt_for_eval, device)
 bench = benchmark.load_benchmark(data)
 C = bench.context
 n_show = 30
-rng = np.random.default_rng(seed)
-# At least one window is drawn: the samples below use the first, even with no animation.
-drawn = rng.choice(bench.num_windows, size=min(max(n_examples, 1), bench.num_windows), replace=False)
-examples = drawn[:n_examples]
-skel = bench.skeleton
-
-
-def sequence_positions(quats, roots):
-    return forward_kinematics_quat(np.asarray(quats, np.float64), np.asarray(roots, np.float64), skel.offsets, skel.parents)[1]
-
-
-for w in examples:
-    q, p = bench.local_quats[w:w + 1], bench.root_positions[w:w + 1]
-    gen = generator.generate_transition((q[:, :C], p[:, :C]), (q[:, C + n_show], p[:, C + n_show]), n_show)
-    iq, ip = benchmark.BASELINES["interp"](q, p, C, n_show)
-    truth = bench.global_positions[w, : C + n_show + 1]
-    model_seq = np.concatenate((truth[:C], gen["global_positions"][0], truth[-1:]))
-    interp_seq = np.concatenate((truth[:C], sequence_positions(iq, ip)[0], truth[-1:]))
-    anim = plots.animate_motions({"ground truth": truth, "sampler": model_seq, "interpolation": interp_seq}, skel.parents,
-                                 title=f"window {w} ({bench.contents[w]}), {n_show} frames")
-    display(plots.animation_html(anim))
+shown = dict(list(filmstrip.content_examples(generator, bench, n_show).items())[:n_examples])
+for group, example in shown.items():
+    fig = filmstrip.filmstrip_figure(example, bench.skeleton.parents)
+    display(fig)
+    gif = filmstrip.write_gif(out / "motion" / f"{filmstrip.file_stem(group)}.gif", example, bench.skeleton.parents)
+    display(Markdown(f"[{gif.name}]({out.name}/motion/{gif.name}) ({gif.stat().st_size / 1e3:.0f} kB): "
+                     f"the same transition, played."))
+# The samples below use one window: the first group's, else the first window.
+drawn = [example.window for example in shown.values()] or [0]
 
 # %% [markdown]
 # ## Several samples of one query
@@ -293,8 +289,9 @@ ax.plot(bench.root_positions[w, C:C + n_show + 1, 0], bench.root_positions[w, C:
 for name, roots in samples.items():
     ax.plot(roots[:, 0], roots[:, 2], label=name)
 ax.scatter([bench.root_positions[w, C + n_show, 0]], [bench.root_positions[w, C + n_show, 2]], c="r", marker="*", s=150, label="target")
-ax.set(xlabel="x (cm)", ylabel="z (cm)", title="hip trajectories of several samples", aspect="equal")
-ax.legend(fontsize=8)
+ax.set(xlabel="x (cm)", ylabel="z (cm)", title="hip trajectories of several samples")
+ax.set_aspect("equal", adjustable="datalim")
+ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
 plt.show()
 pd.DataFrame({name: np.linalg.norm(r[:, [0, 2]] - samples["seed 0"][:, [0, 2]], axis=-1) for name, r in samples.items()}).to_csv(
     out / "sample_spread.csv", index_label="frame")
@@ -333,14 +330,33 @@ if evaluate:
     methods = {"interp": benchmark.BASELINES["interp"], "model": model}
     results = benchmark.evaluate(bench, methods, (5, 15, 30, 45))
     summary["benchmark"] = results
-    display(benchmark.results_table(results).round(4))
+    display(readable(benchmark.results_table(results)).round(4).fillna("–"))
     if robustness:
         far = evaluation.far_targets(bench, methods)
         dur = evaluation.changed_duration(bench, methods, durations=tuple(durations), slow_factor=0)
         summary["far_targets"] = far.to_dict(orient="records")
         summary["changed_duration"] = dur.to_dict(orient="records")
-        display(far.round(3))
-        display(dur.round(3))
+        display(readable(far.set_index(["target", "method"])).round(3))
+        display(readable(dur.set_index(["frames", "speed", "method"]).drop(columns=["n_windows", "seconds"],
+                                                                           errors="ignore")).round(3))
+
+# %% [markdown]
+# ### Where it fails, drawn
+#
+# The queries above, on one window (the walk group's typical one): the target twice as far and
+# behind the character, the 30-frame transition squeezed into 5 frames and slowed down 10×. No
+# ground truth exists for them: the dashed red pose is the target asked for, and a blue last
+# pose far from it is a miss. These strips keep every pose where it stands (no spreading).
+
+# %%
+if robustness and n_examples:
+    failing = filmstrip.failure_examples(generator, bench, drawn[list(shown).index("walk")] if "walk" in shown
+                                         else drawn[0])
+    for name, example in failing.items():
+        display(filmstrip.filmstrip_figure(example, bench.skeleton.parents))
+        gif = filmstrip.write_gif(out / "motion" / f"fails-{filmstrip.file_stem(name)}.gif", example,
+                                  bench.skeleton.parents)
+        display(Markdown(f"[{gif.name}]({out.name}/motion/{gif.name}) ({gif.stat().st_size / 1e3:.0f} kB)"))
 
 # %% [markdown]
 # ## Does the sampler's `z` matter?
@@ -403,4 +419,14 @@ elif release_checkpoint:
     sha = trainer.export(release_checkpoint)
     summary["release"] = {"path": release_checkpoint, "sha256": sha}
 atomic.write_text(out / "summary.json", json.dumps(summary, indent=1, default=str))  # a sweep reads it as "done"
-print(json.dumps(summary.get("release", {}), indent=1))
+if summary.get("release"):
+    display(Markdown(f"Release: `{summary['release']['path']}`, sha256 `{summary['release']['sha256']}`."))
+
+
+# %% tags=["result-card"]
+from motion_transition.study.cards import show_card
+from motion_transition.study.variant_pages import variant_card
+
+if "benchmark" in summary:  # a run that was evaluated
+    card = show_card(out, **variant_card(summary, "How well does the sampler trained here make transitions, "
+                                                  "against Interpolation?", note=""))

@@ -155,3 +155,18 @@ def test_the_manifold_card_states_its_figures_and_budget_as_computed_by_hand():
     assert "14 of 32 latent dimensions" in card["answer"]
     assert card["budget"] == "3,000 iterations of batch 256 (6.0 % of the paper's 50,000), 40 min of training on " \
                              "Test CPU (bandai-namco-2)."
+
+
+def test_the_data_card_states_the_split_and_the_baselines_as_written():
+    summary = {"dataset": "d", "clips": 2902, "joints": 21, "contents": list("abcdefghij"), "styles": list("abcdefg"),
+               "train_clips": 2640, "test_clips": 262, "duration_min": {"train": 194.9, "test": 18.9, "total": 213.9},
+               "benchmark_test_windows": 542, "windows_65_at_40": {"train": 5703, "test": 542}}
+    lengths = ("5", "15", "30", "45")
+    baselines = {"interp": {"L2P": dict(zip(lengths, (1.01, 2.43, 3.13, 3.56)))},
+                 "zerovel": {"L2P": dict(zip(lengths, (2.27, 3.90, 5.52, 7.46)))},
+                 "ground_truth": {"foot_skate": dict(zip(lengths, (0.19, 0.21, 0.21, 0.20)))}}
+    card = cards.data_card(summary, baselines)
+    assert card["answer"] == ("2,902 clips, 214 min of motion (21 joints) in 10 contents × 7 styles; 2,640 clips train, "
+                              "262 test. On the 542 test windows Interpolation reaches L2P 1.01 / 2.43 / 3.13 at "
+                              "5 / 15 / 30 frames.")
+    assert ("L2P of standing still (zero velocity)", "2.27 / 3.90 / 5.52") in card["figures"]

@@ -91,3 +91,14 @@ def test_a_sampler_experiment_gets_the_same_page_linking_the_study(tmp_path):
     assert pages == [experiment / "02_sampler.html"]
     page = pages[0].read_text()
     assert 'href="../../index.html"' in page and "sweep" not in page.split("<h1>")[0]
+
+
+def test_readable_tables_name_their_units_and_speeds():
+    import pandas as pd
+
+    from motion_transition.study.variant_pages import readable
+
+    table = pd.DataFrame({"frames": [45], "speed": ["0.666667x"], "method": ["model"], "foot_skate": [0.3]})
+    out = readable(table.set_index(["frames", "speed", "method"]))
+    assert list(out.columns) == ["foot skate (cm/frame)"]
+    assert out.index[0] == (45, "0.67×", "the sampler")

@@ -52,9 +52,12 @@ def per_content(bench: BenchmarkSet, methods: dict, lengths=(5, 15, 30)) -> pd.D
     return pd.DataFrame(rows)
 
 
-def _query(bench: BenchmarkSet, n_frames: int, source_target: int, root_shift=None, index=None):
-    """Windows reduced to context + ``n_frames`` fillers + the target taken from frame
-    ``context + source_target``; optionally the target's root moved by ``root_shift (B, 3)``."""
+def changed_query(bench: BenchmarkSet, n_frames: int, source_target: int, root_shift=None, index=None):
+    """A query the benchmark does not ask: the windows (or those of ``index``) reduced to their
+    context, ``n_frames`` fillers and the target taken from frame ``context + source_target``
+    (so the transition is asked in ``n_frames`` frames), optionally the target's root moved by
+    ``root_shift`` (B, 3) cm. Returns (local quaternions, root positions) of C + n + 1 frames;
+    the fillers are the target repeated (a method reads only the context and the target)."""
     c = bench.context
     q = bench.local_quats if index is None else bench.local_quats[index]
     p = bench.root_positions if index is None else bench.root_positions[index]
@@ -121,7 +124,7 @@ def changed_duration(bench: BenchmarkSet, methods: dict, durations=(8, 15, 60), 
     if slow_factor:
         plans.append((source_length * slow_factor, np.arange(min(slow_windows, bench.num_windows))))
     for n, index in plans:
-        q, p = _query(bench, n, source_length, index=index)
+        q, p = changed_query(bench, n, source_length, index=index)
         prev = (bench.global_positions if index is None else bench.global_positions[index])[:, c - 1]
         for name, method in methods.items():
             t0 = time.perf_counter()
@@ -148,7 +151,7 @@ def far_targets(bench: BenchmarkSet, methods: dict, n_frames: int = 30, factors=
     rows = []
     for factor in (1.0, *factors):
         shift = offset * (factor - 1.0)
-        q, p = _query(bench, n_frames, n_frames, root_shift=shift)
+        q, p = changed_query(bench, n_frames, n_frames, root_shift=shift)
         target_root = p[:, c + n_frames]
         prev = bench.global_positions[:, c - 1]
         for name, method in methods.items():

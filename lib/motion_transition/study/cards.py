@@ -168,3 +168,24 @@ def manifold_card(summary: dict) -> dict:
               f"({summary['dataset']}).")
     return {"question": "Does the manifold's decoder reproduce held-out motion, and with feet that stay put?",
             "answer": answer, "figures": figures, "budget": budget}
+
+
+def data_card(summary: dict, baselines: dict) -> dict:
+    """The result card of notebook 00 (keyword arguments of :func:`show_card`) from its summary
+    and the baselines it scored: what the data set holds, how it is split, and how hard the
+    benchmark's windows are for Interpolation and for standing still."""
+    lengths = [str(n) for n in (5, 15, 30) if str(n) in baselines["interp"]["L2P"]]
+    interp, zero = baselines["interp"]["L2P"], baselines["zerovel"]["L2P"]
+    minutes = summary["duration_min"]
+    answer = (f"{summary['clips']:,} clips, {minutes['total']:.0f} min of motion ({summary['joints']} joints) in "
+              f"{len(summary['contents'])} contents × {len(summary['styles'])} styles; {summary['train_clips']:,} clips "
+              f"train, {summary['test_clips']:,} test. On the {summary['benchmark_test_windows']} test windows "
+              f"Interpolation reaches L2P {slash_join(interp[n] for n in lengths)} at {' / '.join(lengths)} frames.")
+    figures = [("training / test minutes", f"{minutes['train']:.1f} / {minutes['test']:.1f}"),
+               ("L2P of standing still (zero velocity)", slash_join(zero[n] for n in lengths)),
+               ("ground-truth foot skate (cm/frame)",
+                slash_join(baselines.get("ground_truth", {}).get("foot_skate", {}).get(n) for n in lengths)),
+               ("windows of 65 frames at 40: train / test",
+                f"{summary['windows_65_at_40']['train']:,} / {summary['windows_65_at_40']['test']:,}")]
+    return {"question": "What motion does the study learn from, and how hard is its benchmark?", "answer": answer,
+            "figures": figures, "budget": f"{summary['dataset']}; no training in this report."}

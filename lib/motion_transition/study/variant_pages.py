@@ -99,8 +99,13 @@ def _draw_losses(log: pd.DataFrame, fig) -> str:
     return f'<img alt="training loss of the variant" src="data:image/png;base64,{encoded}">'
 
 
-def variant_card(summary: dict) -> dict:
-    """The card of one variant run: its figures against Interpolation and the ground truth."""
+SWEEP_NOTE = " One run: the sweep's page judges the configuration against the method over its seeds."
+
+
+def variant_card(summary: dict, question: str = "What does this one run reach at the sweep's budget?",
+                 note: str = SWEEP_NOTE) -> dict:
+    """The card of one sampler run (a sweep's variant; notebook 02's own run): its figures
+    against Interpolation and the ground truth, and its budget."""
     bench = summary.get("benchmark", {})
     model, interp = bench.get("model", {}), bench.get("interp", {})
     truth = bench.get("ground_truth", {}).get("foot_skate", {})
@@ -110,15 +115,14 @@ def variant_card(summary: dict) -> dict:
     ratio = [model["L2P"][n] / interp["L2P"][n] for n in lengths]
     skate = [model["foot_skate"][n] / truth[n] if truth.get(n) else None for n in lengths]
     answer = (f"L2P {slash_join(ratio)} of Interpolation's at {' / '.join(lengths)} frames; its feet skate "
-              f"{slash_join(skate, '.1f')}× the ground truth's. One run: the sweep's page judges the "
-              f"configuration against the method over its seeds.")
+              f"{slash_join(skate, '.1f')}× the ground truth's.{note}")
     figures = [("L2P, this run against Interpolation",
                 f"{slash_join(model['L2P'][n] for n in lengths)} against {slash_join(interp['L2P'][n] for n in lengths)}")]
     if model.get("arrival_cm"):
         figures.append(("last frame to target (cm), against Interpolation",
                         f"{slash_join(model['arrival_cm'][n] for n in lengths)} against "
                         f"{slash_join(interp['arrival_cm'][n] for n in lengths)}"))
-    return card("What does this one run reach at the sweep's budget?", answer, figures, budget=budget_sentence(summary))
+    return card(question, answer, figures, budget=budget_sentence(summary))
 
 
 def budget_sentence(summary: dict) -> str:
@@ -138,6 +142,25 @@ def budget_sentence(summary: dict) -> str:
             if hardware.get("processor") else ""
         parts.append(f"{schedule['training_seconds'] / 60.0:.1f} min of training{where}")
     return ", ".join(parts) + "."
+
+
+# Column and level names of the summary's tables, as a reader reads them (units included).
+READABLE_NAMES = {"foot_skate": "foot skate (cm/frame)", "arrival_cm": "last frame to target (cm)",
+                  "last_frame_to_target_cm": "last frame to target (cm)", "frames_late": "frames late",
+                  "target_distance_cm": "target distance (cm)", "last_step_cm": "last step (cm)",
+                  "travel_windows": "windows that travel", "interp": "Interpolation", "model": "the sampler",
+                  "ground_truth": "ground truth", "zerovel": "zero velocity"}
+
+
+def readable(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with its column names and index labels in :data:`READABLE_NAMES`' words, and
+    its ``speed`` level or column (``"0.666667x"``) as ``0.67×``."""
+    out = table.rename(columns=READABLE_NAMES, index=READABLE_NAMES)
+    if "speed" in (out.index.names or []):
+        out = out.rename(index=_speed, level="speed")
+    if "speed" in out.columns:
+        out["speed"] = out["speed"].map(_speed)
+    return out
 
 
 def _speed(text) -> str:
