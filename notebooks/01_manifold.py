@@ -70,6 +70,8 @@ release_checkpoint = ""
 # checkpoint, the weights are release_checkpoint's and the training log and hardware are those
 # this report committed (Trainer.restore_release); nothing is exported. `make reports` sets it.
 restore_release = False
+# Where this report's committed figure data lie ("": reports/<data set>[-<split>]/01_manifold_data).
+committed_dir = ""
 # Frames per test sequence for the reconstruction checks: 27 gives horizons 1..25 (frame 0
 # gives the first velocity, frame 1 is the ground-truth start).
 eval_sequence_length = 27
@@ -180,7 +182,8 @@ if checkpoint_path.exists():
     print(f"found {checkpoint_path}: resuming (or loading, if finished)")
 
 trainer = Trainer(config, data)
-committed = Path("reports") / report_folder({"dataset": dataset, "split": split}) / output_dir.name
+committed = Path(committed_dir or Path("reports") / report_folder({"dataset": dataset, "split": split})
+                 / output_dir.name)
 restored = bool(restore_release) and not checkpoint_path.exists()
 if restored:
     outcome = trainer.restore_release(release_checkpoint, committed / "losses.csv")

@@ -85,6 +85,8 @@ release_checkpoint = ""
 # checkpoint, the weights are release_checkpoint's and the training log and hardware are those
 # this report committed (Trainer.restore_release); nothing is exported. `make reports` sets it.
 restore_release = False
+# Where this report's committed figure data lie ("": reports/<data set>[-<split>]/02_sampler_data).
+committed_dir = ""
 n_examples = 4  # content groups drawn as filmstrips and GIFs (0: none: the sweeps' variant reports stay light)
 n_samples = 4
 # Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
@@ -178,7 +180,8 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "
       f"precision {trainer.precision} on {trainer.device}")
-committed = Path("reports") / report_folder({"dataset": dataset, "split": split}) / out.name
+committed = Path(committed_dir or Path("reports") / report_folder({"dataset": dataset, "split": split})
+                 / out.name)
 restored = bool(restore_release) and not (Path(run_dir) / "checkpoint.pt").exists()
 t0 = time.perf_counter()
 if restored:

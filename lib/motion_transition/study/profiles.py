@@ -76,9 +76,12 @@ PROFILES = {
             "00_data": {},
             "01_manifold": {"run_dir": f"{_RUNS}/manifold", "batch_size": 32, "stage1_iterations": 40,
                             "stage2_iterations": 20, "ss_epochs": 0.5, "warmup_epochs": 0.5, "lr": 1e-3,
-                            "lr_final": 1e-4, "max_minutes": 0.0},   # budgets in iterations, not minutes
+                            "lr_final": 1e-4, "max_minutes": 0.0,   # budgets in iterations, not minutes
+                            # released like the real ones, so that CI draws 01 and 02 again from them
+                            "release_checkpoint": f"{_RUNS}/release/manifold.pt"},
             "02_sampler": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt", "run_dir": f"{_RUNS}/sampler",
-                           "batch_size": 4, "iterations": 10, "max_minutes": 0.0, "n_examples": 1, "n_samples": 2},
+                           "batch_size": 4, "iterations": 10, "max_minutes": 0.0, "n_examples": 1, "n_samples": 2,
+                           "release_checkpoint": f"{_RUNS}/release/sampler.pt"},
             "03_evaluation": {"sampler_checkpoint": f"{_RUNS}/sampler/inference.pt", "slow_factor": 10,
                               "slow_windows": 2, "timing_repeats": 2},
             "04_ablation_z_target": {"profile_budget": "tiny"},
