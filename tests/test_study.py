@@ -523,3 +523,22 @@ def test_a_kernel_that_dies_while_starting_is_started_again(tmp_path, monkeypatc
     monkeypatch.setattr(study.papermill, "execute_notebook", broken)
     (result,) = study.run_study("tiny", names=["00"], paths=paths)
     assert not result.ok and len(calls) == 1
+
+
+def test_the_revision_is_dirty_for_changed_code_not_for_the_reports_runs_write(tmp_path):
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "reports").mkdir()
+    (tmp_path / "reports" / "index.html").write_text("old")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "first")
+    clean = study._git_revision(tmp_path)
+    assert clean and not clean.endswith("-dirty")
+    (tmp_path / "reports" / "index.html").write_text("a run published here")
+    (tmp_path / "reports" / "new.html").write_text("and here")
+    assert study._git_revision(tmp_path) == clean
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert study._git_revision(tmp_path) == clean + "-dirty"

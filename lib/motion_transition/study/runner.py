@@ -188,19 +188,21 @@ def _first_line(source):
 
 
 def _git_revision(root):
-    """``git describe`` of the checkout, or None outside git or before the first commit."""
+    """``git describe`` of the checkout's code, ``-dirty`` when a tracked file outside
+    ``reports/`` differs from it (the reports are what runs write, so the study's own outputs
+    never mark a report's code as changed); None outside git or before the first commit."""
+    def git(*args):
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10)
+
     try:
-        done = subprocess.run(
-            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
+        described = git("describe", "--always", "--abbrev=12")
+        changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)reports")
     except (OSError, subprocess.SubprocessError):
         return None
-    if done.returncode != 0:
+    if described.returncode != 0 or not described.stdout.strip():
         return None
-    return done.stdout.strip() or None
+    dirty = changed.returncode != 0 or bool(changed.stdout.strip())
+    return described.stdout.strip() + ("-dirty" if dirty else "")
 
 
 # --------------------------------------------------------------------------- failures
