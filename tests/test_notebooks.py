@@ -11,8 +11,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# The reports that open with a result card so far (the others follow as they are re-rendered).
-CARDED = ("04_ablation_z_target", "05_ablation_z_dt", "07_size_sweep", "08_paper_tables")
+# The reports that open with a result card (06, a measurement of training speed, has none yet).
+CARDED = ("00_data", "01_manifold", "02_sampler", "03_evaluation", "04_ablation_z_target", "05_ablation_z_dt",
+          "07_size_sweep", "08_paper_tables")
 
 
 def _snapshot(folder: Path) -> dict:
@@ -50,6 +51,29 @@ def test_tiny_study_executes_every_notebook(tmp_path):
     assert (build / "runs" / "synthetic" / "manifold" / "checkpoint.pt").exists()
     assert (build / "runs" / "synthetic" / "ablations" / "z_target").is_dir()
     assert _snapshot(ROOT / "build" / "runs" / "synthetic") == published
+    _draw_again_without_the_run_folders(reports, build, tmp_path)
+
+
+def _draw_again_without_the_run_folders(reports, build, tmp_path):
+    """What `make reports` does for the real reports: 01 and 02 drawn again in a build folder
+    with no run folder, from the releases and the figure data the first pass committed."""
+    releases = build / "runs" / "synthetic" / "release"
+    again_reports, again_build = tmp_path / "again" / "reports", tmp_path / "again" / "build"
+    for notebook, extra in (("01_manifold", []),
+                            ("02_sampler", ["-p", f"manifold_checkpoint={releases / 'manifold.pt'}"])):
+        kind = notebook.split("_")[1]
+        kind = "manifold" if kind == "manifold" else "sampler"
+        proc = subprocess.run([sys.executable, "-m", "motion_transition.study", "--profile", "tiny", "--notebooks",
+                               notebook, "--reports-dir", str(again_reports), "--build-dir", str(again_build),
+                               "-p", "restore_release=true", "-p", f"release_checkpoint={releases / (kind + '.pt')}",
+                               "-p", f"committed_dir={reports / 'synthetic' / (notebook + '_data')}", *extra],
+                              cwd=ROOT, capture_output=True, text=True, timeout=1800)
+        assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+        page = (again_reports / "synthetic" / f"{notebook}.html").read_text()
+        assert "Drawn again from the release" in page and "result-card" in page
+        committed = (reports / "synthetic" / f"{notebook}_data" / "losses.csv").read_bytes()
+        assert (again_reports / "synthetic" / f"{notebook}_data" / "losses.csv").read_bytes() == committed
+    assert not (again_build / "runs" / "synthetic" / "manifold" / "checkpoint.pt").exists()   # nothing trained
 
 
 def test_every_notebook_enters_the_repository_root_first():
