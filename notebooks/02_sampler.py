@@ -432,4 +432,5 @@ from motion_transition.study.variant_pages import variant_card
 
 if "benchmark" in summary:  # a run that was evaluated
     card = show_card(out, **variant_card(summary, "How well does the sampler trained here make transitions, "
-                                                  "against Interpolation?", note=""))
+                                                  "against Interpolation and the paper?", note="",
+                                          against_paper=True))

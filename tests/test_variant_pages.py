@@ -102,3 +102,13 @@ def test_readable_tables_name_their_units_and_speeds():
     out = readable(table.set_index(["frames", "speed", "method"]))
     assert list(out.columns) == ["foot skate (cm/frame)"]
     assert out.index[0] == (45, "0.67×", "the sampler")
+
+
+def test_notebook_02_s_card_sets_the_paper_s_ratios_beside_the_run_s():
+    entry = variant_card(_summary(), "q", note="", against_paper=True)
+    name, value = entry["figures"][-1]
+    assert "LaFAN1" in name
+    # The paper's Table 1: L2P .20 / .56 / 1.12 over Interpolation's .37 / 1.24 / 2.31; foot skate
+    # .244 / .343 / .469 over the ground truth's .162 / .141 / .143.
+    assert value == "0.54 / 0.45 / 0.48; 1.5 / 2.4 / 3.3"
+    assert not entry["answer"].endswith("seeds.")   # 02's own run: no sweep note

@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 
 from motion_transition.study.cards import card, card_html, slash_join
-from motion_transition.study.paper_figures import PAPER_LENGTHS
+from motion_transition.study.paper_figures import PAPER_LENGTHS, PAPER_TABLE1
 from motion_transition.util import atomic
 
 DONE_MARKER = "sweep_done.json"
@@ -103,9 +103,10 @@ SWEEP_NOTE = " One run: the sweep's page judges the configuration against the me
 
 
 def variant_card(summary: dict, question: str = "What does this one run reach at the sweep's budget?",
-                 note: str = SWEEP_NOTE) -> dict:
+                 note: str = SWEEP_NOTE, against_paper: bool = False) -> dict:
     """The card of one sampler run (a sweep's variant; notebook 02's own run): its figures
-    against Interpolation and the ground truth, and its budget."""
+    against Interpolation and the ground truth, and its budget; with ``against_paper``, the
+    paper's method's ratios on LaFAN1 beside them (another data set: ratios, not figures)."""
     bench = summary.get("benchmark", {})
     model, interp = bench.get("model", {}), bench.get("interp", {})
     truth = bench.get("ground_truth", {}).get("foot_skate", {})
@@ -122,6 +123,14 @@ def variant_card(summary: dict, question: str = "What does this one run reach at
         figures.append(("last frame to target (cm), against Interpolation",
                         f"{slash_join(model['arrival_cm'][n] for n in lengths)} against "
                         f"{slash_join(interp['arrival_cm'][n] for n in lengths)}"))
+    if against_paper:
+        method, interp_paper = PAPER_TABLE1["paper"], PAPER_TABLE1["interp"]
+        truth_paper = PAPER_TABLE1["ground_truth"]["foot_skate"]
+        paper = dict(zip(PAPER_LENGTHS, (m / i for m, i in zip(method["L2P"], interp_paper["L2P"]))))
+        paper_skate = dict(zip(PAPER_LENGTHS, (m / t for m, t in zip(method["foot_skate"], truth_paper))))
+        figures.append(("the paper's method on LaFAN1 (another data set): L2P / Interpolation's; foot skate / "
+                        "the ground truth's", f"{slash_join(paper.get(int(n)) for n in lengths)}; "
+                                              f"{slash_join((paper_skate.get(int(n)) for n in lengths), '.1f')}"))
     return card(question, answer, figures, budget=budget_sentence(summary))
 
 
