@@ -172,8 +172,10 @@ PROFILES["heldout"]["description"] = ("Bandai-Namco-2 without three content clas
                                       "wave-both-hands), scored on them; run it with --notebooks 01,02,03")
 _HELD = "heldout-content"
 PROFILES["heldout"]["common"]["split"] = _HELD
+# No 00_data: it describes the whole data set and its standard split, which the headline study's
+# report already shows (run under this profile it would be published as the held-out one's).
 PROFILES["heldout"]["notebooks"] = {name: PROFILES["heldout"]["notebooks"][name] for name in
-                                    ("00_data", "01_manifold", "02_sampler", "03_evaluation")}
+                                    ("01_manifold", "02_sampler", "03_evaluation")}
 PROFILES["heldout"]["notebooks"]["01_manifold"].update(run_dir=f"{_RUNS}/{_HELD}/manifold",
                                                        release_checkpoint=f"{_RELEASE}/{_HELD}/manifold.pt")
 PROFILES["heldout"]["notebooks"]["02_sampler"].update(iterations=1600,   # its released run
