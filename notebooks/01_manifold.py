@@ -98,8 +98,7 @@ from motion_transition.evaluation import manifold as manifold_eval
 from motion_transition.study import plots, training_plots
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
-from motion_transition.study.runner import report_folder
-from motion_transition.study.committed import committed_stage1
+from motion_transition.study.committed import committed_folder, committed_stage1, restore_run
 from motion_transition.util.atomic import file_sha256
 from motion_transition.models.checkpoints import load_manifold, read_checkpoint
 from motion_transition.training.config import PAPER_MANIFOLD_ITERATIONS, TrainConfig
@@ -182,16 +181,12 @@ if checkpoint_path.exists():
     print(f"found {checkpoint_path}: resuming (or loading, if finished)")
 
 trainer = Trainer(config, data)
-committed = Path(committed_dir or Path("reports") / report_folder({"dataset": dataset, "split": split})
-                 / output_dir.name)
+committed = committed_folder(dataset, split, output_dir.name, committed_dir)
 restored = bool(restore_release) and not checkpoint_path.exists()
 if restored:
-    outcome = trainer.restore_release(release_checkpoint, committed / "losses.csv")
-    checkpoint_path = Path(release_checkpoint)
-    trained_on = json.loads((committed / "summary.json").read_text())["hardware"]
-    display(Markdown(f"**Drawn again from the release** `{release_checkpoint}` (sha256 "
-                     f"`{outcome['release_sha256'][:12]}…`) and the training log this report committed: "
-                     f"no training here; the training time and hardware below are the run's."))
+    taken_back = restore_run(trainer, release_checkpoint, committed)
+    outcome, trained_on, checkpoint_path = taken_back.outcome, taken_back.hardware, Path(release_checkpoint)
+    display(Markdown(taken_back.note))
 else:
     outcome = trainer.run()
     trained_on = None

@@ -116,8 +116,9 @@ from IPython.display import Markdown, display
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
 from motion_transition.study import filmstrip, training_plots
-from motion_transition.study.runner import report_folder
-from motion_transition.study.variant_pages import budget_sentence, readable
+from motion_transition.study.committed import committed_folder, restore_run
+from motion_transition.study.cards import budget_sentence
+from motion_transition.study.variant_pages import readable
 from motion_transition.data.skeleton import forward_kinematics_quat
 from motion_transition.util.hardware import hardware_record
 from motion_transition.data.datasets import load_motion_data, select_split
@@ -180,16 +181,13 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "
       f"precision {trainer.precision} on {trainer.device}")
-committed = Path(committed_dir or Path("reports") / report_folder({"dataset": dataset, "split": split})
-                 / out.name)
+committed = committed_folder(dataset, split, out.name, committed_dir)
 restored = bool(restore_release) and not (Path(run_dir) / "checkpoint.pt").exists()
 t0 = time.perf_counter()
 if restored:
-    run = trainer.restore_release(release_checkpoint, committed / "losses.csv")
-    hardware = json.loads((committed / "summary.json").read_text())["schedule"]["hardware"]
-    display(Markdown(f"**Drawn again from the release** `{release_checkpoint}` (sha256 `{run['release_sha256'][:12]}…`) "
-                     f"and the training log this report committed: no training here; the training time and "
-                     f"hardware below are the run's."))
+    taken_back = restore_run(trainer, release_checkpoint, committed, hardware_at=("schedule", "hardware"))
+    run, hardware = taken_back.outcome, taken_back.hardware
+    display(Markdown(taken_back.note))
 else:
     run = trainer.run()
     hardware = hardware_record(trainer.device)
@@ -427,8 +425,7 @@ if summary.get("release"):
 
 
 # %% tags=["result-card"]
-from motion_transition.study.cards import show_card
-from motion_transition.study.variant_pages import variant_card
+from motion_transition.study.cards import show_card, variant_card
 
 if "benchmark" in summary:  # a run that was evaluated
     card = show_card(out, **variant_card(summary, "How well does the sampler trained here make transitions, "

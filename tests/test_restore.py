@@ -5,6 +5,7 @@ stage-1 measures notebook 01 committed are read back as they were written."""
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -89,3 +90,19 @@ def test_a_checkpoint_from_before_a_model_setting_existed_is_the_same_run_at_its
     changed = Trainer(manifold_config(tmp_path / "b", model={**old["train_config"]["model"], "body": "full"}), data)
     with pytest.raises(TrainingError, match="other settings.*model"):
         changed.restore_release(before, log)
+
+
+def test_restore_run_reads_the_hardware_where_each_notebook_keeps_it(data, tmp_path, released):
+    import json
+
+    from motion_transition.study.committed import committed_folder, restore_run
+
+    _, release, log = released
+    (log.parent / "summary.json").write_text(json.dumps({"schedule": {"hardware": {"processor": "Test CPU"}}}))
+    taken = restore_run(Trainer(manifold_config(tmp_path / "fresh"), data), release, log.parent,
+                        hardware_at=("schedule", "hardware"))
+    assert taken.hardware == {"processor": "Test CPU"} and taken.outcome["finished"]
+    assert "Drawn again from the release" in taken.note
+    assert committed_folder("d", "standard", "01_manifold_data") == Path("reports/d/01_manifold_data")
+    assert committed_folder("d", "heldout-content", "x_data") == Path("reports/d-heldout-content/x_data")
+    assert committed_folder("d", "standard", "x_data", "elsewhere") == Path("elsewhere")

@@ -8,7 +8,8 @@ import re
 
 import pytest
 
-from motion_transition.study.variant_pages import render_variant_page, variant_card, write_variant_page
+from motion_transition.study.cards import variant_card
+from motion_transition.study.variant_pages import render_variant_page, write_variant_page
 
 
 def _summary():

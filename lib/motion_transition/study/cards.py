@@ -14,6 +14,7 @@ import html
 import json
 from pathlib import Path
 
+from motion_transition.study.paper_figures import PAPER_LENGTHS, PAPER_TABLE1
 from motion_transition.util import atomic
 
 CARD_TAG = "result-card"
@@ -97,6 +98,28 @@ def card_first(nb):
     return nb
 
 
+def benchmark_ratios(results: dict) -> tuple[list, list, list]:
+    """(lengths, L2P over Interpolation's, foot skate over the ground truth's) at the paper's
+    lengths that ``results`` (``benchmark.evaluate``'s form) holds; a ratio without its
+    ground truth is None."""
+    model, interp = results.get("model", {}), results.get("interp", {})
+    truth = results.get("ground_truth", {}).get("foot_skate", {})
+    lengths = [str(n) for n in PAPER_LENGTHS if str(n) in model.get("L2P", {})]
+    ratio = [model["L2P"][n] / interp["L2P"][n] for n in lengths]
+    skate = [model["foot_skate"][n] / truth[n] if truth.get(n) else None for n in lengths]
+    return lengths, ratio, skate
+
+
+def paper_ratios(lengths) -> tuple[list, list]:
+    """The paper's method on LaFAN1 at ``lengths`` (Table 1): L2P over Interpolation's and foot
+    skate over the ground truth's (None at a length the paper does not report)."""
+    method, interp, truth = PAPER_TABLE1["paper"], PAPER_TABLE1["interp"], PAPER_TABLE1["ground_truth"]["foot_skate"]
+    at = {n: k for k, n in enumerate(PAPER_LENGTHS)}
+    l2p = [method["L2P"][at[int(n)]] / interp["L2P"][at[int(n)]] if int(n) in at else None for n in lengths]
+    skate = [method["foot_skate"][at[int(n)]] / truth[at[int(n)]] if int(n) in at else None for n in lengths]
+    return l2p, skate
+
+
 # The study's own targets for the released pair on the benchmark (the paper sets none): L2P at
 # 30 frames within 0.40 of Interpolation's (the paper's method is at 0.48 of it on LaFAN1), the
 # last frame within 2.5 cm of the target at 30 frames, foot skate within 1.5 times the ground
@@ -107,14 +130,10 @@ EVALUATION_TARGETS = {"l2p_over_interpolation_at_30": 0.40, "arrival_cm_at_30": 
 def evaluation_card(results: dict, trained: dict) -> dict:
     """The result card of notebook 03 from its benchmark ``results`` (``benchmark.evaluate``)
     and the sampler's ``trained`` record (iterations, fraction of the paper's, hours, batch)."""
-    from motion_transition.study.paper_figures import PAPER_LENGTHS, PAPER_TABLE1
-
     model, interp = results["model"], results["interp"]
-    truth = results.get("ground_truth", {}).get("foot_skate", {})
-    lengths = [str(n) for n in PAPER_LENGTHS if str(n) in model["L2P"]]
-    ratio = [model["L2P"][n] / interp["L2P"][n] for n in lengths]
-    paper_ratio = [m / i for m, i in zip(PAPER_TABLE1["paper"]["L2P"], PAPER_TABLE1["interp"]["L2P"])]
-    skate = [model["foot_skate"][n] / truth[n] for n in lengths if truth.get(n)]
+    lengths, ratio, skate = benchmark_ratios(results)
+    paper_ratio = paper_ratios(lengths)[0]
+    skate = [s for s in skate if s is not None]
     joined = slash_join
     answer = (f"L2P {joined(ratio)} of Interpolation's at {' / '.join(lengths)} frames (the paper on LaFAN1: "
               f"{joined(paper_ratio)}); its feet skate {joined(skate, '.1f')}× the ground truth's.")
@@ -189,3 +208,50 @@ def data_card(summary: dict, baselines: dict) -> dict:
                 f"{summary['windows_65_at_40']['train']:,} / {summary['windows_65_at_40']['test']:,}")]
     return {"question": "What motion does the study learn from, and how hard is its benchmark?", "answer": answer,
             "figures": figures, "budget": f"{summary['dataset']}; no training in this report."}
+
+
+SWEEP_NOTE = " One run: the sweep's page judges the configuration against the method over its seeds."
+
+
+def variant_card(summary: dict, question: str = "What does this one run reach at the sweep's budget?",
+                 note: str = SWEEP_NOTE, against_paper: bool = False) -> dict:
+    """The card of one sampler run (a sweep's variant; notebook 02's own run): its figures
+    against Interpolation and the ground truth, and its budget; with ``against_paper``, the
+    paper's method's ratios on LaFAN1 beside them (another data set: ratios, not figures)."""
+    bench = summary.get("benchmark", {})
+    model, interp = bench.get("model", {}), bench.get("interp", {})
+    lengths, ratio, skate = benchmark_ratios(bench)
+    if not lengths:
+        raise ValueError("the variant's summary has no benchmark figures")
+    answer = (f"L2P {slash_join(ratio)} of Interpolation's at {' / '.join(lengths)} frames; its feet skate "
+              f"{slash_join(skate, '.1f')}× the ground truth's.{note}")
+    figures = [("L2P, this run against Interpolation",
+                f"{slash_join(model['L2P'][n] for n in lengths)} against {slash_join(interp['L2P'][n] for n in lengths)}")]
+    if model.get("arrival_cm"):
+        figures.append(("last frame to target (cm), against Interpolation",
+                        f"{slash_join(model['arrival_cm'][n] for n in lengths)} against "
+                        f"{slash_join(interp['arrival_cm'][n] for n in lengths)}"))
+    if against_paper:
+        paper, paper_skate = paper_ratios(lengths)
+        figures.append(("the paper's method on LaFAN1 (another data set): L2P / Interpolation's; foot skate / "
+                        "the ground truth's", f"{slash_join(paper)}; {slash_join(paper_skate, '.1f')}"))
+    return card(question, answer, figures, budget=budget_sentence(summary))
+
+
+def budget_sentence(summary: dict) -> str:
+    """The run's budget in a sentence: iterations against the plan and the paper's schedule,
+    training time, where it trained; the parts the summary lacks are left out."""
+    schedule = summary.get("schedule", {})
+    done, planned = schedule.get("iterations_done"), schedule.get("iterations_planned")
+    if done is None:
+        return ""
+    parts = [f"{done:,}" + (f" of {planned:,}" if planned else "") + " iterations"
+             + (f" of batch {schedule['batch_size']}" if schedule.get("batch_size") else "")]
+    if schedule.get("fraction_of_paper") is not None and schedule.get("paper_iterations"):
+        parts[0] += f" ({100 * schedule['fraction_of_paper']:.2f} % of the paper's {schedule['paper_iterations']:,})"
+    if schedule.get("training_seconds"):
+        hardware = schedule.get("hardware") or {}
+        where = f" on {hardware['processor']}, {hardware.get('torch_threads', '?')} thread(s)" \
+            if hardware.get("processor") else ""
+        parts.append(f"{schedule['training_seconds'] / 60.0:.1f} min of training{where}")
+    return ", ".join(parts) + "."

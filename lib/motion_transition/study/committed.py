@@ -50,3 +50,36 @@ def committed_stage1(data_dir) -> CommittedEvaluation | None:
     stage1 = quality[STAGE1]
     return CommittedEvaluation(position_error, stage1["bone-length error (cm)"].to_dict(),
                                stage1["foot skate (cm/frame)"].to_dict(), recorded)
+
+
+def committed_folder(dataset: str, split: str, data_folder: str, committed_dir: str = "") -> Path:
+    """Where a report's committed figure data lie: ``committed_dir`` when given, else
+    ``reports/<dataset>[-<split>]/<data_folder>`` (the folder the runner publishes it to)."""
+    from motion_transition.study.runner import report_folder
+
+    return Path(committed_dir or Path("reports") / report_folder({"dataset": dataset, "split": split}) / data_folder)
+
+
+@dataclass
+class RestoredRun:
+    """A finished run taken back for drawing its report again: what
+    :meth:`~motion_transition.training.trainer.Trainer.restore_release` returned, the hardware
+    the run trained on (from its committed summary), and a sentence saying so for the report."""
+
+    outcome: dict
+    hardware: dict
+    note: str
+
+
+def restore_run(trainer, release_checkpoint, committed: Path, hardware_at=("hardware",)) -> RestoredRun:
+    """``trainer`` takes its run back from ``release_checkpoint`` and the log committed in
+    ``committed``; the hardware is read from the committed ``summary.json`` at the keys
+    ``hardware_at`` (01 keeps it at the top, 02 under ``schedule``)."""
+    outcome = trainer.restore_release(release_checkpoint, Path(committed) / "losses.csv")
+    hardware = json.loads((Path(committed) / "summary.json").read_text(encoding="utf-8"))
+    for key in hardware_at:
+        hardware = hardware[key]
+    note = (f"**Drawn again from the release** `{release_checkpoint}` (sha256 `{outcome['release_sha256'][:12]}…`) "
+            f"and the training log this report committed: no training here; the training time and hardware "
+            f"below are the run's.")
+    return RestoredRun(outcome, hardware, note)

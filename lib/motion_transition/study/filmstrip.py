@@ -224,20 +224,25 @@ def typical_windows(groups, travel, per_group: int = 1) -> dict:
     return picked
 
 
+def _interpolated(bench, q, p, n_frames: int) -> np.ndarray:
+    """Global positions (n_frames, J, 3) of Interpolation's transition of one query (q, p: (1, T, ...))."""
+    from motion_transition.data.skeleton import forward_kinematics_quat
+    from motion_transition.evaluation.benchmark import BASELINES
+
+    iq, ip = BASELINES["interp"](q, p, bench.context, n_frames)
+    return forward_kinematics_quat(np.asarray(iq, np.float64), np.asarray(ip, np.float64), bench.skeleton.offsets,
+                                   bench.skeleton.parents)[1][0]
+
+
 def benchmark_example(generator, bench, window: int, n_frames: int = 30, title: str | None = None) -> Example:
     """The ``n_frames`` transition of benchmark window ``window`` (its context, then its frame
     ``context + n_frames`` as the target) by the ground truth, ``generator`` (a
     :class:`~motion_transition.inference.transition.TransitionGenerator`) and Interpolation."""
-    from motion_transition.data.skeleton import forward_kinematics_quat
-    from motion_transition.evaluation.benchmark import BASELINES
-
-    C, sk = bench.context, bench.skeleton
+    C = bench.context
     q, p = bench.local_quats[window:window + 1], bench.root_positions[window:window + 1]
     made = generator.generate_transition((q[:, :C], p[:, :C]), (q[:, C + n_frames], p[:, C + n_frames]), n_frames)
     truth = bench.global_positions[window, : C + n_frames + 1]
-    iq, ip = BASELINES["interp"](q, p, C, n_frames)
-    interpolated = forward_kinematics_quat(np.asarray(iq, np.float64), np.asarray(ip, np.float64), sk.offsets,
-                                           sk.parents)[1][0]
+    interpolated = _interpolated(bench, q, p, n_frames)
     motions = {"ground truth": truth,
                "sampler": np.concatenate((truth[:C], made["global_positions"][0], truth[-1:])),
                "interpolation": np.concatenate((truth[:C], interpolated, truth[-1:]))}
@@ -268,11 +273,9 @@ def changed_query_example(generator, bench, window: int, duration: int, factor: 
     ``window``'s ``n_frames`` target asked for in ``duration`` frames, its root moved along the
     ground to ``factor`` times its offset from the last context frame (2: twice as far; -1: as
     far behind). No ground truth exists for it; the ghost is the moved target pose."""
-    from motion_transition.data.skeleton import forward_kinematics_quat
-    from motion_transition.evaluation.benchmark import BASELINES
     from motion_transition.evaluation.experiments import changed_query
 
-    C, sk = bench.context, bench.skeleton
+    C = bench.context
     offset = bench.root_positions[window, C + n_frames] - bench.root_positions[window, C - 1]
     offset[1] = 0.0
     shift = (offset * (factor - 1.0))[None]
@@ -280,9 +283,7 @@ def changed_query_example(generator, bench, window: int, duration: int, factor: 
     made = generator.generate_transition((q[:, :C], p[:, :C]), (q[:, C + duration], p[:, C + duration]), duration)
     target_pose = bench.global_positions[window, C + n_frames] + shift[0]
     context = bench.global_positions[window, :C]
-    iq, ip = BASELINES["interp"](q, p, C, duration)
-    interpolated = forward_kinematics_quat(np.asarray(iq, np.float64), np.asarray(ip, np.float64), sk.offsets,
-                                           sk.parents)[1][0]
+    interpolated = _interpolated(bench, q, p, duration)
     motions = {"sampler": np.concatenate((context, made["global_positions"][0], target_pose[None])),
                "interpolation": np.concatenate((context, interpolated, target_pose[None]))}
     return Example(title or f"window {window}: its {n_frames}-frame target at {factor:g}× the distance, in "

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from motion_transition.study.cards import card, card_html, slash_join
-from motion_transition.study.paper_figures import PAPER_LENGTHS, PAPER_TABLE1
+from motion_transition.study.cards import card_html, variant_card
+from motion_transition.study.training_plots import training_curves
 from motion_transition.util import atomic
 
 DONE_MARKER = "sweep_done.json"
@@ -83,74 +83,14 @@ def _loss_figure(losses_csv: Path) -> str:
 
 def _draw_losses(log: pd.DataFrame, fig) -> str:
     ax = fig.subplots()
-    ax.plot(log["step"], log["loss"], color="#8c959f", alpha=0.35, linewidth=0.8, label="logged")
-    window = max(1, len(log) // 20)
-    ax.plot(log["step"], log["loss"].rolling(window, min_periods=1).mean(), color="#0969da", linewidth=1.6,
-            label=f"running mean of {window}")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("loss (weighted sum)")
-    ax.set_yscale("log")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
+    window = training_curves(ax, log, ["loss"], ylabel="loss (weighted sum)")
+    ax.set_title(f"faint: each logged point; line: running mean of {window}", fontsize=8, loc="left")
     ax.spines[["top", "right"]].set_visible(False)
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png")
     encoded = base64.b64encode(buffer.getvalue()).decode("ascii")
     return f'<img alt="training loss of the variant" src="data:image/png;base64,{encoded}">'
-
-
-SWEEP_NOTE = " One run: the sweep's page judges the configuration against the method over its seeds."
-
-
-def variant_card(summary: dict, question: str = "What does this one run reach at the sweep's budget?",
-                 note: str = SWEEP_NOTE, against_paper: bool = False) -> dict:
-    """The card of one sampler run (a sweep's variant; notebook 02's own run): its figures
-    against Interpolation and the ground truth, and its budget; with ``against_paper``, the
-    paper's method's ratios on LaFAN1 beside them (another data set: ratios, not figures)."""
-    bench = summary.get("benchmark", {})
-    model, interp = bench.get("model", {}), bench.get("interp", {})
-    truth = bench.get("ground_truth", {}).get("foot_skate", {})
-    lengths = [str(n) for n in PAPER_LENGTHS if str(n) in model.get("L2P", {})]
-    if not lengths:
-        raise ValueError("the variant's summary has no benchmark figures")
-    ratio = [model["L2P"][n] / interp["L2P"][n] for n in lengths]
-    skate = [model["foot_skate"][n] / truth[n] if truth.get(n) else None for n in lengths]
-    answer = (f"L2P {slash_join(ratio)} of Interpolation's at {' / '.join(lengths)} frames; its feet skate "
-              f"{slash_join(skate, '.1f')}× the ground truth's.{note}")
-    figures = [("L2P, this run against Interpolation",
-                f"{slash_join(model['L2P'][n] for n in lengths)} against {slash_join(interp['L2P'][n] for n in lengths)}")]
-    if model.get("arrival_cm"):
-        figures.append(("last frame to target (cm), against Interpolation",
-                        f"{slash_join(model['arrival_cm'][n] for n in lengths)} against "
-                        f"{slash_join(interp['arrival_cm'][n] for n in lengths)}"))
-    if against_paper:
-        method, interp_paper = PAPER_TABLE1["paper"], PAPER_TABLE1["interp"]
-        truth_paper = PAPER_TABLE1["ground_truth"]["foot_skate"]
-        paper = dict(zip(PAPER_LENGTHS, (m / i for m, i in zip(method["L2P"], interp_paper["L2P"]))))
-        paper_skate = dict(zip(PAPER_LENGTHS, (m / t for m, t in zip(method["foot_skate"], truth_paper))))
-        figures.append(("the paper's method on LaFAN1 (another data set): L2P / Interpolation's; foot skate / "
-                        "the ground truth's", f"{slash_join(paper.get(int(n)) for n in lengths)}; "
-                                              f"{slash_join((paper_skate.get(int(n)) for n in lengths), '.1f')}"))
-    return card(question, answer, figures, budget=budget_sentence(summary))
-
-
-def budget_sentence(summary: dict) -> str:
-    """The run's budget in a sentence: iterations against the plan and the paper's schedule,
-    training time, where it trained; the parts the summary lacks are left out."""
-    schedule = summary.get("schedule", {})
-    done, planned = schedule.get("iterations_done"), schedule.get("iterations_planned")
-    if done is None:
-        return ""
-    parts = [f"{done:,}" + (f" of {planned:,}" if planned else "") + " iterations"
-             + (f" of batch {schedule['batch_size']}" if schedule.get("batch_size") else "")]
-    if schedule.get("fraction_of_paper") is not None and schedule.get("paper_iterations"):
-        parts[0] += f" ({100 * schedule['fraction_of_paper']:.2f} % of the paper's {schedule['paper_iterations']:,})"
-    if schedule.get("training_seconds"):
-        hardware = schedule.get("hardware") or {}
-        where = f" on {hardware['processor']}, {hardware.get('torch_threads', '?')} thread(s)" \
-            if hardware.get("processor") else ""
-        parts.append(f"{schedule['training_seconds'] / 60.0:.1f} min of training{where}")
-    return ", ".join(parts) + "."
 
 
 # Column and level names of the summary's tables, as a reader reads them (units included).
@@ -161,10 +101,11 @@ READABLE_NAMES = {"foot_skate": "foot skate (cm/frame)", "arrival_cm": "last fra
                   "ground_truth": "ground truth", "zerovel": "zero velocity"}
 
 
-def readable(table: pd.DataFrame) -> pd.DataFrame:
-    """``table`` with its column names and index labels in :data:`READABLE_NAMES`' words, and
-    its ``speed`` level or column (``"0.666667x"``) as ``0.67×``."""
-    out = table.rename(columns=READABLE_NAMES, index=READABLE_NAMES)
+def readable(table: pd.DataFrame, names=None) -> pd.DataFrame:
+    """``table`` with its column names and index labels in :data:`READABLE_NAMES`' words (and
+    ``names``' where given), and its ``speed`` level or column (``"0.666667x"``) as ``0.67×``."""
+    words = {**READABLE_NAMES, **(names or {})}
+    out = table.rename(columns=words, index=words)
     if "speed" in (out.index.names or []):
         out = out.rename(index=_speed, level="speed")
     if "speed" in out.columns:
@@ -185,12 +126,8 @@ def _changed_duration_table(rows: list) -> str:
         return ""
     frame = pd.DataFrame(rows)
     keep = [c for c in ("frames", "speed", "method", "foot_skate", "last_frame_to_target_cm", "frames_late") if c in frame]
-    frame = frame[keep].rename(columns={"foot_skate": "foot skate (cm/frame)", "frames_late": "frames late",
-                                        "last_frame_to_target_cm": "last frame to target (cm)"})
-    frame["method"] = frame["method"].map({"model": "this variant", "interp": "Interpolation"}).fillna(frame["method"])
-    if "speed" in frame:
-        frame["speed"] = frame["speed"].map(_speed)
-    return _table_html(frame.set_index(["frames", "speed", "method"]), 2)
+    frame = readable(frame[keep].set_index(["frames", "speed", "method"]), {"model": "this variant"})
+    return _table_html(frame, 2)
 
 
 def render_variant_page(data_dir, sweep: str, variant: str, description: str = "", links=None) -> str:
