@@ -412,6 +412,10 @@ if realtime_latency:
         display(Markdown(latency.describe()))
     except StepperRefusal as refused:  # RTN, or a manifold row the compact path does not implement
         display(Markdown(f"Not timed: {refused}."))
+else:
+    display(Markdown("Not timed in this render (`realtime_latency` off: other runs shared the host, so a "
+                     "figure taken now would not be the machine's). The released pair's latency is the "
+                     "inference benchmark's (`benchmarks/bench_inference.py`), shown with its host in 03."))
 
 # %%
 if restored:

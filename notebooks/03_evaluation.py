@@ -26,7 +26,11 @@ sampler_checkpoint = "build/runs/synthetic/sampler/inference.pt"
 lengths = [5, 15, 30, 45]
 slow_factor = 100
 slow_windows = 8
+# Calls timed for the time per generated frame; 0 while other runs train: keep the figure an
+# earlier, quiet render of this report committed (its host stated), or say it was not timed.
 timing_repeats = 5
+# Where this report's committed figure data lie ("": reports/<data set>[-<split>]/03_evaluation_data).
+committed_dir = ""
 # Where the eager model is scored: "auto" is CUDA when present (the timing below is on the CPU).
 device = "auto"
 # Torch threads of every evaluation call: a fixed count gives the same figures whoever evaluates
@@ -53,12 +57,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import torch
 from IPython.display import Markdown, display
 
 from motion_transition.util import atomic
 from motion_transition.evaluation import benchmark, experiments as evaluation
-from motion_transition.evaluation.latency import bench_records, latency_table
+from motion_transition.evaluation.latency import bench_records, latency_table, read_latency
 from motion_transition.models.checkpoints import read_checkpoint
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.util.hardware import hardware_record
@@ -66,6 +69,7 @@ from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
 from motion_transition.inference import foot_lock
 from motion_transition.inference.transition import TransitionGenerator
 from motion_transition.evaluation.benchmark import benchmark_method
+from motion_transition.study.committed import committed_folder, kept_timing
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -245,16 +249,24 @@ far.round(3)
 # frame on an RTX 2080 with an AMD 3950X.
 
 # %%
-gen = TransitionGenerator.from_checkpoint(sampler_checkpoint)
-call_latency = evaluation.transition_call_latency(gen, bench, n_frames=30, repeats=timing_repeats)
-timing = {**call_latency.as_dict(), "hardware": hardware_record(),
-          "note": "includes the 9 warm-up frames of context per call"}
-atomic.write_text(out / "timing.json", json.dumps(timing, indent=1))
+if timing_repeats > 0:
+    gen = TransitionGenerator.from_checkpoint(sampler_checkpoint)
+    call_latency = evaluation.transition_call_latency(gen, bench, n_frames=30, repeats=timing_repeats)
+    timing = {**call_latency.as_dict(), "hardware": hardware_record(),
+              "note": "includes the 9 warm-up frames of context per call"}
+    timing_said = call_latency.describe()
+else:
+    timing = kept_timing(committed_folder(dataset, split, out.name, committed_dir))
+    timing_said = ("Not timed in this render, and no earlier timing was committed." if timing is None else
+                   "Not timed in this render (other runs shared the host); kept from the report's earlier "
+                   f"timing: {read_latency(timing).describe()}.")
+if timing is not None:
+    atomic.write_text(out / "timing.json", json.dumps(timing, indent=1))
 summary = {"trained": trained, "n_windows": bench.num_windows, "benchmark": results,
            "model_beats_interp_L2P": {str(k): bool(v) for k, v in beats.items()},
            "model_beats_interp_foot_skate": {str(k): bool(v) for k, v in beats_skate.items()}, "timing": timing}
 atomic.write_text(out / "summary.json", json.dumps(summary, indent=1))  # a sweep reads it as "done"
-Markdown(call_latency.describe())
+Markdown(timing_said)
 
 # %% [markdown]
 # ## Inference benchmark

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import torch
 
-from motion_transition.study.committed import committed_stage1
+from motion_transition.study.committed import committed_stage1, kept_timing
 from motion_transition.training.config import TrainingError
 from motion_transition.training.trainer import Trainer
 from test_train import manifold_config
@@ -106,3 +106,21 @@ def test_restore_run_reads_the_hardware_where_each_notebook_keeps_it(data, tmp_p
     assert committed_folder("d", "standard", "01_manifold_data") == Path("reports/d/01_manifold_data")
     assert committed_folder("d", "heldout-content", "x_data") == Path("reports/d-heldout-content/x_data")
     assert committed_folder("d", "standard", "x_data", "elsewhere") == Path("elsewhere")
+
+
+def test_a_render_that_does_not_time_keeps_the_committed_entry_or_none(tmp_path):
+    import json
+
+    from motion_transition.evaluation.latency import read_latency
+
+    assert kept_timing(tmp_path) is None  # nothing committed: the report says it was not timed
+    committed = REPORTS_03 / "timing.json"
+    kept = kept_timing(REPORTS_03)
+    assert kept == json.loads(committed.read_text())
+    assert read_latency(kept).cpu_model == kept["processor"]  # its host travels with it
+    (tmp_path / "timing.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="timing.json: a latency entry is a JSON object"):
+        kept_timing(tmp_path)
+
+
+REPORTS_03 = Path(__file__).resolve().parents[1] / "reports" / "bandai-namco-2" / "03_evaluation_data"

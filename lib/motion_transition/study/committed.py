@@ -83,3 +83,17 @@ def restore_run(trainer, release_checkpoint, committed: Path, hardware_at=("hard
             f"and the training log this report committed: no training here; the training time and hardware "
             f"below are the run's.")
     return RestoredRun(outcome, hardware, note)
+
+
+def kept_timing(committed: Path, file: str = "timing.json") -> dict | None:
+    """The latency entry an earlier render of a report committed in ``committed / file``, for a
+    render that does not time (other runs share the host, so a figure taken now would not be the
+    machine's): None when there is none, so the report says it was not timed rather than
+    inventing one. The entry is returned as committed, its host and load included."""
+    path = Path(committed) / file
+    if not path.is_file():
+        return None
+    entry = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(entry, dict):
+        raise ValueError(f"{path}: a latency entry is a JSON object, not {type(entry).__name__}")
+    return entry

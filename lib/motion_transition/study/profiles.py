@@ -236,13 +236,13 @@ DEFAULT_PROFILE = "tiny"
 POSITIVE_PARAMETERS = frozenset({
     "batch_size", "iterations", "stage1_iterations", "checkpoint_every", "lr", "lr_reference_batch",
     "min_transition", "max_transition", "latent_size", "experts", "lstm_size", "encoder_hidden", "encoding_size",
-    "time_embedding_size", "context_frames", "n_samples", "slow_windows", "timing_repeats", "inference_batch",
+    "time_embedding_size", "context_frames", "n_samples", "slow_windows", "inference_batch",
     "eval_sequence_length", "minutes_per_run", "budget_ms",
 })
 NON_NEGATIVE_PARAMETERS = frozenset({
     "seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "lr_final", "stage2_lr", "max_minutes", "threads",
     "kl_weight", "kl_free_bits", "kl_warmup_epochs", "target_noise_std", "t_zero", "time_embedding_clamp",
-    "n_examples", "slow_factor", "evaluation_threads", "latency_rounds", "foot_lock_frames",
+    "n_examples", "slow_factor", "evaluation_threads", "latency_rounds", "timing_repeats", "foot_lock_frames",
 })
 
 # Set by the runner or by notebook_parameters, never taken from a profile.
