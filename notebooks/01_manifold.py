@@ -103,6 +103,7 @@ from motion_transition.util.atomic import file_sha256
 from motion_transition.models.checkpoints import load_manifold, read_checkpoint
 from motion_transition.training.config import PAPER_MANIFOLD_ITERATIONS, TrainConfig
 from motion_transition.training.trainer import Trainer
+from motion_transition.training.log import RESUMES, read_resumes
 
 run_dir = Path(run_dir or f"build/runs/{dataset}/manifold")
 output_dir = Path(output_dir)
@@ -251,6 +252,9 @@ display(pd.Series(final["loss_scales"], name="loss scale (untrained value of eac
 # %%
 log = pd.read_csv(trainer.log_path)
 shutil.copy(trainer.log_path, output_dir / "losses.csv")
+resumes = read_resumes(trainer.run_dir / RESUMES)
+if resumes:
+    atomic.write_text(output_dir / RESUMES, json.dumps(resumes, indent=1))
 terms = ["loss", "rec", "kl", "foot", "bone"]
 fig, axes = plt.subplots(1, len(terms), figsize=(3.3 * len(terms), 3.0), sharex=True)
 ramp = (ss_epochs * per_epoch, 2 * ss_epochs * per_epoch)  # scheduled sampling rises from 0 to 1 here
@@ -263,6 +267,7 @@ for ax, term in zip(axes, terms):
         training_plots.training_curves(ax, logged, [term], ylabel=f"{term} (raw, before its scale)")
     ax.axvspan(*ramp, color="#f2cc60", alpha=0.25, linewidth=0)
     training_plots.mark_stages(ax, log, {2: "stage 2"})
+    training_plots.mark_resumes(ax, resumes)
     ax.set_title(term, fontsize=10)
 training_plots.wall_clock_axis(axes[0], log)
 fig.tight_layout()
@@ -271,7 +276,8 @@ display(Markdown(
     f"Faint: each logged point; line: a running mean. Shaded: the scheduled-sampling ramp "
     f"({ramp[0]:.0f}–{ramp[1]:.0f} it.), where the decoder is fed its own predictions more and more often, "
     f"so the reconstruction error *rises* there by design (it is measured on harder inputs), not a divergence. "
-    f"Dashed: stage 2 begins, adding the foot and bone terms (their scales enter the total, so `loss` jumps)."))
+    f"Dashed: stage 2 begins, adding the foot and bone terms (their scales enter the total, so `loss` jumps). "
+    + training_plots.resumes_sentence(resumes)))
 
 # %%
 steps = np.arange(stage1_iterations + stage2_iterations)

@@ -125,6 +125,7 @@ from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.models.model import StepperRefusal, target_noise_scale
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS, TrainConfig
 from motion_transition.training.trainer import Trainer
+from motion_transition.training.log import RESUMES, read_resumes
 from motion_transition.inference.transition import TransitionGenerator
 from motion_transition.evaluation.benchmark import benchmark_method
 
@@ -209,6 +210,9 @@ Markdown(budget_sentence({"schedule": schedule}))
 # %%
 log = pd.read_csv(Path(run_dir) / "log.csv")
 log.to_csv(out / "losses.csv", index=False)
+resumes = read_resumes(trainer.run_dir / RESUMES)
+if resumes:
+    atomic.write_text(out / RESUMES, json.dumps(resumes, indent=1))
 terms = [c for c in ("rot", "leg", "pos", "bone", "foot") if c in log]
 fig, axes = plt.subplots(1, 2, figsize=(13, 4), gridspec_kw={"width_ratios": [1.25, 1]})
 window = training_plots.training_curves(axes[0], log, terms, scale=trainer.effective_weights(), ylabel="weighted term")
@@ -218,10 +222,12 @@ training_plots.training_curves(axes[1], log, ["loss"], ylabel="weighted total")
 axes[1].set_title("total loss", fontsize=10)
 for ax in axes:
     training_plots.wall_clock_axis(ax, log)
+    training_plots.mark_resumes(ax, resumes)
 plt.tight_layout()
 plt.show()
 display(Markdown(f"Faint: each logged point (a random transition length each step, so the loss jumps); line: "
-                 f"the running mean of {window} points. Top axis: minutes of training on {hardware['processor']}."))
+                 f"the running mean of {window} points. Top axis: minutes of training on {hardware['processor']}. "
+                 + training_plots.resumes_sentence(resumes)))
 
 # %% [markdown]
 # ## The noise decay `λ(dt)`

@@ -107,6 +107,17 @@ def test_restore_run_reads_the_hardware_where_each_notebook_keeps_it(data, tmp_p
     assert committed_folder("d", "heldout-content", "x_data") == Path("reports/d-heldout-content/x_data")
     assert committed_folder("d", "standard", "x_data", "elsewhere") == Path("elsewhere")
 
+    # The resumes a report committed go back into the run folder with its log; none, none.
+    from motion_transition.training.log import RESUMES, read_resumes
+
+    (log.parent / RESUMES).write_text(json.dumps([{"step": 2, "seconds": 1.5, "note": "compiled step"}]))
+    again = Trainer(manifold_config(tmp_path / "again"), data)
+    restore_run(again, release, log.parent, hardware_at=("schedule", "hardware"))
+    assert read_resumes(again.run_dir / RESUMES) == [{"step": 2, "seconds": 1.5, "note": "compiled step"}]
+    (log.parent / RESUMES).unlink()
+    restore_run(again, release, log.parent, hardware_at=("schedule", "hardware"))
+    assert read_resumes(again.run_dir / RESUMES) == []
+
 
 def test_a_render_that_does_not_time_keeps_the_committed_entry_or_none(tmp_path):
     import json

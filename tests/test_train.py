@@ -19,6 +19,7 @@ from motion_transition.util.atomic import file_sha256
 from motion_transition.models.checkpoints import load_manifold
 from motion_transition.training.config import TrainConfig, TrainingError
 from motion_transition.training.trainer import Trainer
+from motion_transition.training.log import RESUMES, read_resumes, record_resume
 
 TINY_MANIFOLD = dict(latent_size=4, hidden_size=16, experts=2, gate_hidden=8)
 STEPS = 8   # N: stage 1 is 3 steps, so both halves of an interrupted run span a stage boundary or stage 2
@@ -99,6 +100,12 @@ def test_run_paused_with_stop_at_step_and_resumed_is_bit_identical(data, tmp_pat
         for name, value in straight_opt[k].items():
             assert torch.equal(value, resumed_opt[k][name]), f"optimiser {k}.{name} differs"
     assert log_rows(run_dir) == log_rows(tmp_path / "straight")
+    # The resume is recorded beside the log (a loss curve cannot show it), with the training
+    # time the checkpoint carried; the run that went straight through records none.
+    resumes = read_resumes(run_dir / RESUMES)
+    assert [r["step"] for r in resumes] == [STEPS // 2]
+    assert resumes[0]["seconds"] == round(first.elapsed, 2)
+    assert read_resumes(tmp_path / "straight" / RESUMES) == []
 
 
 def test_finished_run_returns_at_once(data, tmp_path):
@@ -107,6 +114,17 @@ def test_finished_run_returns_at_once(data, tmp_path):
     outcome = again.run()
     assert outcome["finished"] and again.step == STEPS
     assert_same_parameters(trainer, again)
+    assert read_resumes(tmp_path / "straight" / RESUMES) == []  # taking up a finished run is no resume
+
+
+def test_a_record_of_resumes_that_is_not_one_is_refused_naming_it(tmp_path):
+    record_resume(tmp_path, 40, 12.345, note="another host")
+    record_resume(tmp_path, 80, 30.0)
+    assert read_resumes(tmp_path / RESUMES) == [{"step": 40, "seconds": 12.35, "note": "another host"},
+                                                 {"step": 80, "seconds": 30.0}]
+    (tmp_path / RESUMES).write_text('{"step": 3}')
+    with pytest.raises(ValueError, match="resumes.json: not a record of resumes"):
+        read_resumes(tmp_path / RESUMES)
 
 
 def test_a_run_folder_another_process_trains_is_refused_and_left_alone(data, tmp_path, hold_lock):

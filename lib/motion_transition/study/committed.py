@@ -12,6 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from motion_transition.training.log import RESUMES
+from motion_transition.util import atomic
+
 STAGE1 = "stage 1"
 
 
@@ -76,6 +79,12 @@ def restore_run(trainer, release_checkpoint, committed: Path, hardware_at=("hard
     ``committed``; the hardware is read from the committed ``summary.json`` at the keys
     ``hardware_at`` (01 keeps it at the top, 02 under ``schedule``)."""
     outcome = trainer.restore_release(release_checkpoint, Path(committed) / "losses.csv")
+    # The resumes the report committed go back with the log, so the figure marks them again.
+    resumes = Path(committed) / RESUMES
+    if resumes.is_file():
+        atomic.write_text(Path(trainer.run_dir) / RESUMES, resumes.read_text(encoding="utf-8"))
+    else:
+        (Path(trainer.run_dir) / RESUMES).unlink(missing_ok=True)
     hardware = json.loads((Path(committed) / "summary.json").read_text(encoding="utf-8"))
     for key in hardware_at:
         hardware = hardware[key]

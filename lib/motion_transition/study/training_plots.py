@@ -58,6 +58,27 @@ def mark_stages(ax, log: pd.DataFrame, names=None, x: str = "step"):
     return marks
 
 
+def mark_resumes(ax, resumes, x: str = "step"):
+    """A dotted line at each recorded resume (``training.log.read_resumes``'s entries), labelled
+    at the bottom so that it does not meet :func:`mark_stages`' labels; returns the steps."""
+    marks = []
+    for entry in resumes:
+        at = float(entry["step"])
+        ax.axvline(at, color="#8250df", linestyle=":", linewidth=1.1)
+        ax.annotate("resumed", (at, 0.0), xycoords=("data", "axes fraction"), xytext=(3, 3),
+                    textcoords="offset points", fontsize=7, color="#8250df")
+        marks.append(at)
+    return marks
+
+
+def resumes_sentence(resumes) -> str:
+    """What a loss figure says of its resumes: where they were, and any note recorded with them."""
+    if not resumes:
+        return "No resume recorded: the run trained in one go, or its log predates the record of resumes."
+    parts = [f"{int(e['step']):,}" + (f" ({e['note']})" if e.get("note") else "") for e in resumes]
+    return f"Dotted: the run was resumed from its checkpoint at iteration {', '.join(parts)}."
+
+
 def wall_clock_axis(ax, log: pd.DataFrame, x: str = "step", seconds: str = "seconds"):
     """A top axis in minutes of training, read off the log's wall-clock column (which
     resumes count on from the checkpoint's training time); None when the log has no clock."""

@@ -54,7 +54,7 @@ from motion_transition.training import finetune
 from motion_transition.training.checkpointing import CheckpointMixin
 from motion_transition.training.compiled import compiled_step
 from motion_transition.training.config import CENTIMETRES_PER_METRE, LR_BATCH_POWER, TrainConfig, TrainingError
-from motion_transition.training.log import append_log, log_fields, truncate_log
+from motion_transition.training.log import RESUMES, append_log, log_fields, record_resume, truncate_log
 from motion_transition.training.losses import bone_loss, foot_ground_speed, foot_loss, kl_loss, stack_states
 from motion_transition.training.windows import manifold_statistics, sampler_statistics, states_at, training_frames
 from motion_transition.util import atomic, hardware
@@ -510,9 +510,12 @@ class Trainer(CheckpointMixin):
         self._barrier()
         if self.checkpoint_path.exists():
             self.load_checkpoint()
+            if self.is_main and self.step < min(self.total_iterations, cfg.stop_at_step or self.total_iterations):
+                record_resume(self.run_dir, self.step, self.elapsed)  # a finished run taken up is no resume
         else:
-            if self.is_main and self.log_path.exists():
-                self.log_path.unlink()
+            if self.is_main:
+                for stale in (self.log_path, self.run_dir / RESUMES):
+                    stale.unlink(missing_ok=True)
             if not self.loss_scales:   # a fine-tune has its init checkpoint's
                 self.measure_loss_scales()
         if self.is_main:
