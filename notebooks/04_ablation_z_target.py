@@ -65,7 +65,7 @@ SWEEP = "z_target"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
                                      iterations, batch_size, manifold_checkpoint, reports_dir)
 out = setup.out
-setup.variants_table()
+setup.variants_overview()
 
 # %% [markdown]
 # ## Running the sweep

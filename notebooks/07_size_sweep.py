@@ -59,7 +59,7 @@ from motion_transition.study import sweep_plots, sweep_claims, sweep_results
 # reused, and the paper's setting is copied from the other sweeps when they ran it alike.
 sweep = sweep_results.sweep_notebook("lstm_size", variants, profile_budget, dataset, data_path, output_dir, seed,
                                      iterations, batch_size, manifold_checkpoint, reports_dir)
-display(sweep.variants_table())
+display(sweep.variants_overview())
 records, table, configs = sweep.run(run_sweeps)
 display(Markdown(sweep.describe(table)))
 out = sweep.out

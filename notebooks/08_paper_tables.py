@@ -66,7 +66,7 @@ SWEEP = "paper_tables"
 setup = sweep_results.sweep_notebook(SWEEP, variants, profile_budget, dataset, data_path, output_dir, seed,
                                      iterations, batch_size, manifold_checkpoint, reports_dir)
 out = setup.out
-setup.variants_table()
+setup.variants_overview()
 
 # %% [markdown]
 # ## Running the rows

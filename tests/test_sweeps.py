@@ -527,6 +527,22 @@ def test_the_variants_table_gives_the_sizes_a_paper_size_check_trains_at(sandbox
     assert setup.variants_table().set_index("variant")["finished"].to_dict() == {"paper-s0": True, "paper@1024-s0": False}
 
 
+
+def test_the_variants_overview_says_per_group_what_changes_from_the_method(sandbox):
+    chosen = sweeps.select_variants("z_target", ["paper-s0", "paper-s1", "std=0.25", "none@heldout-s0"], profile="full")
+    chosen += sweeps.select_variants("paper_tables", ["ae-s0"], profile="full")
+    (sandbox / "out").mkdir()
+    setup = sweep_results.SweepNotebook("z_target", "synthetic", "full", chosen, sweeps.base_parameters("full"),
+                                        sandbox / "out", sandbox / "reports")
+    overview = setup.variants_overview()
+    assert overview.loc["paper"].tolist() == ["—", "512 / 256 / 128 / 128", "0, 1", "0 of 2"]
+    assert overview.loc["std=0.25", "changes from the method"] == "target_noise_std = 0.25"
+    assert overview.loc["none@heldout", "changes from the method"] == (
+        "target_noise = False; trained on the heldout-content split")
+    assert overview.loc["ae", "changes from the method"] == "its own manifold, variational = False"
+    assert len(pd.read_csv(sandbox / "out" / "variants.csv")) == 5  # each variant, kept as data
+
+
 def test_a_variants_weights_are_found_through_the_twin_it_was_copied_from(sandbox):
     runner = FakeRunner()
     base = sweeps.base_parameters("tiny")

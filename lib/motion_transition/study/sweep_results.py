@@ -340,6 +340,26 @@ def _sampler_sizes(parameters: dict) -> dict:
     return {field: int(parameters.get(field, getattr(SamplerConfig, field))) for field in SIZE_FIELDS}
 
 
+def _changed_settings(variant: Variant) -> str:
+    """The settings ``variant`` gives other values than the sampler's and the trainer's defaults
+    (the paper's), sizes and seed aside (shown apart): ``"name = value"``, joined; its own
+    manifold's settings and another split said in words; ``"—"`` for none."""
+    from motion_transition.training.config import TrainConfig
+
+    said = []
+    for name, value in variant.parameters.items():
+        if name in SIZE_FIELDS or name in ("seed", "manifold_checkpoint"):
+            continue
+        if name == "split":
+            said.append(f"trained on the {value} split")
+            continue
+        default = getattr(SamplerConfig, name, getattr(TrainConfig, name, None))
+        if value != default:
+            said.append(f"{name} = {value:g}" if isinstance(value, float) else f"{name} = {value}")
+    said += [f"its own manifold, {name} = {value}" for name, value in variant.manifold.items()]
+    return "; ".join(said) or "—"
+
+
 def _weights_of(marker) -> Path | None:
     """``inference.pt`` of the run folder a done-marker says trained the variant, or None."""
     if not marker or not marker.get("trained_in"):
@@ -374,6 +394,22 @@ class SweepNotebook:
                               **_sampler_sizes(v.parameters), "seed": v.parameters.get("seed", self.base["seed"]),
                               "finished": self._done_marker(v.name) is not None}
                              for v in self.chosen])
+
+    def variants_overview(self) -> pd.DataFrame:
+        """:meth:`variants_table` as a reader takes it in: one row per group, what it changes
+        from the method's settings (in the settings' own names), the sampler's sizes, its seeds
+        and how many have finished. The per-variant table is written to ``variants.csv``."""
+        table = self.variants_table()
+        table.drop(columns=["what it tests"]).to_csv(self.out / "variants.csv", index=False)
+        rows = []
+        for group, members in table.groupby("group", sort=False):
+            first = next(v for v in self.chosen if v.name == members["variant"].iloc[0])
+            sizes = " / ".join(str(int(members[f].iloc[0])) for f in SIZE_FIELDS)
+            rows.append({"group": group, "changes from the method": _changed_settings(first),
+                         "LSTM / encoder / encoding / z_dt sizes": sizes,
+                         "seeds": ", ".join(str(int(s)) for s in members["seed"]),
+                         "finished": f"{int(members['finished'].sum())} of {len(members)}"})
+        return pd.DataFrame(rows).set_index("group")
 
     def run(self, run_sweeps: bool = True):
         """Run (or resume, or reuse) the variants when ``run_sweeps``, then gather them:
