@@ -3,8 +3,10 @@ figures worked out by hand, nothing loaded from outside the page, and bad folder
 
 from __future__ import annotations
 
+import html
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -87,11 +89,34 @@ def test_a_sampler_experiment_gets_the_same_page_linking_the_study(tmp_path):
     experiment = tmp_path / "experiments" / "loss-units-cm"
     data = _folder(experiment)
     data.rename(experiment / "02_sampler_data")
-    (tmp_path / "experiments" / "kl-warmup" / "01_manifold_data").mkdir(parents=True)  # a manifold's: not a sampler page
+    (tmp_path / "experiments" / "kl-warmup" / "01_manifold_data").mkdir(parents=True)  # no summary: no page
     pages = write_experiment_pages(tmp_path)
     assert pages == [experiment / "02_sampler.html"]
     page = pages[0].read_text()
     assert 'href="../../index.html"' in page and "sweep" not in page.split("<h1>")[0]
+
+
+def test_a_manifold_experiment_gets_a_page_of_its_own_committed_figures(tmp_path):
+    import shutil
+
+    import pandas as pd
+
+    from motion_transition.study.cards import manifold_card
+    from motion_transition.study.variant_pages import MANIFOLD_HORIZONS, write_experiment_pages
+
+    committed = Path(__file__).resolve().parents[1] / "reports" / "synthetic" / "01_manifold_data"
+    data = tmp_path / "experiments" / "kl-warmup" / "01_manifold_data"
+    shutil.copytree(committed, data)
+    (pages,) = [write_experiment_pages(tmp_path)]
+    assert pages == [data.parent / "01_manifold.html"]
+    page = pages[0].read_text()
+    summary = json.loads((committed / "summary.json").read_text())
+    assert html.escape(manifold_card(summary)["answer"]) in page
+    horizons = pd.read_csv(committed / "horizon_errors.csv", index_col="horizon")
+    for h in MANIFOLD_HORIZONS:
+        if h in horizons.index:  # the rollout's error at that horizon, as committed, to 2 digits
+            assert f"{horizons.loc[h, 'posterior']:.2f}" in page.split(f"<th>{h} frame")[1].split("</tr>")[0]
+    assert "<script" not in page and "http" not in page and "scheduled-sampling ramp" in page
 
 
 def test_readable_tables_name_their_units_and_speeds():

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from motion_transition.study.cards import card_html, variant_card
-from motion_transition.study.training_plots import training_curves
+from motion_transition.study.cards import card, card_html, manifold_card, variant_card
+from motion_transition.study.training_plots import mark_stages, training_curves
 from motion_transition.util import atomic
 
 DONE_MARKER = "sweep_done.json"
@@ -67,7 +67,7 @@ def _table_html(table: pd.DataFrame, digits: int = 3) -> str:
     return table.to_html(classes="figures", float_format=lambda v: f"{v:.{digits}f}", na_rep="–", border=0)
 
 
-def _loss_figure(losses_csv: Path) -> str:
+def _loss_figure(losses_csv: Path, stages: bool = False, ramp=None) -> str:
     """The training loss against iterations (the raw points faint, a running mean over them) as
     an embedded PNG, or "" when the run logged none."""
     if not losses_csv.is_file():
@@ -78,12 +78,16 @@ def _loss_figure(losses_csv: Path) -> str:
     from matplotlib.figure import Figure
 
     with _DRAWING:  # matplotlib's text layout is not thread-safe, and a sweep lands variants from threads
-        return _draw_losses(log, Figure(figsize=(7.0, 2.4), dpi=96))
+        return _draw_losses(log, Figure(figsize=(7.0, 2.4), dpi=96), stages, ramp)
 
 
-def _draw_losses(log: pd.DataFrame, fig) -> str:
+def _draw_losses(log: pd.DataFrame, fig, stages: bool = False, ramp=None) -> str:
     ax = fig.subplots()
     window = training_curves(ax, log, ["loss"], ylabel="loss (weighted sum)")
+    if stages:  # the manifold's stage 2 adds terms to the total: its jump is the boundary, not a divergence
+        mark_stages(ax, log, {2: "stage 2"})
+    if ramp:  # scheduled sampling feeds the decoder its own output more and more: the loss rises by design
+        ax.axvspan(*ramp, color="#f2cc60", alpha=0.25, linewidth=0)
     ax.set_title(f"faint: each logged point; line: running mean of {window}", fontsize=8, loc="left")
     ax.spines[["top", "right"]].set_visible(False)
     fig.tight_layout()
@@ -179,10 +183,66 @@ def write_variant_page(data_dir, html_path, sweep: str, variant: str, descriptio
     return html_path
 
 
+# Horizons of notebook 01's rollout table a reader compares (frames); the last is its card's.
+MANIFOLD_HORIZONS = (1, 5, 10, 25)
+
+
+def render_manifold_page(data_dir, name: str, description: str = "", links=None) -> str:
+    """The page of a manifold experiment (a notebook-01 run) from its data folder alone: its
+    card, its rollout error by horizon, its bone-length error and foot skate after each stage,
+    its loss with the stage boundary marked, and its settings folded away."""
+    data_dir = Path(data_dir)
+    summary = _read_json(data_dir / "summary.json")
+    esc = html.escape
+    parts = ["<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
+             f"<title>experiment / {esc(name)}</title>{_STYLE}</head><body>",
+             '<p class="note">' + " · ".join(f'<a href="{esc(href)}">{esc(text)}</a>' for text, href in
+                                             (links or [("the study", "../../index.html")])) + "</p>",
+             f"<h1>experiment / {esc(name)}</h1>", f"<p>{esc(description)}</p>" if description else "",
+             card_html(card(**manifold_card(summary)))]
+    horizons = data_dir / "horizon_errors.csv"
+    if horizons.is_file():
+        table = pd.read_csv(horizons, index_col="horizon")
+        table = table.loc[[h for h in MANIFOLD_HORIZONS if h in table.index]]
+        table.index = [f"{h} frame{'s' if h > 1 else ''}" for h in table.index]
+        parts += ["<h2>Leg position error of the rollout (cm)</h2>",
+                  '<p class="note">The decoder rolled out on the test split from the posterior z, the prior z, and '
+                  "a constant-velocity guess, by frames ahead; the (stage 1) columns are the model before stage 2.</p>",
+                  _table_html(readable(table, {"posterior": "posterior z", "prior": "prior z",
+                                               "constant_velocity": "constant velocity"}), 2)]
+    quality = data_dir / "bone_and_foot_skate.csv"
+    if quality.is_file():
+        table = pd.read_csv(quality, header=[0, 1], index_col=0)
+        table.index.name = None
+        parts += ["<h2>Bone-length error and foot skate, after each stage</h2>",
+                  _table_html(readable(table, {"posterior": "posterior z", "prior": "prior z",
+                                               "constant_velocity": "constant velocity"}), 3)]
+    schedule, iterations = summary.get("schedule", {}), summary.get("iterations", {})
+    ramp = None
+    if schedule.get("ss_epochs") and iterations.get("iterations_per_epoch"):
+        start = schedule["ss_epochs"] * iterations["iterations_per_epoch"]
+        ramp = (start, 2 * start)
+    figure = _loss_figure(data_dir / "losses.csv", stages=True, ramp=ramp)
+    if figure:
+        parts += ["<h2>Training</h2>", figure]
+        if ramp:
+            parts.append(f'<p class="note">Shaded: the scheduled-sampling ramp ({ramp[0]:.0f}–{ramp[1]:.0f} it.), '
+                         "where the decoder is fed its own predictions more and more often, so its loss rises "
+                         "there by design. Dashed: stage 2 adds the foot and bone terms to the total.</p>")
+    settings = {**{f"schedule: {k}": v for k, v in summary.get("schedule", {}).items()},
+                **{f"model: {k}": v for k, v in summary.get("model", {}).items()},
+                "run folder": summary.get("run_dir", "?"), "profile": summary.get("profile", "?")}
+    rows = "".join(f"<tr><td>{esc(k)}</td><td>{esc(json.dumps(v))}</td></tr>" for k, v in settings.items())
+    parts += ["<details><summary>The manifold's settings</summary>", f'<table class="figures">{rows}</table>',
+              "</details>", "</body></html>\n"]
+    return "".join(parts)
+
+
 def write_experiment_pages(dataset_dir) -> list[Path]:
-    """The same page for each sampler experiment of a data set (``experiments/<name>/02_sampler``,
-    a one-off run that decided a recipe choice): rendered from its data folder, in place of the
-    full notebook report. Returns the pages written."""
+    """A page for each experiment of a data set (``experiments/<name>/02_sampler`` or
+    ``01_manifold``, a one-off run that decided a recipe choice): a sampler's as a sweep variant's,
+    a manifold's by :func:`render_manifold_page`, each from its data folder, in place of the full
+    notebook report. Returns the pages written."""
     pages = []
     for data_dir in sorted(Path(dataset_dir).glob("experiments/*/02_sampler_data")):
         if not (data_dir / "summary.json").is_file():
@@ -191,6 +251,17 @@ def write_experiment_pages(dataset_dir) -> list[Path]:
         pages.append(write_variant_page(data_dir, data_dir.parent / "02_sampler.html", "experiment", name,
                                         f"the sampler experiment {name} (docs/results.md says what it decided)",
                                         links=[("the study", "../../index.html")]))
+    for data_dir in sorted(Path(dataset_dir).glob("experiments/*/01_manifold_data")):
+        if not (data_dir / "summary.json").is_file():
+            continue
+        name = data_dir.parent.name
+        page = render_manifold_page(data_dir, name, f"the manifold experiment {name} (docs/results.md says what "
+                                                    "it decided)")
+        html_path = data_dir.parent / "01_manifold.html"
+        if html_path.exists() and not html_path.is_file():
+            raise ValueError(f"{html_path}: exists and is not a regular file; not replaced")
+        atomic.write_text(html_path, page)
+        pages.append(html_path)
     return pages
 
 
