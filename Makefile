@@ -29,10 +29,11 @@ full: setup
 reports: setup
 	for sweep in z_target z_dt lstm_size paper_tables planted_feet; do $(PY) -m motion_transition.sweeps --sweep $$sweep --profile full --render-pages || exit 1; done
 	$(PY) -m motion_transition.study.variant_pages reports/bandai-namco-2
-	$(PY) -m motion_transition.study --profile full --notebooks 00_data,01_manifold,02_sampler -p restore_release=true -p realtime_latency=false
-	$(PY) -m motion_transition.study --profile heldout --notebooks 01_manifold,02_sampler -p restore_release=true -p realtime_latency=false
+	$(PY) -m motion_transition.study --profile full --notebooks 00_data,01_manifold,02_sampler,03_evaluation -p restore_release=true -p realtime_latency=false -p timing_repeats=0
+	$(PY) -m motion_transition.study --profile heldout --notebooks 01_manifold,02_sampler,03_evaluation -p restore_release=true -p realtime_latency=false -p timing_repeats=0
 	$(PY) -m motion_transition.study --profile full --notebooks 04_ablation_z_target,05_ablation_z_dt,07_size_sweep,08_paper_tables -p run_sweeps=false -p latency_rounds=0
 	$(PY) -m motion_transition.study.front_door
+	$(PY) -m motion_transition.study.provenance
 
 test: setup
 	$(PY) -m pytest -q tests

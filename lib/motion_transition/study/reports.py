@@ -227,6 +227,8 @@ def index_row(result, previous=None):
     }
     if result.ignored:
         row["ignored"] = result.ignored
+    if getattr(result, "revision", None):
+        row["revision"] = result.revision
     row.update(html=result.html.name, data_dir=f"{result.data_dir.name}/")
     return row
 

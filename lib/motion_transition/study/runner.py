@@ -141,6 +141,7 @@ class NotebookResult:
     data_dir: Path | None = None
     failure: CellFailure | None = None
     failed_notebook: Path | None = None
+    revision: str | None = None  # the code's git revision it ran at (_git_revision)
 
     @property
     def ok(self):
@@ -389,7 +390,8 @@ def _publish_success(result, nb, staging, dataset_dir, paths):
     if "output_dir" in result.parameters:
         atomic.swap_in_folder(staging, paths.root / result.parameters["output_dir"])
     executed_dir = paths.build_dir / "executed" / dataset_dir.name
-    result.ipynb, result.html = publish(nb, result, dataset_dir, _git_revision(paths.root), executed_dir)
+    result.revision = _git_revision(paths.root)
+    result.ipynb, result.html = publish(nb, result, dataset_dir, result.revision, executed_dir)
     (dataset_dir / f"{result.name}.ipynb").unlink(missing_ok=True)  # an executed copy of an older layout
     (paths.build_dir / "failed" / f"{result.name}.ipynb").unlink(missing_ok=True)  # an old failure would mislead
 
