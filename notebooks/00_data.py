@@ -17,6 +17,10 @@ output_dir = "reports/synthetic/00_data_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# For dataset "bvh" (any folder or zip of BVH files, data/generic_bvh.py): which files are test
+# ("every:10": every tenth by name; "regex:PATTERN"; "none") and a skeleton map JSON ("": by names).
+bvh_split = "every:10"
+skeleton_map = ""
 animate_clip = ""
 
 # %% [markdown]
@@ -45,6 +49,7 @@ from motion_transition.evaluation import benchmark, metrics
 from motion_transition import conventions
 from motion_transition.util import atomic
 from motion_transition.data import datasets, features, overview
+from motion_transition.data.generic_bvh import options_for
 from motion_transition.study import plots
 
 np.random.seed(seed)
@@ -98,7 +103,8 @@ display(Markdown(f"**This report uses `{dataset}`** from `{data_path}`.\n\n*{att
 # folder does not exist.)
 
 # %%
-data = datasets.load_motion_data(dataset, data_path, cache_dir=cache_dir, verbose=True)
+bvh_options = options_for(dataset, skeleton_map, bvh_split)  # None for the named data sets
+data = datasets.load_motion_data(dataset, data_path, cache_dir=cache_dir, verbose=True, options=bvh_options)
 skeleton = data.skeleton
 manifest = data.manifest
 

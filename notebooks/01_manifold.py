@@ -17,6 +17,10 @@ output_dir = "reports/synthetic/01_manifold_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# For dataset "bvh" (any folder or zip of BVH files, data/generic_bvh.py): which files are test
+# ("every:10": every tenth by name; "regex:PATTERN"; "none") and a skeleton map JSON ("": by names).
+bvh_split = "every:10"
+skeleton_map = ""
 # The split (datasets.SPLITS): "standard", or "heldout-content": without three whole content
 # classes (datasets.HELDOUT_CONTENT) in training, tested on them; the runner then publishes in
 # reports/<dataset>-heldout-content/.
@@ -97,6 +101,7 @@ from motion_transition.util import atomic
 from motion_transition.evaluation import manifold as manifold_eval
 from motion_transition.study import plots, training_plots
 from motion_transition.data.datasets import load_motion_data, select_split
+from motion_transition.data.generic_bvh import options_for
 from motion_transition.util.hardware import hardware_record
 from motion_transition.study.committed import committed_folder, committed_stage1, restore_run
 from motion_transition.util.atomic import file_sha256
@@ -159,9 +164,11 @@ display(Markdown(f"Data set `{dataset}` from `{data_path}`; run folder `{run_dir
 # — the paper's normalisation instead of weights.
 
 # %%
-data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
+bvh_options = options_for(dataset, skeleton_map, bvh_split)  # None for the named data sets
+data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir, options=bvh_options), split)
 config = TrainConfig(
     kind="manifold", dataset=dataset, data_path=data_path, run_dir=str(run_dir), seed=seed, split=split,
+    **({"skeleton_map": skeleton_map, "bvh_split": bvh_options.split} if bvh_options else {}),
     batch_size=batch_size, stage1_iterations=stage1_iterations, stage2_iterations=stage2_iterations,
     ss_epochs=ss_epochs, warmup_epochs=warmup_epochs, lr=lr, lr_final=lr_final, stage2_lr=stage2_lr,
     init_checkpoint=init_checkpoint, finetune_statistics=finetune_statistics,

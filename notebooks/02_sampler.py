@@ -23,6 +23,10 @@ output_dir = "reports/synthetic/02_sampler_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# For dataset "bvh" (any folder or zip of BVH files, data/generic_bvh.py): which files are test
+# ("every:10": every tenth by name; "regex:PATTERN"; "none") and a skeleton map JSON ("": by names).
+bvh_split = "every:10"
+skeleton_map = ""
 # The split (datasets.SPLITS): "standard", or "heldout-content": without three whole content
 # classes (datasets.HELDOUT_CONTENT) in training, tested on them; the runner then publishes in
 # reports/<dataset>-heldout-content/.
@@ -120,6 +124,7 @@ from motion_transition.study.committed import committed_folder, restore_run
 from motion_transition.study.cards import budget_sentence
 from motion_transition.study.variant_pages import readable
 from motion_transition.data.skeleton import forward_kinematics_quat
+from motion_transition.data.generic_bvh import options_for
 from motion_transition.util.hardware import hardware_record
 from motion_transition.data.datasets import load_motion_data, select_split
 from motion_transition.models.model import StepperRefusal, target_noise_scale
@@ -131,7 +136,8 @@ from motion_transition.evaluation.benchmark import benchmark_method
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
-data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
+bvh_options = options_for(dataset, skeleton_map, bvh_split)  # None for the named data sets
+data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir, options=bvh_options), split)
 display(Markdown(", ".join(f"{k.replace('_', ' ')} {v:,}" if isinstance(v, int) else f"{k} `{v}`"
                            for k, v in data.summary().items()) + "."))
 
@@ -171,6 +177,7 @@ sampler_fields = dict(lstm_size=lstm_size, encoder_hidden=encoder_hidden, encodi
                       time_embedding_clamp=time_embedding_clamp, context_frames=context_frames,
                       next_frame=next_frame)
 config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_dir=run_dir, seed=seed, split=split,
+                     **({"skeleton_map": skeleton_map, "bvh_split": bvh_options.split} if bvh_options else {}),
                      batch_size=batch_size, iterations=iterations, lr=lr, lr_final=lr, betas=(0.9, 0.999),
                      manifold_checkpoint=manifold_checkpoint, min_transition=min_transition,
                      init_checkpoint=init_checkpoint, finetune_statistics=finetune_statistics,

@@ -18,6 +18,10 @@ output_dir = "reports/synthetic/03_evaluation_data"
 profile = "tiny"
 seed = 0
 cache_dir = "build/cache"
+# For dataset "bvh" (any folder or zip of BVH files, data/generic_bvh.py): which files are test
+# ("every:10": every tenth by name; "regex:PATTERN"; "none") and a skeleton map JSON ("": by names).
+bvh_split = "every:10"
+skeleton_map = ""
 # The split (datasets.SPLITS): "standard", or "heldout-content": without three whole content
 # classes (datasets.HELDOUT_CONTENT) in training, tested on them; the runner then publishes in
 # reports/<dataset>-heldout-content/.
@@ -64,6 +68,7 @@ from motion_transition.evaluation import benchmark, experiments as evaluation
 from motion_transition.evaluation.latency import bench_records, latency_table, read_latency
 from motion_transition.models.checkpoints import read_checkpoint
 from motion_transition.data.datasets import load_motion_data, select_split
+from motion_transition.data.generic_bvh import options_for
 from motion_transition.util.hardware import hardware_record
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
 from motion_transition.inference import foot_lock
@@ -73,7 +78,8 @@ from motion_transition.study.committed import committed_folder, kept_timing
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
-data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir), split)
+bvh_options = options_for(dataset, skeleton_map, bvh_split)  # None for the named data sets
+data = select_split(load_motion_data(dataset, data_path, cache_dir=cache_dir, options=bvh_options), split)
 bench = benchmark.load_benchmark(data)
 ckpt = read_checkpoint(sampler_checkpoint, "sampler")
 trained = {"iterations": ckpt["step"], "paper_iterations": PAPER_SAMPLER_ITERATIONS,

@@ -463,7 +463,12 @@ def test_options_are_only_for_the_bvh_data_set(tmp_path):
     with pytest.raises(DataError, match="for --dataset bvh"):
         generic_bvh.options_for("lafan1", skeleton_map="map.json")
     assert generic_bvh.options_for("lafan1") is None
+    # the notebooks pass the default rule whatever the data set: for a named one it is no rule
+    assert generic_bvh.options_for("lafan1", "", "every:10") is None
+    with pytest.raises(DataError, match="for --dataset bvh"):
+        generic_bvh.options_for("lafan1", "", "every:2")
     assert generic_bvh.options_for("bvh", None, None) == BVHOptions()
+    assert generic_bvh.options_for("bvh", "", "regex:^test/") == BVHOptions(split="regex:^test/")
     with pytest.raises(DataError, match="for --dataset bvh"):
         build_motion_data("lafan1", tmp_path, options=BVHOptions())
 

@@ -456,10 +456,11 @@ class BVHOptions:
 
 def options_for(dataset: str, skeleton_map=None, split=None) -> BVHOptions | None:
     """The :class:`BVHOptions` of a command line's ``--skeleton-map`` and ``--split`` for
-    ``dataset`` ``"bvh"``; ``None`` for the named data sets, which a map or a rule given to
-    them is a :class:`DataError`."""
+    ``dataset`` ``"bvh"``; ``None`` for the named data sets, for which a map or a rule other than
+    the default is a :class:`DataError`."""
     if dataset != "bvh":
-        if skeleton_map or split:
+        # the default rule is what a notebook passes when none is chosen: no rule given
+        if skeleton_map or (split and parse_split_rule(split).text != DEFAULT_SPLIT):
             raise DataError(f"--skeleton-map and --split are for --dataset bvh; {dataset} has its own skeleton "
                             "and split")
         return None

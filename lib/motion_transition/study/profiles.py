@@ -225,6 +225,15 @@ FINETUNE_PROFILE["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_FT_
                                                       inference_benchmark="")
 PROFILES["finetune"] = FINETUNE_PROFILE
 
+# The same fine-tune from the held-out-content pair (trained without run, walk-turn-left and
+# wave-both-hands): what study.finetune_data measures, giving it a few clips of those classes as
+# a user would give their own motion. Its run folders follow --build-dir, one per measured point.
+PROFILES["finetune-heldout"] = copy.deepcopy(FINETUNE_PROFILE)
+PROFILES["finetune-heldout"]["description"] = ("the held-out-content pair fine-tuned on BVH files of the "
+                                               "classes it never saw (study.finetune_data)")
+PROFILES["finetune-heldout"]["notebooks"]["01_manifold"]["init_checkpoint"] = f"{_BANDAI_RELEASE}/{_HELD}/manifold.pt"
+PROFILES["finetune-heldout"]["notebooks"]["02_sampler"]["init_checkpoint"] = f"{_BANDAI_RELEASE}/{_HELD}/sampler.pt"
+
 DEFAULT_PROFILE = "tiny"
 
 # The runner's schema beyond the types of the parameters cells' defaults (which
