@@ -34,7 +34,7 @@ def _json(path: Path) -> dict:
 
 def training_record(summary: dict) -> dict:
     """What a report's summary says of the training it reports: the processor and threads, the
-    minutes and iterations; notebook 02 (and a sweep variant) keeps them under ``schedule``,
+    seconds and iterations; notebook 02 (and a sweep variant) keeps them under ``schedule``,
     notebook 01 under ``iterations`` and ``hardware``; {} for a report that trains nothing."""
     if "schedule" in summary and "training_seconds" in summary["schedule"]:
         schedule = summary["schedule"]
@@ -45,7 +45,14 @@ def training_record(summary: dict) -> dict:
     else:
         return {}
     return {"trained on": hardware.get("processor", ""), "threads": hardware.get("torch_threads", ""),
-            "training (min)": round(float(seconds) / 60.0, 1), "iterations": steps}
+            "training_seconds": float(seconds), "iterations": steps}
+
+
+def _trained(summary: dict) -> dict:
+    record = training_record(summary)
+    if record:
+        record["training (min)"] = round(record.pop("training_seconds") / 60.0, 1)
+    return record
 
 
 def _header_revision(page: Path) -> str:
@@ -65,8 +72,7 @@ def _rows_of_index(folder: Path, root: Path) -> list[dict]:
         marker = _json(data / "sweep_done.json")
         rows.append({"report": page.relative_to(root).as_posix(), "made": row.get("date", "")[:10],
                      "revision": row.get("revision") or _header_revision(page),
-                     **training_record(_json(data / "summary.json")),
-                     "copied from": marker.get("copied_from", "")})
+                     **_trained(_json(data / "summary.json")), "copied from": marker.get("copied_from", "")})
     return rows
 
 
@@ -83,7 +89,7 @@ def provenance_rows(reports_dir="reports") -> pd.DataFrame:
             page = data.parent / (data.name[: -len("_data")] + ".html")
             if page.is_file():
                 rows.append({"report": page.relative_to(root.parent).as_posix(), "made": "",
-                             "revision": _header_revision(page), **training_record(_json(data / "summary.json")),
+                             "revision": _header_revision(page), **_trained(_json(data / "summary.json")),
                              "copied from": ""})
     return pd.DataFrame([{c: row.get(c, "") for c in COLUMNS} for row in rows], columns=list(COLUMNS), dtype=object)
 

@@ -344,24 +344,17 @@ def _last_failure_note(failure):
             f'{esc(failure.get("error", ""))}<br><code>{parameters}</code></details>')
 
 
-# Where a report's data folder says how long its model trained (the training, not the notebook).
-_TRAINING_SECONDS = (("summary.json", ("schedule", "training_seconds")), ("summary.json", ("iterations", "elapsed_seconds")))
-
-
 def training_seconds(data_dir) -> float | None:
-    """The training time a report's summary records, or None for a report that trains nothing."""
-    for name, keys in _TRAINING_SECONDS:
-        path = Path(data_dir) / name
-        if not path.is_file():
-            continue
-        try:
-            value = json.loads(path.read_text(encoding="utf-8"))
-            for key in keys:
-                value = value[key]
-            return float(value)
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-    return None
+    """The training time a report's summary records (:func:`provenance.training_record`), or
+    None for a report that trains nothing or whose summary cannot be read."""
+    from motion_transition.study.provenance import training_record
+
+    path = Path(data_dir) / "summary.json"
+    try:
+        record = training_record(json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return record.get("training_seconds")
 
 
 def _minutes(seconds) -> str:
