@@ -107,12 +107,13 @@ def claims_list(root: Path) -> str:
 def ablation_sentence(root: Path) -> str:
     """How many comparisons of the sweeps are findings and leads, and the rule's measured rate."""
     from motion_transition.study.effect_rule import FINDING, LEAD, strongest
+    from motion_transition.study.sweep_claims import ABLATION_SWEEPS, EFFECT_SOURCES
 
-    sources = {"z_target": "04_ablation_z_target_data/effects.csv", "z_dt": "05_ablation_z_dt_data/effects.csv",
-               "lstm_size": "07_size_sweep_data/effects_against_lstm512.csv"}
     found, leads = [], 0
-    for sweep, name in sources.items():
-        path = root / name
+    for sweep, folder, files in EFFECT_SOURCES:
+        if sweep not in ABLATION_SWEEPS:
+            continue
+        path = root / folder / files[0]
         if not path.is_file():
             continue
         judged = pd.read_csv(path, keep_default_na=False, na_values=[""])

@@ -319,6 +319,16 @@ def effects_section(pooled: pd.DataFrame, sweep: str, groups, out, heading: str 
     return judged
 
 
+# The effects files the gathered notebooks write, per sweep: (sweep, data folder, files); the
+# first file of a sweep is its comparison against the method at the sweep's size.
+EFFECT_SOURCES = (("z_target", "04_ablation_z_target_data", ("effects.csv",)),
+                  ("z_dt", "05_ablation_z_dt_data", ("effects.csv",)),
+                  ("lstm_size", "07_size_sweep_data", ("effects_against_lstm512.csv", "effects_against_paper.csv")),
+                  ("paper_tables", "08_paper_tables_data", ("effects.csv",)))
+# The study's own ablations (the paper has none), apart from the paper's claims of 08.
+ABLATION_SWEEPS = ("z_target", "z_dt", "lstm_size")
+
+
 def readme_claims(dataset: str, reports_dir="reports") -> str:
     """The README's list of what the sweeps claim, from the committed artifacts alone (the
     ``effects*.csv`` notebooks 04, 05, 07 and 08 wrote, and ``effect_rule.json``): per comparison its
@@ -326,13 +336,9 @@ def readme_claims(dataset: str, reports_dir="reports") -> str:
     import json
 
     root = Path(reports_dir) / dataset
-    sources = (("z_target", "04_ablation_z_target_data", ("effects.csv",)),
-               ("z_dt", "05_ablation_z_dt_data", ("effects.csv",)),
-               ("lstm_size", "07_size_sweep_data", ("effects_against_lstm512.csv", "effects_against_paper.csv")),
-               ("paper_tables", "08_paper_tables_data", ("effects.csv",)))
     lines = []
     rates = json.loads((root / "ablations" / RATES_FILE).read_text())
-    for sweep, folder, files in sources:
+    for sweep, folder, files in EFFECT_SOURCES:
         for name in files:
             path = root / folder / name
             if not path.is_file():
