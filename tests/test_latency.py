@@ -191,7 +191,9 @@ def test_every_committed_real_time_figure_reads_as_a_record_with_its_host():
     assert entries, "the committed reports hold real-time figures"
     for entry in entries:
         record = read_latency(entry)
-        assert record.cpu_model == entry.get("processor", entry.get("host_processor"))
+        # a record of this schema names its CPU as cpu_model; older entries as processor
+        assert record.cpu_model == entry.get("cpu_model", entry.get("processor", entry.get("host_processor")))
+        assert record.cpu_model
         assert record.ms_per_frame_median == entry.get("ms_per_frame_median", entry.get("median_ms"))
         assert record.ms_per_frame_p90 == entry.get("ms_per_frame_p90")
     timing = json.loads((REPORTS / "03_evaluation_data" / "timing.json").read_text())
