@@ -75,6 +75,7 @@ from motion_transition.inference import foot_lock
 from motion_transition.inference.transition import TransitionGenerator
 from motion_transition.evaluation.benchmark import benchmark_method
 from motion_transition.study.committed import committed_folder, kept_timing
+from motion_transition.study.variant_pages import READABLE_NAMES, tidy
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +103,7 @@ results = benchmark.evaluate(bench, methods, lengths)
 atomic.write_text(out / "benchmark.json", json.dumps(results, indent=1))
 table = benchmark.results_table(results)
 table.to_csv(out / "benchmark.csv")
-table.round(4)
+tidy(table, 4)
 
 # %% [markdown]
 # ### Beside the paper's LaFAN1 numbers
@@ -128,19 +129,18 @@ for metric in ("L2P", "foot_skate"):
                      "ours interp": ours_i, "ours model": ours_m, "ours ratio": ours_m / ours_i})
 comparison = pd.DataFrame(rows)
 comparison.to_csv(out / "paper_comparison.csv", index=False)
-comparison.round(3)
+tidy(comparison, 3, index=("metric", "frames"))
 
 # %%
 gt = results["ground_truth"]["foot_skate"]
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 for name in ("zerovel", "interp", "model"):
-    axes[0].plot(lengths, [results[name]["L2P"][str(n)] for n in lengths], "o-", label=name)
-    axes[1].plot(lengths, [results[name]["foot_skate"][str(n)] for n in lengths], "o-", label=name)
+    axes[0].plot(lengths, [results[name]["L2P"][str(n)] for n in lengths], "o-", label=READABLE_NAMES[name])
+    axes[1].plot(lengths, [results[name]["foot_skate"][str(n)] for n in lengths], "o-", label=READABLE_NAMES[name])
 axes[1].plot(lengths, [gt[str(n)] for n in lengths], "k--", label="ground truth")
-axes[0].set(xlabel="transition frames", ylabel="L2P", title="L2P")
-axes[1].set(xlabel="transition frames", ylabel="cm/frame", title="foot skate")
-for ax in axes:
-    ax.legend()
+axes[0].set(xlabel="transition frames", ylabel="L2P (z-scored positions)", title="L2P")
+axes[1].set(xlabel="transition frames", ylabel="foot skate (cm/frame)", title="foot skate")
+axes[1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
 plt.tight_layout()
 plt.show()
 beats = {n: results["model"]["L2P"][str(n)] < results["interp"]["L2P"][str(n)] for n in lengths}
@@ -171,7 +171,7 @@ both = pd.DataFrame(rows).pivot_table(index=["split", "windows", "metric"], colu
 if other_split not in splits:
     display(Markdown(f"No `{other_split}` results at `{other_file}` yet: run the study with "
                      f"`--profile {'heldout' if other_split != 'standard' else 'full'}` to add them."))
-both.round(3)
+tidy(both, 3)
 
 # %% [markdown]
 # ## Per content (the paper's Table 6)
@@ -194,7 +194,10 @@ by_content = evaluation.per_content(bench, content_methods, (5, 15, 30))
 by_content.to_csv(out / "per_content.csv", index=False)
 pivot = by_content[by_content.metric.isin(["L2P", "foot_skate", "arrival_cm"])].pivot_table(
     index=["group", "n_windows"], columns=["metric", "method", "length"], values="value")
-pivot.round(3)
+for metric in ("L2P", "foot_skate", "arrival_cm"):  # one table a measure: 30 columns do not fit a page
+    if metric in pivot.columns.get_level_values(0):
+        display(Markdown(f"**{READABLE_NAMES.get(metric, metric)}**, by content group and frames:"))
+        display(tidy(pivot[metric], 3))
 
 # %% [markdown]
 # Where a standing character's foot drift comes from: the ground path over the transition of the
@@ -210,7 +213,7 @@ if standing_groups.any():
     drift = evaluation.drift_sources(standing, {"interp": methods["interp"], "model": methods["model"]}, (15, 30))
     drift.to_csv(out / "drift_sources.csv", index=False)
     legs = evaluation.legs_by_position_and_rotation(TransitionGenerator.from_checkpoint(sampler_checkpoint), standing, 30)
-    display(drift.round(2))
+    display(tidy(drift, 2, index=("method", "length")))
     display(Markdown(f"Standing windows ({standing.num_windows}), 30 frames: the toes travel "
                      f"{legs['toe_path_by_position_cm']:.2f} cm by the predicted positions and "
                      f"{legs['toe_path_by_rotation_cm']:.2f} cm by forward kinematics of the predicted rotations "
@@ -231,7 +234,7 @@ else:
 durations = evaluation.changed_duration(bench, {"interp": methods["interp"], "model": methods["model"]},
                                         durations=(8, 15, 60), slow_factor=slow_factor, slow_windows=slow_windows)
 durations.to_csv(out / "changed_duration.csv", index=False)
-durations.round(4)
+tidy(durations, 3, index=("frames", "speed", "method"))
 
 # %% [markdown]
 # ## Far targets
@@ -243,7 +246,7 @@ durations.round(4)
 # %%
 far = evaluation.far_targets(bench, {"interp": methods["interp"], "model": methods["model"]})
 far.to_csv(out / "far_targets.csv", index=False)
-far.round(3)
+tidy(far, 3, index=("target", "method"))
 
 # %% [markdown]
 # ## Time per generated frame
@@ -299,17 +302,17 @@ atomic.write_text(out / "inference_paths.json", json.dumps(path_results, indent=
 path_table = benchmark.results_table(path_results).drop(index="ground_truth", errors="ignore")
 path_table.to_csv(out / "inference_paths.csv")
 divergence.to_csv(out / "inference_paths_divergence.csv")
-display(path_table.round(4))
+display(tidy(path_table, 4))
 display(Markdown(f"Change against the model (eager float32), in percent, at batch {inference_batch}:"))
-display((100 * (path_table / path_table.loc["model"] - 1)).drop(index="model").round(2))
+display(tidy((100 * (path_table / path_table.loc["model"] - 1)).drop(index="model"), 2))
 display(Markdown("How far each path's transitions are from the model's, window by window: the largest "
                  "joint-position distance in a window (cm), its mean and maximum over the windows:"))
-divergence.round(3)
+tidy(divergence, 3)
 
 # %%
 if inference_benchmark and Path(inference_benchmark).exists():
     bench_json = json.loads(Path(inference_benchmark).read_text())
-    display(latency_table(bench_records(bench_json)).round(3))  # a file of any age, by CPU and path
+    display(tidy(latency_table(bench_records(bench_json)), 3))  # a file of any age, by CPU and path
     throughput = pd.DataFrame({(f"{threads} thread(s)", f"batch {batch}"): {name: r[batch]["char_frames_per_s"]
                                                                            for name, r in per.items() if batch in r}
                                for threads, per in bench_json["throughput"].items() for batch in next(iter(per.values()))})

@@ -138,3 +138,20 @@ def test_notebook_02_s_card_sets_the_paper_s_ratios_beside_the_run_s():
     # .244 / .343 / .469 over the ground truth's .162 / .141 / .143.
     assert value == "0.54 / 0.45 / 0.48; 1.5 / 2.4 / 3.3"
     assert not entry["answer"].endswith("seeds.")   # 02's own run: no sweep note
+
+
+def test_tidy_tables_have_row_labels_no_empty_rows_and_readable_names():
+    import pandas as pd
+
+    from motion_transition.study.variant_pages import tidy
+
+    frame = pd.DataFrame({"method": ["interp", "model", "ground_truth"], "frames": [5, 5, 5],
+                          "foot_skate": [0.12345, 0.5, None], "L2P": [1.0, 0.54321, None], "unused": [None] * 3})
+    shown = tidy(frame.drop(index=2).assign(unused=None), 2, index=("method", "frames"))
+    assert list(shown.index) == [("Interpolation", 5), ("the sampler", 5)]
+    assert list(shown.columns) == ["foot skate (cm/frame)", "L2P"]  # the all-empty column gone
+    assert shown.loc[("the sampler", 5), "L2P"] == 0.54
+    wide = pd.DataFrame({"model": [1.0, None], "interp": [2.0, None]}, index=["L2P", "NPSS"])
+    assert list(tidy(wide).index) == ["L2P"]  # a row without a figure is dropped
+    partial = pd.DataFrame({"model": [1.0, None], "interp": [2.0, 3.0]}, index=["L2P", "NPSS"])
+    assert tidy(partial).loc["NPSS", "the sampler"] == "–"

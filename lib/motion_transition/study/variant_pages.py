@@ -102,7 +102,9 @@ READABLE_NAMES = {"foot_skate": "foot skate (cm/frame)", "arrival_cm": "last fra
                   "last_frame_to_target_cm": "last frame to target (cm)", "frames_late": "frames late",
                   "target_distance_cm": "target distance (cm)", "last_step_cm": "last step (cm)",
                   "travel_windows": "windows that travel", "interp": "Interpolation", "model": "the sampler",
-                  "ground_truth": "ground truth", "zerovel": "zero velocity"}
+                  "ground_truth": "ground truth", "zerovel": "zero velocity", "L2P": "L2P", "hip": "hip (cm)",
+                  "toes (world)": "toes in the world (cm)", "toes (relative to the hip)": "toes relative to the hip (cm)",
+                  "n_windows": "windows", "seconds": "seconds (to generate)"}
 
 
 def readable(table: pd.DataFrame, names=None) -> pd.DataFrame:
@@ -115,6 +117,16 @@ def readable(table: pd.DataFrame, names=None) -> pd.DataFrame:
     if "speed" in out.columns:
         out["speed"] = out["speed"].map(_speed)
     return out
+
+
+def tidy(table: pd.DataFrame, digits: int = 3, index=None, names=None) -> pd.DataFrame:
+    """``table`` as a report shows it: rounded to ``digits``, ``index`` (columns) as its row
+    labels instead of a 0, 1, 2 ... index, rows and columns that hold no figure dropped, the
+    names in :func:`readable`'s words, and an empty cell as a dash."""
+    if index:
+        table = table.set_index(list(index))
+    table = table.dropna(axis=0, how="all").dropna(axis=1, how="all")
+    return readable(table.round(digits), names).astype(object).fillna("–")
 
 
 def _speed(text) -> str:
