@@ -47,6 +47,9 @@ REFERENCES = {"released held-out pair (0 clips)": "checkpoints/bandai-namco-2/he
 TEST_RULE = "regex:^test/"
 # Notebook 03 scores the benchmark only: no inference paths, clean-up, slow-down or timing.
 SCORING = ("inference_paths=[]", "foot_lock_frames=0", "slow_factor=0", "timing_repeats=0")
+# Notebook 02 trains only: 03 scores every point on the same windows, so 02's own evaluation
+# (on the point's few clips) and its filmstrips would cost time and say nothing new.
+TRAINING_ONLY = ("evaluate=false", "n_examples=0", "realtime_latency=false")
 ROOT = Path("build/finetune-data")
 REPORT = Path("reports/bandai-namco-2/finetune-data")
 
@@ -150,7 +153,8 @@ def run_point(point: Point, scoring: Path, root: Path = ROOT, threads: int = 1, 
               "-p", "max_minutes=0", "--build-dir", str(here / "build")]
     if not (scored(here / "reports") / "summary.json").is_file():
         _study(["--data", str(here / "motion"), "--notebooks", "01_manifold,02_sampler",
-                "--reports-dir", str(here / "trained"), *common, *[a for kv in training for a in ("-p", kv)]])
+                "--reports-dir", str(here / "trained"), *common,
+                *[a for kv in (*TRAINING_ONLY, *training) for a in ("-p", kv)]])
         sampler = here / "build" / "runs" / "bvh" / "finetune" / "sampler" / "inference.pt"
         _study(["--data", str(scoring), "--notebooks", "03_evaluation", "--reports-dir", str(here / "reports"),
                 "-p", f"sampler_checkpoint={sampler}", *common, *[a for kv in SCORING for a in ("-p", kv)]])
