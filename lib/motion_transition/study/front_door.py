@@ -107,7 +107,7 @@ def claims_list(root: Path) -> str:
 def ablation_sentence(root: Path) -> str:
     """How many comparisons of the sweeps are findings and leads, and the rule's measured rate."""
     from motion_transition.study.effect_rule import FINDING, LEAD, strongest
-    from motion_transition.study.sweep_claims import ABLATION_SWEEPS, EFFECT_SOURCES
+    from motion_transition.study.effects_files import ABLATION_SWEEPS, EFFECT_SOURCES
 
     found, leads = [], 0
     for sweep, folder, files in EFFECT_SOURCES:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from motion_transition.study.effects_files import EFFECT_SOURCES
 from motion_transition.study.effect_rule import (FINDING, LEAD, MAX_PRIOR_DOF, NOTHING, NullModel, describe,
                                                  describe_agreement, domains, false_positive_rates, figures_of, fit_null, judge,
                                                  pool_sweeps, strongest)
@@ -317,16 +318,6 @@ def effects_section(pooled: pd.DataFrame, sweep: str, groups, out, heading: str 
         plot_forest(judged, title=title)
         plt.show()
     return judged
-
-
-# The effects files the gathered notebooks write, per sweep: (sweep, data folder, files); the
-# first file of a sweep is its comparison against the method at the sweep's size.
-EFFECT_SOURCES = (("z_target", "04_ablation_z_target_data", ("effects.csv",)),
-                  ("z_dt", "05_ablation_z_dt_data", ("effects.csv",)),
-                  ("lstm_size", "07_size_sweep_data", ("effects_against_lstm512.csv", "effects_against_paper.csv")),
-                  ("paper_tables", "08_paper_tables_data", ("effects.csv",)))
-# The study's own ablations (the paper has none), apart from the paper's claims of 08.
-ABLATION_SWEEPS = ("z_target", "z_dt", "lstm_size")
 
 
 def readme_claims(dataset: str, reports_dir="reports") -> str:
