@@ -272,7 +272,10 @@ def write_report(table: pd.DataFrame, out: Path = REPORT) -> Path:
     (out / "finetune_data.png").unlink()
     entry = card(**finetune_card(table))
     atomic.write_text(out / "card.json", json.dumps(entry, indent=1) + "\n")
-    shown = table.round(3).to_html(index=False, border=0, classes="figures", na_rep="–")
+    # The page shows what the figure draws; points.csv keeps every column (Interpolation's too).
+    columns = [c for c in ("point", "clips", "seed", "windows", "L2P@5", "L2P@15", "L2P@30", "foot_skate@15",
+                           "arrival_cm@30", "manifold minutes", "sampler minutes") if c in table]
+    shown = table[columns].round(3).to_html(index=False, border=0, classes="figures", na_rep="–")
     page = ("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>How much of your own motion"
             "</title></head><body style=\"font-family:sans-serif;max-width:70em;margin:2em auto\">"
             '<p><a href="../index.html">the study</a></p><h1>How much of your own motion a fine-tune needs</h1>'
