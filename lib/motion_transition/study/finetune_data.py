@@ -133,6 +133,16 @@ def write_folder(zip_path, folder, train: list[str], test: list[str]) -> Path:
     return folder
 
 
+def _parameters(pairs) -> list[str]:
+    """``KEY=VALUE`` pairs as the study command's ``-p`` arguments."""
+    return [argument for pair in pairs for argument in ("-p", pair)]
+
+
+def reference_folder(root: Path, label: str) -> Path:
+    """Where a released pair's scoring lives under ``root``: its label as a folder name."""
+    return root / re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
+
+
 def _study(args: list[str]) -> None:
     command = [sys.executable, "-m", "motion_transition.study", "--profile", "finetune-heldout", *args]
     done = subprocess.run(command)
@@ -154,20 +164,20 @@ def run_point(point: Point, scoring: Path, root: Path = ROOT, threads: int = 1, 
     if not (scored(here / "reports") / "summary.json").is_file():
         _study(["--data", str(here / "motion"), "--notebooks", "01_manifold,02_sampler",
                 "--reports-dir", str(here / "trained"), *common,
-                *[a for kv in (*TRAINING_ONLY, *training) for a in ("-p", kv)]])
+                *_parameters((*TRAINING_ONLY, *training))])
         sampler = here / "build" / "runs" / "bvh" / "finetune" / "sampler" / "inference.pt"
         _study(["--data", str(scoring), "--notebooks", "03_evaluation", "--reports-dir", str(here / "reports"),
-                "-p", f"sampler_checkpoint={sampler}", *common, *[a for kv in SCORING for a in ("-p", kv)]])
+                "-p", f"sampler_checkpoint={sampler}", *common, *_parameters(SCORING)])
     return here
 
 
 def run_reference(label: str, checkpoint: str, scoring: Path, root: Path = ROOT) -> Path:
     """Score a released sampler on the scoring folder (no training)."""
-    here = root / re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
+    here = reference_folder(root, label)
     if not (scored(here / "reports") / "summary.json").is_file():
         _study(["--data", str(scoring), "--notebooks", "03_evaluation", "--reports-dir", str(here / "reports"),
                 "--build-dir", str(here / "build"), "-p", f"bvh_split={TEST_RULE}",
-                "-p", f"sampler_checkpoint={checkpoint}", *[a for kv in SCORING for a in ("-p", kv)]])
+                "-p", f"sampler_checkpoint={checkpoint}", *_parameters(SCORING)])
     return here
 
 
@@ -199,7 +209,7 @@ def gather(root: Path = ROOT, points=DEFAULT_POINTS) -> pd.DataFrame:
     """The rows of every finished point and reference under ``root`` (unfinished ones left out)."""
     rows = []
     for label in REFERENCES:
-        folder = root / re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
+        folder = reference_folder(root, label)
         if (scored(folder / "reports") / "summary.json").is_file():
             rows.append(point_row(folder, label, 0 if "held-out" in label else None, None))
     for text in points:

@@ -155,13 +155,9 @@ def render_variant_page(data_dir, sweep: str, variant: str, description: str = "
     marker = _read_json(data_dir / DONE_MARKER) if (data_dir / DONE_MARKER).is_file() else {}
     esc = html.escape
     entry = variant_card(summary)
-    parts = ["<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
-             f"<title>{esc(sweep)} / {esc(variant)}</title>{_STYLE}</head><body>",
-             '<p class="note">' + " · ".join(f'<a href="{esc(href)}">{esc(text)}</a>' for text, href in
-                                             (links or [(f"the {sweep} sweep", "index.html"),
-                                                        ("the study", "../../index.html")])) + "</p>",
-             f"<h1>{esc(sweep)} / {esc(variant)}</h1>",
-             f"<p>{esc(description)}</p>" if description else "", card_html(entry),
+    parts = [_page_head(f"{sweep} / {variant}", description, links or [(f"the {sweep} sweep", "index.html"),
+                                                                        ("the study", "../../index.html")]),
+             card_html(entry),
              "<h2>The benchmark</h2>",
              f'<p class="note">{esc(str(summary.get("benchmark", {}).get("n_windows", "?")))} test windows; L2P on '
              "global positions z-scored with the training statistics, NPSS by the benchmark's definition, foot "
@@ -187,10 +183,23 @@ def render_variant_page(data_dir, sweep: str, variant: str, description: str = "
 def write_variant_page(data_dir, html_path, sweep: str, variant: str, description: str = "", links=None) -> Path:
     """Render :func:`render_variant_page` into ``html_path`` (replaced whole, never half-written;
     a path that exists and is not a regular file is refused)."""
+    return _write_page(html_path, render_variant_page(data_dir, sweep, variant, description, links))
+
+
+def _page_head(title: str, description: str, links) -> str:
+    """A light page's start: its title, the row of links above it and its one-line description."""
+    esc = html.escape
+    return "".join(["<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
+                    f"<title>{esc(title)}</title>{_STYLE}</head><body>",
+                    '<p class="note">' + " · ".join(f'<a href="{esc(href)}">{esc(text)}</a>' for text, href in links)
+                    + "</p>", f"<h1>{esc(title)}</h1>", f"<p>{esc(description)}</p>" if description else ""])
+
+
+def _write_page(html_path, page: str) -> Path:
+    """``page`` into ``html_path``, replaced whole; a path that is not a regular file is refused."""
     html_path = Path(html_path)
     if html_path.exists() and not html_path.is_file():
         raise ValueError(f"{html_path}: exists and is not a regular file; not replaced")
-    page = render_variant_page(data_dir, sweep, variant, description, links)
     atomic.write_text(html_path, page)
     return html_path
 
@@ -206,11 +215,7 @@ def render_manifold_page(data_dir, name: str, description: str = "", links=None)
     data_dir = Path(data_dir)
     summary = _read_json(data_dir / "summary.json")
     esc = html.escape
-    parts = ["<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
-             f"<title>experiment / {esc(name)}</title>{_STYLE}</head><body>",
-             '<p class="note">' + " · ".join(f'<a href="{esc(href)}">{esc(text)}</a>' for text, href in
-                                             (links or [("the study", "../../index.html")])) + "</p>",
-             f"<h1>experiment / {esc(name)}</h1>", f"<p>{esc(description)}</p>" if description else "",
+    parts = [_page_head(f"experiment / {name}", description, links or [("the study", "../../index.html")]),
              card_html(card(**manifold_card(summary)))]
     horizons = data_dir / "horizon_errors.csv"
     if horizons.is_file():
@@ -269,11 +274,7 @@ def write_experiment_pages(dataset_dir) -> list[Path]:
         name = data_dir.parent.name
         page = render_manifold_page(data_dir, name, f"the manifold experiment {name} (docs/results.md says what "
                                                     "it decided)")
-        html_path = data_dir.parent / "01_manifold.html"
-        if html_path.exists() and not html_path.is_file():
-            raise ValueError(f"{html_path}: exists and is not a regular file; not replaced")
-        atomic.write_text(html_path, page)
-        pages.append(html_path)
+        pages.append(_write_page(data_dir.parent / "01_manifold.html", page))
     return pages
 
 
