@@ -25,12 +25,14 @@ full: setup
 	$(PY) -m motion_transition.study --profile full $(ARGS)
 
 # Re-render, without training, the real reports made from committed results (the sweeps'
-# gathered notebooks; 07 keeps its last quiet latency timing), then the README's headline.
+# gathered notebooks; 07 keeps its last quiet latency timing; 06 draws its committed runs), then
+# the README's headline.
 reports: setup
 	for sweep in z_target z_dt lstm_size paper_tables planted_feet; do $(PY) -m motion_transition.sweeps --sweep $$sweep --profile full --render-pages || exit 1; done
 	$(PY) -m motion_transition.study.variant_pages reports/bandai-namco-2
 	$(PY) -m motion_transition.study --profile full --notebooks 00_data,01_manifold,02_sampler,03_evaluation -p restore_release=true -p realtime_latency=false -p timing_repeats=0
 	$(PY) -m motion_transition.study --profile heldout --notebooks 01_manifold,02_sampler,03_evaluation -p restore_release=true -p realtime_latency=false -p timing_repeats=0
+	$(PY) -m motion_transition.study --profile full --notebooks 06_training_speed -p redraw_committed=true
 	$(PY) -m motion_transition.study --profile full --notebooks 04_ablation_z_target,05_ablation_z_dt,07_size_sweep,08_paper_tables -p run_sweeps=false -p latency_rounds=0
 	$(PY) -m motion_transition.study.front_door
 	$(PY) -m motion_transition.study.provenance

@@ -39,6 +39,11 @@ batch_sizes = [256]
 bf16_check = True
 # JSON written by benchmarks/bench_train.py ("" = none).
 bench_json = ""
+# True: draw this report again from the runs it committed (their logs, summary, budget and host
+# in its data folder), training nothing; false: train every run again. `make reports` sets it.
+redraw_committed = False
+# Where this report's committed figure data lie ("": reports/<data set>/06_training_speed_data).
+committed_dir = ""
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -46,6 +51,7 @@ from motion_transition.util.repository import enter_root
 enter_root()  # paths are relative to the repository root, wherever Jupyter starts the kernel
 
 import json
+from datetime import datetime, timezone
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -53,15 +59,17 @@ import pandas as pd
 from IPython.display import Markdown, display
 
 from motion_transition.util import hardware
-from motion_transition.training import speed
 from motion_transition.data.datasets import load_motion_data
+from motion_transition.training import speed
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS, TrainConfig
+from motion_transition.study.committed import committed_folder
+from motion_transition.study.training_plots import compare_runs
 
 out = Path(output_dir)
 out.mkdir(parents=True, exist_ok=True)
-data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
-machine = hardware.hardware_record()
-pd.Series(machine)
+committed = speed.read_runs(committed_folder(dataset, "standard", out.name, committed_dir)) if redraw_committed else None
+if redraw_committed and committed is None:
+    raise FileNotFoundError(f"redraw_committed: no committed runs in {committed_folder(dataset, 'standard', out.name, committed_dir)}")
 
 # %% [markdown]
 # ## Throughput (from `benchmarks/bench_train.py`)
@@ -70,83 +78,80 @@ pd.Series(machine)
 if bench_json and Path(bench_json).exists():
     bench = json.loads(Path(bench_json).read_text())
     rows = [{"model": kind, "configuration": name, "batch": r["batch_size"], "threads": r["threads"],
-             "precision": r.get("precision_used", r["precision"]), "sample-frames/s": r["sample_frames_per_second"],
-             "× reference": r["sample_frames_per_second"] / bench[kind]["reference"]}
+             "precision": r.get("precision_used", r["precision"]),
+             "sample-frames a second": round(r["sample_frames_per_second"]),
+             "against the reference": f"{r['sample_frames_per_second'] / bench[kind]['reference']:.2f}×"}
             for kind in ("manifold", "sampler") if kind in bench for name, r in bench[kind]["configs"].items()]
-    display(Markdown(f"Measured on {bench['cpu']} ({bench['cpu_count']} cores, bf16 native: {bench['bf16_native']}), "
-                     f"data set {bench['dataset']}."))
-    display(pd.DataFrame(rows).round(2))
+    display(Markdown(f"Measured by the benchmark script on {bench['cpu']} ({bench['cpu_count']} cores, native bfloat16: "
+                     f"{'yes' if bench['bf16_native'] else 'no'}), data set {bench['dataset']}; the reference is batch "
+                     f"32, one thread, float32, the per-frame loss."))
+    display(pd.DataFrame(rows).style.hide(axis="index"))
 else:
-    print("no benchmark JSON given: run python benchmarks/bench_train.py --json FILE")
+    display(Markdown("No throughput benchmark given (`bench_json`): run `python benchmarks/bench_train.py --json FILE`."))
 
 # %% [markdown]
 # ## Loss per minute
 
 # %%
-# Every iteration logged: a token run (the tiny profile's 3 s) on a busy machine may do only one.
-base = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, seed=seed, manifold_checkpoint=manifold_checkpoint,
-                   iterations=10**7, lr=1e-3, lr_final=1e-3, betas=(0.9, 0.999), log_every=1, device="cpu")
-runs = {"reference": reference}
-for batch in batch_sizes:
-    for rule in learning_rate_rules:
-        runs[f"batch {batch}, lr {rule}"] = {**fast, "batch_size": batch, "lr_batch_rule": rule}
-if bf16_check and hardware.cpu_bf16_native():
-    for s in (seed, seed + 1):
-        runs[f"float32, seed {s}"] = {**fast, "precision": "float32", "seed": s}
-        runs[f"bfloat16, seed {s}"] = {**fast, "precision": "bfloat16", "seed": s}
-elif bf16_check:
-    print("this CPU has no native bfloat16: the bfloat16 check is skipped (precision 'auto' is float32 here)")
-
-results = {}
-for name, settings in runs.items():
-    run_dir = Path(run_root) / name.replace(" ", "_").replace(",", "")
-    results[name] = speed.train_for_minutes(base, settings, minutes_per_run, run_dir, data)
-    r = results[name]
-    print(f"{name}: {r['iterations']} iterations in {r['training_seconds']:.0f} s, lr {r['lr']:.2e}, {r['precision']}")
+if committed is None:
+    # Every iteration logged: a token run (the tiny profile's 3 s) on a busy machine may do only one.
+    data = load_motion_data(dataset, data_path, cache_dir=cache_dir)
+    base = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, seed=seed,
+                       manifold_checkpoint=manifold_checkpoint, iterations=10**7, lr=1e-3, lr_final=1e-3,
+                       betas=(0.9, 0.999), log_every=1, device="cpu")
+    runs = {"reference": reference}
+    for batch in batch_sizes:
+        for rule in learning_rate_rules:
+            runs[f"batch {batch}, lr {rule}"] = {**fast, "batch_size": batch, "lr_batch_rule": rule}
+    if bf16_check and hardware.cpu_bf16_native():
+        for s in (seed, seed + 1):
+            runs[f"float32, seed {s}"] = {**fast, "precision": "float32", "seed": s}
+            runs[f"bfloat16, seed {s}"] = {**fast, "precision": "bfloat16", "seed": s}
+    elif bf16_check:
+        display(Markdown("This CPU has no native bfloat16: the bfloat16 check is skipped (precision `auto` is float32 here)."))
+    results = {name: speed.train_for_minutes(base, settings, minutes_per_run,
+                                             Path(run_root) / name.replace(" ", "_").replace(",", ""), data)
+               for name, settings in runs.items()}
+    summary, curves = speed.summarise(results, PAPER_SAMPLER_ITERATIONS)
+    machine = hardware.hardware_record()
+    speed.write_runs(out, summary, curves, minutes_per_run, machine, datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    display(Markdown(f"Trained here: {len(runs)} runs of {minutes_per_run:g} min each."))
+else:
+    summary, curves, machine = committed["summary"], committed["curves"], committed["hardware"]
+    minutes_per_run = committed["minutes_per_run"]
+    speed.write_runs(out, summary, curves, minutes_per_run, machine, committed["date"], committed["note"])
+    display(Markdown(f"**Drawn again from the runs this report committed** ({committed['date'][:10]}): no training "
+                     f"here; the figures, budget and host below are those runs'."
+                     + (f" The host was {committed['note']}." if committed["note"] else "")))
+display(Markdown(f"Each run trained from scratch for {minutes_per_run:g} min of wall clock on {machine['processor']} "
+                 f"({machine['cpu_count']} cores, torch {machine['torch']}; native bfloat16: "
+                 f"{'yes' if machine['bf16_native'] else 'no'})."))
+shown = pd.DataFrame({
+    "run": summary["run"], "batch": summary["batch"], "learning rate": summary["lr"].map("{:.2e}".format),
+    "precision": summary["precision"], "iterations": summary["iterations"].map("{:,}".format),
+    "iterations a second": summary["iterations/s"].map("{:.2f}".format),
+    "share of the paper's 300,000": summary["fraction of paper"].map("{:.3%}".format),
+    "loss, last quarter (± standard error)": [f"{m:.3f} ± {e:.3f}" for m, e in
+                                              zip(summary[speed.LAST_QUARTER], summary[speed.LAST_QUARTER_ERROR])]})
+display(shown.style.hide(axis="index"))
 
 # %%
-# One scale for every run: the reference run's effective weights (the same for all in SI units).
-weights = results["reference"]["effective_weights"]
-summary, curves = [], []
-for name, r in results.items():
-    log = r["log"]
-    log["total"] = speed.comparable_total(log, weights)
-    curves.append(log.assign(run=name))
-    tail = log[log["minutes"] >= 0.75 * log["minutes"].max()]
-    summary.append({"run": name, "batch": r["batch_size"], "lr": r["lr"], "precision": r["precision"],
-                    "iterations": r["iterations"], "iterations/s": r["iterations_per_second"],
-                    "fraction of paper": r["iterations"] / PAPER_SAMPLER_ITERATIONS,
-                    "loss, last quarter of the budget": tail["total"].mean()})
-summary = pd.DataFrame(summary)
-pd.concat(curves).to_csv(out / "loss_per_minute.csv", index=False)
-summary.to_csv(out / "summary.csv", index=False)
-summary
-
-# %%
-fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
-for name, r in results.items():
-    log = r["log"]
-    by_minute = speed.binned(log["minutes"], log["total"])
-    by_step = speed.binned(log["step"], log["total"])
-    axes[0].plot(by_minute["x"], by_minute["y"], marker="o", ms=3, label=name)
-    axes[1].plot(by_step["x"], by_step["y"], marker="o", ms=3, label=name)
-axes[0].set(xlabel="wall-clock minutes of training", ylabel="total loss (reference scales)", yscale="log",
-            title="loss per minute")
-axes[1].set(xlabel="iteration", yscale="log", title="loss per iteration")
-axes[0].legend(fontsize=8)
+fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
+compare_runs(axes, curves)
+axes[0].set(ylabel="total loss (the reference run's scales)", title="loss per wall-clock minute")
+axes[1].set(title="loss per iteration")
+axes[1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
 plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# Each curve is the per-batch loss averaged in 12 equal bins (a batch's loss is noisy: its
-# transition length is drawn from 5 to 30 frames). The run that is lowest on the left panel is
-# the one to train with; the right panel shows what each iteration buys. The verdict:
+# Faint: the loss of every batch (noisy: a batch's transition length is drawn from 5 to 30
+# frames); solid: its running mean. The run lowest on the left panel is the one to train with;
+# the right panel shows what each iteration buys. Runs of the same batch, learning rate and seed
+# draw the same batches, so per iteration their curves lie on each other (the reference and the
+# fast settings at batch 32): the fast settings only run those iterations sooner.
 
-# %%
-best = summary.loc[summary["loss, last quarter of the budget"].idxmin()]
-reference_loss = summary.set_index("run").loc["reference", "loss, last quarter of the budget"]
-display(Markdown(
-    f"After {minutes_per_run:g} min per run on {machine['processor']}, the lowest loss is **{best['run']}** "
-    f"({best['loss, last quarter of the budget']:.3f} against the reference's {reference_loss:.3f}). "
-    f"Each run is {100 * summary['fraction of paper'].max():.3f} % or less of the paper's "
-    f"{PAPER_SAMPLER_ITERATIONS:,} iterations: this compares how fast training starts, not where it ends."))
+# %% tags=["result-card"]
+from motion_transition.study.cards import show_card, speed_card
+
+card = show_card(out, **speed_card(summary, minutes_per_run, machine))

@@ -11,9 +11,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# The reports that open with a result card (06, a measurement of training speed, has none yet).
+# The reports that open with a result card: every one.
 CARDED = ("00_data", "01_manifold", "02_sampler", "03_evaluation", "04_ablation_z_target", "05_ablation_z_dt",
-          "07_size_sweep", "08_paper_tables")
+          "06_training_speed", "07_size_sweep", "08_paper_tables")
 
 
 def _snapshot(folder: Path) -> dict:
@@ -74,6 +74,18 @@ def _draw_again_without_the_run_folders(reports, build, tmp_path):
         committed = (reports / "synthetic" / f"{notebook}_data" / "losses.csv").read_bytes()
         assert (again_reports / "synthetic" / f"{notebook}_data" / "losses.csv").read_bytes() == committed
     assert not (again_build / "runs" / "synthetic" / "manifold" / "checkpoint.pt").exists()   # nothing trained
+    # 06 drawn again from the runs it committed: the same tables, no run folder written.
+    speed_data = reports / "synthetic" / "06_training_speed_data"
+    proc = subprocess.run([sys.executable, "-m", "motion_transition.study", "--profile", "tiny", "--notebooks",
+                           "06_training_speed", "--reports-dir", str(again_reports), "--build-dir", str(again_build),
+                           "-p", "redraw_committed=true", "-p", f"committed_dir={speed_data}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
+    page = (again_reports / "synthetic" / "06_training_speed.html").read_text()
+    assert "Drawn again from the runs this report committed" in page and "result-card" in page
+    for name in ("summary.csv", "loss_per_minute.csv"):
+        assert (again_reports / "synthetic" / "06_training_speed_data" / name).read_bytes() == (speed_data / name).read_bytes()
+    assert not (again_build / "runs" / "synthetic" / "speed").exists()
 
 
 def test_every_notebook_enters_the_repository_root_first():

@@ -14,6 +14,8 @@ import html
 import json
 from pathlib import Path
 
+import numpy as np
+
 from motion_transition.study.paper_figures import PAPER_LENGTHS, PAPER_TABLE1
 from motion_transition.util import atomic
 
@@ -255,3 +257,39 @@ def budget_sentence(summary: dict) -> str:
             if hardware.get("processor") else ""
         parts.append(f"{schedule['training_seconds'] / 60.0:.1f} min of training{where}")
     return ", ".join(parts) + "."
+
+
+def speed_card(summary, minutes_per_run: float, hardware: dict, reference: str = "reference") -> dict:
+    """The result card of notebook 06 (keyword arguments of :func:`show_card`) from its summary
+    table (:func:`motion_transition.training.speed.summarise`): which speed setting reaches the
+    lowest loss in the same wall-clock minutes, against the reference loop, and how many
+    iterations a second each runs."""
+    from motion_transition.training.speed import LAST_QUARTER, LAST_QUARTER_ERROR
+
+    rows = summary.set_index("run")
+    best = rows[LAST_QUARTER].idxmin()
+    ref, top = rows.loc[reference], rows.loc[best]
+    # The difference against its standard error: a batch's loss is noisy, so a lower mean over
+    # the last quarter may be the draw of the batches and not the setting.
+    spread = float(np.hypot(ref[LAST_QUARTER_ERROR], top[LAST_QUARTER_ERROR]))
+    within = ref[LAST_QUARTER] - top[LAST_QUARTER] < 2 * spread
+    where = f"{hardware.get('processor', 'an unrecorded CPU')} ({hardware.get('cpu_count', '?')} cores)"
+    if best == reference:
+        fastest = rows["iterations/s"].idxmax()
+        answer = (f"None beats the reference loop: its {ref[LAST_QUARTER]:.3f} over the last quarter of "
+                  f"{minutes_per_run:g} minutes is the lowest; the fastest setting, {fastest}, reaches "
+                  f"{rows.loc[fastest, LAST_QUARTER]:.3f}.")
+    else:
+        answer = (f"{best} reaches the lowest loss: {top[LAST_QUARTER]:.3f} over the last quarter of "
+                  f"{minutes_per_run:g} minutes, against the reference's {ref[LAST_QUARTER]:.3f} "
+                  f"({top[LAST_QUARTER] / ref[LAST_QUARTER]:.2f}×), at {top['iterations/s'] / ref['iterations/s']:.2f}× "
+                  f"its iterations a second and {top['batch'] / ref['batch']:g}× its batch"
+                  + (f"; within two standard errors ({2 * spread:.3f}) of it, so no clear gain." if within else "."))
+    figures = [(f"{name}: loss (last quarter) ± its standard error, iterations",
+                f"{row[LAST_QUARTER]:.3f} ± {row[LAST_QUARTER_ERROR]:.3f}, {int(row['iterations']):,}")
+               for name, row in rows.iterrows()]
+    budget = (f"{len(rows)} runs of {minutes_per_run:g} min each from scratch on {where}; each "
+              f"{100 * rows['fraction of paper'].max():.2g} % or less of the paper's iterations, so this compares "
+              f"how fast training starts, not where it ends.")
+    return {"question": "Which speed setting lowers the sampler's loss most per wall-clock minute on this CPU?",
+            "answer": answer, "figures": figures, "budget": budget}

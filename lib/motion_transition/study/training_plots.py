@@ -1,6 +1,6 @@
 """Training curves as a reader can read them: each logged term's raw points faint behind a
 running mean, the stage boundary marked, wall-clock minutes on a second axis, legends off the
-data. Notebooks 01 and 02 draw their loss figures with these."""
+data. Notebooks 01, 02 and 06 draw their loss figures with these."""
 
 from __future__ import annotations
 
@@ -98,3 +98,35 @@ def wall_clock_axis(ax, log: pd.DataFrame, x: str = "step", seconds: str = "seco
     top.set_xlabel("minutes of training", fontsize=8)
     top.tick_params(labelsize=7)
     return top
+
+
+def readable_log_axis(ax, axis: str = "y"):
+    """Label a log axis at 1, 2 and 5 of each decade, in plain numbers: a loss that spans less
+    than a decade otherwise shows one or two labels."""
+    from matplotlib import ticker
+
+    target = ax.yaxis if axis == "y" else ax.xaxis
+    target.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    target.set_major_formatter(ticker.FuncFormatter(lambda value, _: f"{value:g}"))
+    target.set_minor_formatter(ticker.NullFormatter())
+
+
+def compare_runs(axes, curves: pd.DataFrame, value: str = "total", fraction: float = 0.05):
+    """Runs of one comparison side by side (``curves``: the rows of every run, a ``run``
+    column): against wall-clock minutes on ``axes[0]`` and iterations on ``axes[1]``, each
+    run's raw points faint behind its running mean, one colour per run, log loss axes labelled
+    by :func:`readable_log_axis`. Returns the runs in the order drawn."""
+    runs = list(dict.fromkeys(curves["run"]))
+    if len(runs) > len(TERM_COLOURS):
+        raise ValueError(f"{len(runs)} runs in one figure: more than its {len(TERM_COLOURS)} colours")
+    for colour, run in zip(TERM_COLOURS, runs):
+        log = curves[curves["run"] == run].sort_values("step")
+        window = smoothing_window(len(log), fraction)
+        for ax, x in zip(axes, ("minutes", "step")):
+            ax.plot(log[x], log[value], color=colour, alpha=0.2, linewidth=0.6)
+            ax.plot(log[x], running_mean(log[value].astype(float), window), color=colour, linewidth=1.6, label=run)
+    for ax, label in zip(axes, ("wall-clock minutes of training", "iteration")):
+        ax.set_yscale("log")
+        readable_log_axis(ax)
+        ax.set_xlabel(label)
+    return runs
