@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 PROFILE ?= tiny
 ARGS ?=
 
-.PHONY: setup study full reports test benchmark-bvh benchmark-inference benchmark-train clean-build
+.PHONY: setup study full realtime reports test benchmark-bvh benchmark-inference benchmark-train clean-build
 
 setup: $(VENV)/.installed
 
@@ -36,6 +36,11 @@ reports: setup
 	$(PY) -m motion_transition.study --profile full --notebooks 04_ablation_z_target,05_ablation_z_dt,07_size_sweep,08_paper_tables -p run_sweeps=false -p latency_rounds=0
 	$(PY) -m motion_transition.study.front_door
 	$(PY) -m motion_transition.study.provenance
+
+# The real-time default (LSTM 512, the released recipe) trained, released and scored beside the
+# reproduction: reports/bandai-namco-2-realtime/.
+realtime: setup
+	$(PY) -m motion_transition.study --profile realtime $(ARGS)
 
 test: setup
 	$(PY) -m pytest -q tests

@@ -3,9 +3,10 @@
 #
 # The sampler of Tang et al. 2022 (spec section 3) learns to drive the **frozen** motion
 # manifold from notebook 01 towards a target frame: at every frame it reads the current state,
-# the target and their offset (three encoders of 512 → 256 units with PLU), adds the
+# the target and their offset (three encoders with PLU, 512 → 256 units in the paper), adds the
 # time-to-arrival embedding `z_dt` to each encoding and the scheduled target noise `z_target`
-# to the target and offset encodings, runs an LSTM of 1024 units, and its parse decoder emits
+# to the target and offset encodings, runs an LSTM (1024 units in the paper; this run's sizes
+# are among its parameters), and its parse decoder emits
 # the latent `z` (tanh × 4.5), the next hip velocity and the angular velocities of the upper
 # body and the hip. The manifold decoder turns `(z, v_h)` and the current frame into the next
 # lower body; the assembled frame is fed back (no teacher forcing).

@@ -542,3 +542,19 @@ def test_the_revision_is_dirty_for_changed_code_not_for_the_reports_runs_write(t
     assert study._git_revision(tmp_path) == clean
     (tmp_path / "code.py").write_text("x = 2\n")
     assert study._git_revision(tmp_path) == clean + "-dirty"
+
+
+def test_the_realtime_profile_is_the_released_recipe_at_lstm_512_in_its_own_reports_folder():
+    from motion_transition.study.profiles import notebook_parameters
+    from motion_transition.study.runner import report_folder
+    from motion_transition.study.sweep_variants import scaled_sizes
+
+    full, realtime = notebook_parameters("full", "02_sampler"), notebook_parameters("realtime", "02_sampler")
+    assert {k: realtime[k] for k in scaled_sizes(512)} == scaled_sizes(512)
+    # Nothing else of the recipe changes: the sizes, and where the run and its reports live.
+    changed = {k for k in set(full) | set(realtime) if full.get(k) != realtime.get(k)}
+    assert changed == {*scaled_sizes(512), "run_dir", "release_checkpoint", "committed_dir", "profile"}
+    assert report_folder(realtime, "realtime") == "bandai-namco-2-realtime"
+    assert report_folder(full, "full") == "bandai-namco-2"
+    scoring = notebook_parameters("realtime", "03_evaluation")
+    assert scoring["sampler_checkpoint"] == realtime["release_checkpoint"] != full["release_checkpoint"]

@@ -185,6 +185,25 @@ PROFILES["heldout"]["notebooks"]["02_sampler"].update(iterations=1600,   # its r
 PROFILES["heldout"]["notebooks"]["03_evaluation"].update(sampler_checkpoint=f"{_RELEASE}/{_HELD}/sampler.pt",
                                                          inference_benchmark="")
 
+# The real-time default (issue 36): the released sampler's recipe and iterations at LSTM 512,
+# encoders 256 -> 128 and a z_dt of 128 dims (study.sweep_variants.scaled_sizes(512): the paper's
+# widths halved, the LSTM reading a quarter of its weights a frame), on the released manifold.
+# Its reports go to reports/<dataset>-realtime/ ("report_suffix") beside the reproduction's; the
+# paper-size pair stays the reproduction. Run: --profile realtime (02, then 03).
+PROFILES["realtime"] = copy.deepcopy(PROFILES["full"])
+PROFILES["realtime"]["description"] = ("Bandai-Namco-2, the released recipe at LSTM 512: the real-time default "
+                                       "beside the paper-size reproduction")
+PROFILES["realtime"]["report_suffix"] = "realtime"
+PROFILES["realtime"]["notebooks"] = {name: PROFILES["realtime"]["notebooks"][name] for name in
+                                     ("02_sampler", "03_evaluation")}
+PROFILES["realtime"]["notebooks"]["02_sampler"].update(
+    lstm_size=512, encoder_hidden=256, encoding_size=128, time_embedding_size=128,
+    run_dir=f"{_RUNS}/realtime/sampler", release_checkpoint=f"{_RELEASE}/realtime/sampler.pt",
+    committed_dir="reports/{dataset}-realtime/02_sampler_data")
+PROFILES["realtime"]["notebooks"]["03_evaluation"].update(
+    sampler_checkpoint=f"{_RELEASE}/realtime/sampler.pt", inference_benchmark="",
+    committed_dir="reports/{dataset}-realtime/03_evaluation_data")
+
 # Fine-tuning from the released Bandai-Namco-2 weights (issue 38; TrainConfig.init_checkpoint,
 # training/finetune.py): the manifold, then the sampler on the fine-tuned manifold, each from its
 # release, 15 minutes each at most (2 CPU cores, the full profile's speed settings) and capped in

@@ -52,7 +52,7 @@ from motion_transition.study.notebooks import (ERROR_MARKER_TAG, INJECTED_TAG, K
                                                NOTEBOOK_GLOB, check_kernel, convert_notebook, declared_parameters,
                                                discover_notebooks, select_notebooks, split_parameters, sync_notebooks)
 from motion_transition.study.interrupts import INTERRUPTIONS, Interrupted, StudyKernelManager
-from motion_transition.study.profiles import DEFAULT_PROFILE, notebook_parameters, profile_names
+from motion_transition.study.profiles import DEFAULT_PROFILE, get_profile, notebook_parameters, profile_names
 from motion_transition.study.overrides import ParameterError, override_problems, parse_override
 from motion_transition.study.reports import now_utc, publish, update_index
 from motion_transition.util import atomic, repository
@@ -283,7 +283,7 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
     # This run's own scratch folder (executed notebook, staged data): two runs of one notebook
     # at once, into different reports folders, must not share (or delete) each other's.
     (paths.build_dir / "staging").mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f"{report_folder(parameters)}-{name}-", dir=paths.build_dir / "staging"))
+    scratch = Path(tempfile.mkdtemp(prefix=f"{report_folder(parameters, profile)}-{name}-", dir=paths.build_dir / "staging"))
     progress = _Progress(label)
     try:
         return _run_in_scratch(py_path, parameters, paths, profile, scratch, progress)
@@ -298,7 +298,7 @@ def run_notebook(py_path, parameters, paths, profile=DEFAULT_PROFILE, label=None
 def _run_in_scratch(py_path, parameters, paths, profile, scratch, progress):
     """:func:`run_notebook` with its scratch folder made: execute, then publish or keep the failure."""
     name = Path(py_path).stem
-    dataset_dir = paths.dataset_dir(report_folder(parameters))
+    dataset_dir = paths.dataset_dir(report_folder(parameters, profile))
     executed, staging = scratch / f"{name}.ipynb", scratch / f"{name}_data"
     start = time.monotonic()
     result = NotebookResult(name, "failed", 0.0, now_utc(), profile, {}, data_dir=dataset_dir / f"{name}_data")
@@ -420,12 +420,15 @@ class _Progress:
             print(f"{opening}{outcome}", flush=True)
 
 
-def report_folder(parameters) -> str:
+def report_folder(parameters, profile=None) -> str:
     """The reports folder of a run: its data set, with the split appended when that is not the
     standard one (``bandai-namco-2-heldout-content``), so a held-out-content study never
-    overwrites the headline reports."""
+    overwrites the headline reports, and then the ``profile``'s ``report_suffix`` where it has
+    one (``bandai-namco-2-realtime``: another model on the same data)."""
     split = parameters.get("split", "standard")
-    return parameters["dataset"] if split == "standard" else f"{parameters['dataset']}-{split}"
+    folder = parameters["dataset"] if split == "standard" else f"{parameters['dataset']}-{split}"
+    suffix = get_profile(profile).get("report_suffix", "") if profile else ""
+    return f"{folder}-{suffix}" if suffix else folder
 
 
 def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
@@ -452,7 +455,7 @@ def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
     for number, py_path in enumerate(notebooks, start=1):
         name = py_path.stem
         parameters = notebook_parameters(profile, name, overrides)
-        dataset_dir = paths.dataset_dir(report_folder(parameters))
+        dataset_dir = paths.dataset_dir(report_folder(parameters, profile))
         parameters["output_dir"] = paths.for_notebook(dataset_dir / f"{name}_data")
 
         label = f"[{number}/{len(notebooks)}] {name}"
@@ -462,7 +465,7 @@ def run_study(profile=DEFAULT_PROFILE, names=None, overrides=None, paths=None):
             stop.notebook = name
             raise
         with INTERRUPTIONS.deferred():  # the index follows the report just published
-            update_index(dataset_dir, report_folder(parameters), result)
+            update_index(dataset_dir, report_folder(parameters, profile), result)
         results.append(result)
         if not result.ok:
             skipped = [path.stem for path in notebooks[number:]]
