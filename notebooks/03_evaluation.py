@@ -49,6 +49,9 @@ inference_batch = 256
 # The run-time foot-contact clean-up scored as its own row ("model + clean-up"): the blend in
 # frames (inference.foot_lock; 0 = not scored). It is never the model's own figure.
 foot_lock_frames = 4
+# [open] The clean-up also eases the last foot_lock_frames onto the target (each frame's pace
+# carried to the target, the ramp's share of the difference added); false: the feet only.
+foot_lock_ease = True
 
 # %%
 from motion_transition.util.repository import enter_root
@@ -181,15 +184,17 @@ tidy(both, 3)
 
 #
 # Beside the model, the same model with the run-time foot-contact clean-up
-# (`inference.foot_lock`: planted feet held by two-bone leg IK while the hip moves under
-# 1 cm/frame, blended in and out) as its own row, and each group's ground-truth foot skate: the
-# standing windows are where the feet drift.
+# (`inference.foot_lock`: the last frames eased onto the target where `foot_lock_ease`, then
+# planted feet held by two-bone leg IK while the hip moves under 1 cm/frame, blended in and out)
+# as its own row, and each group's ground-truth foot skate: the standing windows are where the
+# feet drift.
 
 # %%
 content_methods = {"interp": methods["interp"], "model": methods["model"]}
 if foot_lock_frames:
     content_methods["model + clean-up"] = benchmark.with_foot_lock(methods["model"], bench, foot_lock_frames,
-                                                                   foot_lock.STANDING_HIP_SPEED_CM_PER_FRAME)
+                                                                   foot_lock.STANDING_HIP_SPEED_CM_PER_FRAME,
+                                                                   ease=foot_lock_ease)
 by_content = evaluation.per_content(bench, content_methods, (5, 15, 30))
 by_content.to_csv(out / "per_content.csv", index=False)
 pivot = by_content[by_content.metric.isin(["L2P", "foot_skate", "arrival_cm"])].pivot_table(

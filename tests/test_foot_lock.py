@@ -93,9 +93,13 @@ def test_a_drifting_planted_foot_is_held_and_nothing_else_moves():
     _, p0 = forward_kinematics_quat(q[:1], root[:1], sk.offsets, sk.parents)
     root[:, 1] = -np.asarray(p0)[0, sk.toes, 1].min()       # toes on the ground
     root[:, 0] = 0.15 * np.arange(T)                       # the whole body creeps 0.15 cm a frame
-    # Moving faster than the hip-speed limit: no foot is held, nothing changes.
-    unchanged, _, none = lock_feet(q, root, sk, start, end, toe_height=0.0, blend_frames=3, hip_speed_limit=0.1)
-    assert not none.any() and np.array_equal(unchanged, q)
+    # Moving faster than the hip-speed limit: no foot is held, and a motion that keeps its pace
+    # onto the target is not eased either (but for round-off).
+    unchanged, unchanged_root, none = lock_feet(q, root, sk, start, end, toe_height=0.0, blend_frames=3,
+                                                hip_speed_limit=0.1)
+    assert not none.any()
+    np.testing.assert_allclose(unchanged, q, atol=1e-12)
+    np.testing.assert_allclose(unchanged_root, root, atol=1e-12)
     locked, root_out, contacts = lock_feet(q, root, sk, start, end, toe_height=0.0, blend_frames=3, hip_speed_limit=1.0)
     assert contacts[start:end].all()
     _, before = forward_kinematics_quat(q, root, sk.offsets, sk.parents)
@@ -180,12 +184,42 @@ def test_the_frame_by_frame_clean_up_gives_the_whole_clip_s_frames(hip_speed_lim
     _, p0 = forward_kinematics_quat(q[:1], root[:1], sk.offsets, sk.parents)
     root[:, 1] = -np.asarray(p0)[0, sk.toes, 1].min() + np.abs(0.8 * rng.standard_normal(T))
     root[:, 0] = np.cumsum(0.3 * rng.random(T))
-    whole, _, _ = lock_feet(q, root, sk, start, end, blend_frames=3, hip_speed_limit=hip_speed_limit)
+    whole, whole_root, _ = lock_feet(q, root, sk, start, end, blend_frames=3, hip_speed_limit=hip_speed_limit)
     stream = FootLockStream(sk, q[:start], root[:start], q[end], root[end], end - start, blend_frames=3,
                             hip_speed_limit=hip_speed_limit)
-    frames = np.stack([stream.step(q[i], root[i]) for i in range(start, end)])
-    np.testing.assert_allclose(frames, whole[start:end], atol=1e-9)
+    frames = [stream.step(q[i], root[i]) for i in range(start, end)]
+    np.testing.assert_allclose(np.stack([f[0] for f in frames]), whole[start:end], atol=1e-9)
+    np.testing.assert_allclose(np.stack([f[1] for f in frames]), whole_root[start:end], atol=1e-9)
     if hip_speed_limit is None:
         assert np.abs(whole[start:end] - q[start:end]).max() > 1e-3   # the clean-up had work to do
     with pytest.raises(ValueError, match="one too many"):
         stream.step(q[end], root[end])
+
+
+def test_the_last_frames_are_eased_onto_the_target_by_the_ramp_and_a_motion_on_course_is_left_alone():
+    from motion_transition.inference.foot_lock import arrival_ramp, ease_onto_target
+
+    sk = synthetic_skeleton()
+    T, start, end, blend = 20, 8, 18, 4
+    arm = 5  # a joint above the legs
+    angles = 0.05 * np.arange(T)                     # the arm turns 0.05 rad a frame about z
+    q = np.zeros((T, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    q[:, arm] = _wxyz(Rotation.from_euler("z", angles[:, None]))
+    root = np.stack([0.5 * np.arange(T), np.full(T, 90.0), np.zeros(T)], axis=-1)
+    eased_q, eased_root = ease_onto_target(q, root, start, end, blend)
+    np.testing.assert_allclose(eased_q, q, atol=1e-12)          # on course: it lands on the target
+    np.testing.assert_allclose(eased_root, root, atol=1e-12)
+    # The target 3 cm further along x and its arm 0.2 rad further: every one of the last frames
+    # keeps its pace, so each is short of it by the same amount and gets the ramp's share.
+    target_q, target_root = q.copy(), root.copy()
+    target_root[end, 0] += 3.0
+    target_q[end, arm] = _wxyz(Rotation.from_euler("z", angles[end] + 0.2))
+    eased_q, eased_root = ease_onto_target(target_q, target_root, start, end, blend)
+    ramp = arrival_ramp(T, end, blend)
+    assert ramp[end - 1] == pytest.approx(1 - (3 * 0.25 ** 2 - 2 * 0.25 ** 3))   # smoothstep by hand
+    np.testing.assert_allclose(eased_root[start:end, 0] - root[start:end, 0], 3.0 * ramp[start:end], atol=1e-9)
+    turned = Rotation.from_quat(eased_q[start:end, arm][:, [1, 2, 3, 0]]).as_euler("xyz")[:, 2]
+    np.testing.assert_allclose(turned - angles[start:end], 0.2 * ramp[start:end], atol=1e-9)
+    np.testing.assert_array_equal(eased_q[end:], target_q[end:])
+    np.testing.assert_array_equal(eased_q[:end - blend], target_q[:end - blend])

@@ -191,10 +191,11 @@ def content_group(content: str) -> str:
 
 
 def with_foot_lock(method: TransitionMethod, bench: BenchmarkSet, blend_frames: int = 4,
-                   hip_speed_limit=None) -> TransitionMethod:
-    """``method`` followed by the run-time foot-contact clean-up (``inference.foot_lock``), its
-    contacts found on the generated frames with the benchmark's planted toe height: the
-    benchmark's "+ clean-up" row, never the model's own."""
+                   hip_speed_limit=None, ease: bool = True) -> TransitionMethod:
+    """``method`` followed by the run-time foot-contact clean-up (``inference.foot_lock``: the
+    last frames eased onto the target where ``ease``, then the feet held), its contacts found on
+    the generated frames with the benchmark's planted toe height: the benchmark's "+ clean-up"
+    row, never the model's own."""
     from motion_transition.inference.foot_lock import lock_feet
 
     def cleaned(local_quats, root_positions, context: int, n: int):
@@ -204,7 +205,7 @@ def with_foot_lock(method: TransitionMethod, bench: BenchmarkSet, blend_frames: 
         p = np.concatenate((root_positions[:, context - 1:context], pp, root_positions[:, context + n:context + n + 1]), 1)
         q, p, _ = lock_feet(np.asarray(q, np.float64), np.asarray(p, np.float64), bench.skeleton, 1, 1 + n,
                             toe_height=bench.toe_ground_height, blend_frames=blend_frames,
-                            hip_speed_limit=hip_speed_limit)
+                            hip_speed_limit=hip_speed_limit, ease=ease)
         return q[:, 1:1 + n].astype(np.asarray(pq).dtype), p[:, 1:1 + n].astype(np.asarray(pp).dtype)
 
     return cleaned

@@ -17,6 +17,13 @@ transition wrote; conventions: :mod:`motion_transition.conventions` (w-first qua
 4. **Two-bone IK** of upper leg and knee (lengths kept, the knee turned in the plane it bends
    in) puts the ankle on the held position; the foot's local rotation is then set so that its
    global rotation is the held one, and the toe follows.
+5. **The last frames eased onto the target** (before the feet are held): at each of the last
+   ``blend_frames`` generated frames the pose the motion would reach at the target frame if it
+   kept its current velocity (the root's, and each joint's local rotation's, from the frame
+   before) is compared with the target's, and :func:`arrival_ramp` of the difference is added.
+   A transition that would land on the target is left as it is, and one that keeps moving is
+   not stopped early; each frame looks back one frame and at the target only, so a real-time
+   loop does the same (:class:`FootLockStream`).
 """
 
 from __future__ import annotations
@@ -116,6 +123,43 @@ def arrival_ramp(T: int, end: int, blend_frames: int) -> np.ndarray:
     return 1.0 - _smoothstep((end - np.arange(T)) / max(int(blend_frames), 1))
 
 
+def eased_frame(quats, previous_quats, root, previous_root, target_quats, target_root, frames_left, weight):
+    """One generated frame eased onto the target (step 5 of the module's list): ``quats (..., J, 4)``
+    and ``root (..., 3)`` with the frame before them (``previous_*``), the target frame's, the
+    frames from this one to the target ``frames_left (...)`` and the share of the difference
+    added ``weight (...)``. Returns ``(quats, root)``, new arrays."""
+    frames_left = np.asarray(frames_left, np.float64)
+    weight = np.asarray(weight, np.float64)
+    # Where the frame's motion would be at the target: its last step repeated (slerp beyond 1).
+    reached = rot.quat_slerp(previous_quats, quats, (1.0 + frames_left)[..., None])
+    reached_root = root + frames_left[..., None] * (root - previous_root)
+    correction = rot.quat_mul(target_quats, rot.quat_conjugate(reached))
+    identity = np.zeros_like(correction)
+    identity[..., 0] = 1.0
+    eased = rot.quat_normalize(rot.quat_mul(rot.quat_slerp(identity, correction, np.broadcast_to(
+        weight[..., None], correction.shape[:-1])), quats))
+    return eased, root + weight[..., None] * (target_root - reached_root)
+
+
+def ease_onto_target(local_quats, root_positions, start: int, end: int, blend_frames: int):
+    """The clip ``(local_quats (..., T, J, 4), root_positions (..., T, 3))`` with its generated
+    frames ``start .. end - 1`` eased onto the target frame ``end`` over the last
+    ``blend_frames`` (:func:`eased_frame` at :func:`arrival_ramp`'s weights); new arrays."""
+    q, p = np.array(local_quats, np.float64, copy=True), np.array(root_positions, np.float64, copy=True)
+    ramp = arrival_ramp(q.shape[-3], end, blend_frames)
+    frames = [i for i in range(max(start, 1), end) if ramp[i] > 0.0]
+    if not frames:
+        return q, p
+    index = np.asarray(frames)
+    raw_q, raw_p = np.asarray(local_quats, np.float64), np.asarray(root_positions, np.float64)
+    eased_q, eased_p = eased_frame(raw_q[..., index, :, :], raw_q[..., index - 1, :, :], raw_p[..., index, :],
+                                   raw_p[..., index - 1, :], raw_q[..., end:end + 1, :, :], raw_p[..., end:end + 1, :],
+                                   np.broadcast_to(end - index, raw_p[..., index, 0].shape),
+                                   np.broadcast_to(ramp[index], raw_p[..., index, 0].shape))
+    q[..., index, :, :], p[..., index, :] = eased_q, eased_p
+    return q, p
+
+
 def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=True) -> tuple[np.ndarray, np.ndarray]:
     """Per frame of a clip ``(..., T)``: how much the foot is held ``(..., T)`` in [0, 1] and the
     frame whose pose it is held at ``(..., T)`` (ints; -1 where not held). Only the generated
@@ -156,17 +200,20 @@ def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=
 
 
 def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: int, toe_height=None,
-              blend_frames: int = 4, hip_speed_limit=None):
-    """The clip with its feet held through their contacts: ``(local_quats (..., T, J, 4),
-    root_positions (..., T, 3))`` in, the same out (new arrays; only the legs' local rotations of
-    frames ``start .. end - 1`` change). ``end``: the target frame (not changed). ``toe_height``:
+              blend_frames: int = 4, hip_speed_limit=None, ease: bool = True):
+    """The clip with its last frames eased onto the target (``ease``: :func:`ease_onto_target`)
+    and its feet held through their contacts: ``(local_quats (..., T, J, 4), root_positions
+    (..., T, 3))`` in, the same out (new arrays; only frames ``start .. end - 1`` change: without
+    ``ease``, only the legs' local rotations). ``end``: the target frame (not changed). ``toe_height``:
     the planted toe height (the benchmark's ``toe_ground_height``); None takes the lowest toe
     height over the frames outside the transition. ``hip_speed_limit`` (cm/frame): only while the
     hip moves slower over the ground than this is a planted foot held (None: always); in
     locomotion a toe rolls and slides a little even in the ground truth, and holding it there
     costs accuracy. Also returns the contacts found, ``(..., T, 2)`` (left, right)."""
     q = np.array(local_quats, dtype=np.float64, copy=True)
-    p = np.asarray(root_positions, dtype=np.float64)
+    p = np.array(root_positions, dtype=np.float64, copy=True)
+    if ease:
+        q, p = ease_onto_target(q, p, start, end, blend_frames)
     gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, skeleton.offsets, skeleton.parents))
     legs = (skeleton.lower[:4], skeleton.lower[4:])
     for upper, knee, foot, toe in legs:
@@ -214,7 +261,7 @@ def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: 
         knee_global = rot.quat_mul(rot.quat_mul(above, q[..., upper, :]), q[..., knee, :])
         foot_local = rot.quat_normalize(rot.quat_mul(rot.quat_conjugate(knee_global), foot_global))
         q[..., foot, :] = np.where(held[..., None], foot_local, q[..., foot, :])
-    return q, np.array(p, copy=True), contacts
+    return q, p, contacts
 
 
 class FootLockStream:
@@ -225,8 +272,10 @@ class FootLockStream:
     start)."""
 
     def __init__(self, skeleton: Skeleton, context_quats, context_roots, target_quat, target_root, n_frames: int,
-                 toe_height=None, blend_frames: int = 4, hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME):
+                 toe_height=None, blend_frames: int = 4, hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME,
+                 ease: bool = True):
         self.skeleton = skeleton
+        self.ease = ease
         self.legs = (skeleton.lower[:4], skeleton.lower[4:])
         self.fade = max(int(blend_frames), 1)
         self.hip_speed_limit = hip_speed_limit
@@ -254,6 +303,9 @@ class FootLockStream:
                 "target": (gp[-1, foot].copy(), gq[-1, foot].copy())})
         self.previous_toes = gp[C - 1, toes].copy()
         self.previous_root = p[C - 1].copy()
+        # The last frame as generated (not eased) and the target: what easing compares.
+        self.previous_raw = (q[C - 1].copy(), p[C - 1].copy())
+        self.target_frame = (q[-1].copy(), p[-1].copy())
         self.index = C
 
     @staticmethod
@@ -274,15 +326,22 @@ class FootLockStream:
         return -1, None, 0.0
 
     def step(self, local_quats, root_position):
-        """The next generated frame ``(J, 4)``, ``(3,)`` -> the same with its legs held."""
+        """The next generated frame ``(J, 4)``, ``(3,)`` -> the same eased and with its legs held,
+        ``(local_quats, root_position)``."""
         i = self.index
         if i >= self.end:
             raise ValueError(f"the transition has {self.end - self.start} frames; frame {i - self.start + 1} is one too many")
         q = np.array(local_quats, dtype=np.float64, copy=True)
-        p = np.asarray(root_position, dtype=np.float64)
+        p = np.array(root_position, dtype=np.float64, copy=True)
+        ramp = float(arrival_ramp(self.end + 1, self.end, self.fade)[i])
+        if self.ease and ramp > 0.0:
+            raw = (q.copy(), p.copy())
+            q, p = eased_frame(q, self.previous_raw[0], p, self.previous_raw[1], *self.target_frame, self.end - i, ramp)
+            self.previous_raw = raw
+        else:
+            self.previous_raw = (q.copy(), p.copy())
         gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, self.skeleton.offsets, self.skeleton.parents))
         hip_step = float(np.linalg.norm(np.delete(p - self.previous_root, UP)))
-        ramp = float(arrival_ramp(self.end + 1, self.end, self.fade)[i])
         toes_now = gp[[leg[3] for leg in self.legs]]
         for side, (upper, knee, foot, toe) in enumerate(self.legs):
             state = self.legs_state[side]
@@ -313,4 +372,4 @@ class FootLockStream:
             q[foot] = rot.quat_normalize(rot.quat_mul(rot.quat_conjugate(knee_global), foot_global))
         self.previous_toes, self.previous_root = toes_now.copy(), p.copy()
         self.index += 1
-        return q
+        return q, p
