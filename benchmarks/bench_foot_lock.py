@@ -2,7 +2,8 @@
 the sampler with and without ``inference.foot_lock``, beside Interpolation and the ground
 truth's foot skate, per content group (standing hand motions, walk, turns, run).
 
-Usage: python benchmarks/bench_foot_lock.py [--checkpoint PATH] [--blend-frames N] [--hip-speed-limit V] [--json PATH]
+Usage: python benchmarks/bench_foot_lock.py [--checkpoint PATH] [--blend-frames N] [--hip-speed-limit V]
+       [--feet-only] [--json PATH]
 
 Defaults: the released Bandai-Namco-2 sampler, a 4-frame blend, feet held while the hip moves
 slower than 1 cm/frame (the generator's ``--foot-lock``). Quality only: the clean-up's
@@ -48,13 +49,16 @@ def main(argv=None) -> int:
     parser.add_argument("--hip-speed-limit", type=float, default=STANDING_HIP_SPEED_CM_PER_FRAME,
                         help="hold feet only while the hip moves slower than this (cm/frame; default the "
                              "generator's, %(default)s); 0: hold every contact")
+    parser.add_argument("--feet-only", action="store_true",
+                        help="hold the feet but do not ease the last frames onto the target (inference.foot_lock)")
     parser.add_argument("--json", default=None, help="also write the figures here")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     bench = load_benchmark(load_motion_data("bandai-namco-2", args.data, cache_dir=str(ROOT / "build/cache")))
     model = benchmark_method(args.checkpoint, threads=1)
     methods = {"interp": metrics.interpolation, "model": model,
-               "model + clean-up": with_foot_lock(model, bench, args.blend_frames, args.hip_speed_limit or None)}
+               "model + clean-up": with_foot_lock(model, bench, args.blend_frames, args.hip_speed_limit or None,
+                                                  ease=not args.feet_only)}
     table = per_content(bench, methods, LENGTHS)
     groups = np.asarray([content_group(c) for c in bench.contents])
     truth = {g: {n: ground_truth_foot_skate(bench.subset(groups == g), n) for n in LENGTHS} for g in sorted(set(groups))}
