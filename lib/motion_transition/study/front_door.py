@@ -124,9 +124,15 @@ def ablation_sentence(root: Path) -> str:
             elif strength == LEAD:
                 leads += 1
     rates = _read_json(root / "ablations" / "effect_rule.json").get("overall", {})
-    worst = max((entry["per_comparison"]["rate"] or 0.0) for entry in rates.values()) if rates else None
-    rate = f"; the rule's measured false-positive rate per comparison is at most {100 * worst:.0f} % per family" \
-        if worst is not None else ""
+    rate = ""
+    if rates:
+        # The family with the most flags (then the fewest comparisons) states the rule's rate.
+        worst = max(rates.values(), key=lambda e: (e["per_comparison"]["flagged"], -e["per_comparison"]["of"]))
+        measured = worst["per_comparison"]
+        flagged = (f"none of the {measured['of']} of any family" if measured["flagged"] == 0 else
+                   f"at most {measured['flagged']} of {measured['of']} in a family")
+        rate = (f"; on null comparisons (a seed against its configuration's other seeds) the rule flagged "
+                f"{flagged} (95 % interval up to {100 * measured['ci95'][1]:.0f} %)")
     return (f"The ablations (the study's own; the paper has none): {len(found)} findings on several seeds a side "
             f"({', '.join(found)}), {leads} leads{rate}.")
 
