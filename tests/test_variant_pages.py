@@ -104,7 +104,8 @@ def test_a_manifold_experiment_gets_a_page_of_its_own_committed_figures(tmp_path
     from motion_transition.study.cards import manifold_card
     from motion_transition.study.variant_pages import MANIFOLD_HORIZONS, write_experiment_pages
 
-    committed = Path(__file__).resolve().parents[1] / "reports" / "synthetic" / "01_manifold_data"
+    # A committed report's figure data (reports/synthetic/ is the tiny study's, never committed).
+    committed = Path(__file__).resolve().parents[1] / "reports" / "bandai-namco-2" / "01_manifold_data"
     data = tmp_path / "experiments" / "kl-warmup" / "01_manifold_data"
     shutil.copytree(committed, data)
     (pages,) = [write_experiment_pages(tmp_path)]

@@ -76,12 +76,17 @@ def _rows_of_index(folder: Path, root: Path) -> list[dict]:
     return rows
 
 
+UNCOMMITTED = "synthetic"
+
+
 def provenance_rows(reports_dir="reports") -> pd.DataFrame:
     """One row per committed report under ``reports_dir`` (:data:`COLUMNS`), in the order of
     the folders: each study's notebooks, its sweeps' variants, its experiments."""
     root = Path(reports_dir)
     rows = []
-    for study in sorted(p for p in root.iterdir() if (p / "index.json").is_file()):
+    # The tiny study's reports (reports/synthetic/) are rendered by every `make study` and never
+    # committed (.gitignore): they have no provenance to record.
+    for study in sorted(p for p in root.iterdir() if (p / "index.json").is_file() and p.name != UNCOMMITTED):
         rows += _rows_of_index(study, root.parent)
         for sweep in sorted(p for p in (study / "ablations").glob("*") if (p / "index.json").is_file()):
             rows += _rows_of_index(sweep, root.parent)
