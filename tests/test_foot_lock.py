@@ -197,7 +197,8 @@ def test_the_frame_by_frame_clean_up_gives_the_whole_clip_s_frames(hip_speed_lim
 
 
 def test_the_last_frames_are_eased_onto_the_target_by_the_ramp_and_a_motion_on_course_is_left_alone():
-    from motion_transition.inference.foot_lock import arrival_ramp, ease_onto_target
+    from motion_transition.inference.arrival import ease_frame_by_frame
+    from motion_transition.inference.foot_lock import arrival_ramp
 
     sk = synthetic_skeleton()
     T, start, end, blend = 20, 8, 18, 4
@@ -207,7 +208,7 @@ def test_the_last_frames_are_eased_onto_the_target_by_the_ramp_and_a_motion_on_c
     q[..., 0] = 1.0
     q[:, arm] = _wxyz(Rotation.from_euler("z", angles[:, None]))
     root = np.stack([0.5 * np.arange(T), np.full(T, 90.0), np.zeros(T)], axis=-1)
-    eased_q, eased_root = ease_onto_target(q, root, start, end, blend)
+    eased_q, eased_root = ease_frame_by_frame(q, root, start, end, blend)
     np.testing.assert_allclose(eased_q, q, atol=1e-12)          # on course: it lands on the target
     np.testing.assert_allclose(eased_root, root, atol=1e-12)
     # The target 3 cm further along x and its arm 0.2 rad further: every one of the last frames
@@ -215,7 +216,7 @@ def test_the_last_frames_are_eased_onto_the_target_by_the_ramp_and_a_motion_on_c
     target_q, target_root = q.copy(), root.copy()
     target_root[end, 0] += 3.0
     target_q[end, arm] = _wxyz(Rotation.from_euler("z", angles[end] + 0.2))
-    eased_q, eased_root = ease_onto_target(target_q, target_root, start, end, blend)
+    eased_q, eased_root = ease_frame_by_frame(target_q, target_root, start, end, blend)
     ramp = arrival_ramp(T, end, blend)
     assert ramp[end - 1] == pytest.approx(1 - (3 * 0.25 ** 2 - 2 * 0.25 ** 3))   # smoothstep by hand
     np.testing.assert_allclose(eased_root[start:end, 0] - root[start:end, 0], 3.0 * ramp[start:end], atol=1e-9)

@@ -8,7 +8,11 @@ The sampler is trained to arrive at the target one frame after its last frame, b
 forces it to: a target it was not trained to reach (far away, behind the character, another
 facing) leaves the last generated frame short of it, and the written clip jumps on its last
 step. :func:`arrival_steps` measures that step; :func:`ease_onto_target` hides it over the last
-``n`` generated frames.
+``n`` generated frames of a finished clip, from where its last frame's step leads (the command
+line's ``--ease-frames``). :func:`ease_frame_by_frame` does the same one frame at a time, each
+frame judged by its own step (:func:`eased_frame`), so that a real-time loop, which cannot see
+the last frame before it has played the others, gives the same frames: the run-time clean-up's
+ease (:mod:`motion_transition.inference.foot_lock`).
 """
 
 from __future__ import annotations
@@ -104,6 +108,46 @@ def ease_onto_target(local_quats, root_positions, target_quats, target_root, n: 
     quats[..., window, :, :] = _qmul(correction, quats[..., window, :, :])
     roots[..., window, :] = roots[..., window, :] + weights[:, None] * error_p[..., None, :]
     return quats, roots
+
+
+def eased_frame(quats, previous_quats, root, previous_root, target_quats, target_root, frames_left, weight):
+    """One generated frame eased onto the target, from what a real-time loop has when it plays
+    it: ``quats (..., J, 4)`` and ``root (..., 3)``, the frame before them (``previous_*``), the
+    target frame's, the frames from this one to the target ``frames_left (...)`` and the share
+    ``weight (...)`` of the mismatch to add. The mismatch is between the target and where this
+    frame's own step, kept up for ``frames_left`` frames, would put the motion (the root by
+    ``p + k (p - p_prev)``, each local rotation by ``d^k · q`` with ``d = q · q_prev⁻¹``); a
+    frame on course is left as it is. Returns ``(quats, root)``, new float64 arrays."""
+    quats, previous_quats = np.asarray(quats, np.float64), np.asarray(previous_quats, np.float64)
+    root, previous_root = np.asarray(root, np.float64), np.asarray(previous_root, np.float64)
+    frames_left = np.asarray(frames_left, np.float64)
+    weight = np.asarray(weight, np.float64)
+    step = _qmul(quats, _qconj(previous_quats))
+    reached = _qmul(_qpow(step, frames_left[..., None]), quats)
+    reached_root = root + frames_left[..., None] * (root - previous_root)
+    mismatch = _qmul(np.asarray(target_quats, np.float64), _qconj(reached))
+    eased = _qmul(_qpow(mismatch, weight[..., None]), quats)
+    return eased, root + weight[..., None] * (np.asarray(target_root, np.float64) - reached_root)
+
+
+def ease_frame_by_frame(local_quats, root_positions, start: int, end: int, frames: int):
+    """The clip ``(local_quats (..., T, J, 4), root_positions (..., T, 3))`` with its generated
+    frames ``start .. end - 1`` eased onto the target frame ``end``, each by :func:`eased_frame`
+    from its own step, at the weight ``1 - smoothstep((end - t) / frames)`` (0 until ``frames``
+    before the target, 1 at it). Returns new float64 arrays; frames outside are unchanged."""
+    q, p = np.array(local_quats, np.float64, copy=True), np.array(root_positions, np.float64, copy=True)
+    times = np.arange(max(start, 1), end)
+    weights = 1.0 - smoothstep((end - times) / max(int(frames), 1))
+    times, weights = times[weights > 0.0], weights[weights > 0.0]
+    if not len(times):
+        return q, p
+    raw_q, raw_p = np.asarray(local_quats, np.float64), np.asarray(root_positions, np.float64)
+    shape = raw_p[..., times, 0].shape
+    q[..., times, :, :], p[..., times, :] = eased_frame(
+        raw_q[..., times, :, :], raw_q[..., times - 1, :, :], raw_p[..., times, :], raw_p[..., times - 1, :],
+        raw_q[..., end:end + 1, :, :], raw_p[..., end:end + 1, :], np.broadcast_to(end - times, shape),
+        np.broadcast_to(weights, shape))
+    return q, p
 
 
 @dataclass

@@ -23,7 +23,7 @@ transition wrote; conventions: :mod:`motion_transition.conventions` (w-first qua
    before) is compared with the target's, and :func:`arrival_ramp` of the difference is added.
    A transition that would land on the target is left as it is, and one that keeps moving is
    not stopped early; each frame looks back one frame and at the target only, so a real-time
-   loop does the same (:class:`FootLockStream`).
+   loop does the same (:class:`FootLockStream`; :func:`motion_transition.inference.arrival.eased_frame`).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ import numpy as np
 from motion_transition import conventions
 from motion_transition.data import rotations as rot
 from motion_transition.data.skeleton import Skeleton, forward_kinematics_quat
+from motion_transition.inference.arrival import ease_frame_by_frame, eased_frame, smoothstep
 
 UP = conventions.UP_AXIS
 # [open] Hold feet only while the hip moves slower than this over the ground (cm/frame, 30 cm/s):
@@ -101,11 +102,6 @@ def two_bone_ik(root_global, knee_global, root_local, knee_local, root_pos, knee
     return rot.quat_normalize(root_local), rot.quat_normalize(knee_local)
 
 
-def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3 - 2 * x)
-
-
 def foot_contacts(toe_positions, toe_height: float, height=conventions.FOOT_SKATE_HEIGHT_CM,
                   speed=conventions.CONTACT_SPEED_CM_PER_FRAME):
     """``(..., T)`` booleans: the toe planted at each frame (its height above ``toe_height``
@@ -120,44 +116,7 @@ def foot_contacts(toe_positions, toe_height: float, height=conventions.FOOT_SKAT
 
 def arrival_ramp(T: int, end: int, blend_frames: int) -> np.ndarray:
     """``(T,)``: 0 until ``blend_frames`` before ``end``, rising (smoothstep) to 1 at ``end``."""
-    return 1.0 - _smoothstep((end - np.arange(T)) / max(int(blend_frames), 1))
-
-
-def eased_frame(quats, previous_quats, root, previous_root, target_quats, target_root, frames_left, weight):
-    """One generated frame eased onto the target (step 5 of the module's list): ``quats (..., J, 4)``
-    and ``root (..., 3)`` with the frame before them (``previous_*``), the target frame's, the
-    frames from this one to the target ``frames_left (...)`` and the share of the difference
-    added ``weight (...)``. Returns ``(quats, root)``, new arrays."""
-    frames_left = np.asarray(frames_left, np.float64)
-    weight = np.asarray(weight, np.float64)
-    # Where the frame's motion would be at the target: its last step repeated (slerp beyond 1).
-    reached = rot.quat_slerp(previous_quats, quats, (1.0 + frames_left)[..., None])
-    reached_root = root + frames_left[..., None] * (root - previous_root)
-    correction = rot.quat_mul(target_quats, rot.quat_conjugate(reached))
-    identity = np.zeros_like(correction)
-    identity[..., 0] = 1.0
-    eased = rot.quat_normalize(rot.quat_mul(rot.quat_slerp(identity, correction, np.broadcast_to(
-        weight[..., None], correction.shape[:-1])), quats))
-    return eased, root + weight[..., None] * (target_root - reached_root)
-
-
-def ease_onto_target(local_quats, root_positions, start: int, end: int, blend_frames: int):
-    """The clip ``(local_quats (..., T, J, 4), root_positions (..., T, 3))`` with its generated
-    frames ``start .. end - 1`` eased onto the target frame ``end`` over the last
-    ``blend_frames`` (:func:`eased_frame` at :func:`arrival_ramp`'s weights); new arrays."""
-    q, p = np.array(local_quats, np.float64, copy=True), np.array(root_positions, np.float64, copy=True)
-    ramp = arrival_ramp(q.shape[-3], end, blend_frames)
-    frames = [i for i in range(max(start, 1), end) if ramp[i] > 0.0]
-    if not frames:
-        return q, p
-    index = np.asarray(frames)
-    raw_q, raw_p = np.asarray(local_quats, np.float64), np.asarray(root_positions, np.float64)
-    eased_q, eased_p = eased_frame(raw_q[..., index, :, :], raw_q[..., index - 1, :, :], raw_p[..., index, :],
-                                   raw_p[..., index - 1, :], raw_q[..., end:end + 1, :, :], raw_p[..., end:end + 1, :],
-                                   np.broadcast_to(end - index, raw_p[..., index, 0].shape),
-                                   np.broadcast_to(ramp[index], raw_p[..., index, 0].shape))
-    q[..., index, :, :], p[..., index, :] = eased_q, eased_p
-    return q, p
+    return 1.0 - smoothstep((end - np.arange(T)) / max(int(blend_frames), 1))
 
 
 def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=True) -> tuple[np.ndarray, np.ndarray]:
@@ -185,7 +144,7 @@ def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=
             elif held_at >= 0:
                 since_release = 1 if since_release is None else since_release + 1
                 if since_release < fade:
-                    w[i], a[i] = 1.0 - _smoothstep(since_release / fade), held_at
+                    w[i], a[i] = 1.0 - smoothstep(since_release / fade), held_at
                 else:
                     held_at, since_release = -1, None
         if fade_end:  # the target's foot is in the air: let the motion lead into it
@@ -201,7 +160,7 @@ def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=
 
 def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: int, toe_height=None,
               blend_frames: int = 4, hip_speed_limit=None, ease: bool = True):
-    """The clip with its last frames eased onto the target (``ease``: :func:`ease_onto_target`)
+    """The clip with its last frames eased onto the target (``ease``: :func:`~motion_transition.inference.arrival.ease_frame_by_frame`)
     and its feet held through their contacts: ``(local_quats (..., T, J, 4), root_positions
     (..., T, 3))`` in, the same out (new arrays; only frames ``start .. end - 1`` change: without
     ``ease``, only the legs' local rotations). ``end``: the target frame (not changed). ``toe_height``:
@@ -213,7 +172,7 @@ def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: 
     q = np.array(local_quats, dtype=np.float64, copy=True)
     p = np.array(root_positions, dtype=np.float64, copy=True)
     if ease:
-        q, p = ease_onto_target(q, p, start, end, blend_frames)
+        q, p = ease_frame_by_frame(q, p, start, end, blend_frames)
     gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, skeleton.offsets, skeleton.parents))
     legs = (skeleton.lower[:4], skeleton.lower[4:])
     for upper, knee, foot, toe in legs:
@@ -322,7 +281,7 @@ class FootLockStream:
         if held_at >= 0:
             since_release = 1 if since_release is None else since_release + 1
             if since_release < self.fade:
-                return held_at, since_release, 1.0 - float(_smoothstep(since_release / self.fade))
+                return held_at, since_release, 1.0 - float(smoothstep(since_release / self.fade))
         return -1, None, 0.0
 
     def step(self, local_quats, root_position):
