@@ -277,9 +277,11 @@ def main(argv=None) -> int:
                         help="blend the last N generated frames onto the target so that no joint pops on the "
                              "last step (default 0: the frames as generated)")
     parser.add_argument("--foot-lock", type=int, default=0, metavar="N",
-                        help="hold each planted foot of a standing character where it touched down (two-bone leg "
-                             "IK), blending over N frames after a contact and into the target (default 0: off; 4 "
-                             "is what benchmarks/bench_foot_lock.py measures)")
+                        help="the run-time clean-up: ease the last N frames onto the target frame by frame (as "
+                             "the real-time path can; with --ease-frames, that whole-clip ease instead) and hold "
+                             "each planted foot of a standing character where it touched down (two-bone leg IK), "
+                             "blending over N frames after a contact and into the target (default 0: off; 4 is "
+                             "what benchmarks/bench_foot_lock.py measures)")
     parser.add_argument("--json", default=None, metavar="PATH",
                         help="write a JSON summary here (the step onto the target, per joint)")
     args = parser.parse_args(argv)
@@ -322,8 +324,9 @@ def main(argv=None) -> int:
         if args.foot_lock:
             from motion_transition.inference.foot_lock import STANDING_HIP_SPEED_CM_PER_FRAME, lock_feet
 
+            # One ease, not two: --ease-frames eases the whole clip below, so the clean-up holds the feet only.
             quats, roots, _ = lock_feet(quats, roots, gen.skeleton, C, C + args.frames, blend_frames=args.foot_lock,
-                                        hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME)
+                                        hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME, ease=not args.ease_frames)
             quats = rot.quat_fix_sign(quats, 0)
         steps = _arrival(quats, roots, bones, gen.skeleton, args.frames)
         eased = None
