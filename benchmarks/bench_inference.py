@@ -221,6 +221,33 @@ class OnnxLoop(FrameLoop):
         self.loop.step(self.dts[i % TRANSITION])
 
 
+def cleanup_latency(generator: FastGenerator, skeleton: Skeleton, context: int, frames: int, warmup: int,
+                    read_rate_gbs: float) -> LatencyRecord:
+    """The run-time clean-up's own time a frame (:class:`~motion_transition.inference.foot_lock.FootLockStream`:
+    the frame-by-frame ease onto the target, the planted feet held by two-bone IK), batch 1, one
+    thread, where it has the most to do: a character standing in its rest pose, both feet planted
+    in the context and at the target (held wherever the generated frames keep them down), every
+    frame eased over the last four. The model's frames are made once, untimed; each transition's stream is
+    set up untimed at its start (a game does that once a transition), and each step is timed."""
+    from motion_transition.inference.foot_lock import FootLockStream
+
+    (context_q, context_p), (target_q, target_p) = walking_context(skeleton, context, TRANSITION, speed=0.0)
+    made = generator.generate((context_q, context_p), (target_q, target_p), TRANSITION)
+    made_q = np.asarray(made["local_quats"], np.float64).reshape(TRANSITION, skeleton.num_joints, 4)
+    made_p = np.asarray(made["root_positions"], np.float64).reshape(TRANSITION, 3)
+    args = (skeleton, context_q.numpy(), context_p.numpy(), target_q.numpy(), target_p.numpy(), TRANSITION)
+    streams = {}
+
+    def start(i):
+        if i % TRANSITION == 0:
+            streams["now"] = FootLockStream(*args, blend_frames=4)
+
+    def step(i):
+        streams["now"].step(made_q[i % TRANSITION], made_p[i % TRANSITION])
+
+    return time_frames(step, frames, warmup, backend="clean-up", before_frame=start, read_rate_gbs=read_rate_gbs)
+
+
 def resized(sampler: TransitionSampler, lstm: bool = False, rest: bool = False) -> TransitionSampler:
     """An untrained sampler of the same skeleton and graph whose LSTM (``lstm``) and/or all
     other layers (``rest``) have the trained model's sizes and the others are 16 wide: with
@@ -521,6 +548,8 @@ def main(argv=None) -> int:
                                 ("fast-generate", gen_f.generate))}
     result["latency_batch1_1thread"] = {name: record.as_dict() for name, record in lat.items()}
     result["amortised_generate"] = {name: record.as_dict() for name, record in amort.items()}
+    cleanup = cleanup_latency(gen_f, sk, sampler.cfg.context_frames, args.frames, warmup, read_rate)
+    result["cleanup_latency"] = cleanup.as_dict()
     print("  largest |global position| difference from the eager model over a 100-frame transition (cm): "
           + ", ".join(f"{k} {v:.2e}" if isinstance(v, float) else f"{k} {v}" for k, v in equivalence.items())
           + f"  (positions up to {result['equivalence_max_abs_position_cm']:.0f} cm)")
@@ -533,6 +562,8 @@ def main(argv=None) -> int:
         print(f"  {name:16s} {r.ms_per_frame_median:10.3f} {r.ms_per_frame_p90:8.3f} {r.ms_per_frame_p99:8.3f}   "
               f"({r.cpu_ms_per_frame_median:11.3f} {r.cpu_ms_per_frame_p99:8.3f}) {r.weight_bytes / 1e6:11.1f} "
               f"{r.read_floor_ms:9.3f}" + ("" if r.quiet else "  (not a quiet host)"))
+    print(f"  the run-time clean-up (inference.foot_lock.FootLockStream: the ease onto the target, both feet held), "
+          f"on top of a path: {cleanup.ms_per_frame_median:.3f} ms median, p99 {cleanup.ms_per_frame_p99:.3f} ms a frame")
     print(f"  whole generate_transition, per frame: eager {amort['eager-generate_transition'].ms_per_frame_median:.3f} ms, "
           f"fast {amort['fast-generate'].ms_per_frame_median:.3f} ms ({TRANSITION}-frame transitions)")
     torch_variants = {k: v.ms_per_frame_median for k, v in lat.items() if k in ("fast", "script", "trace", "compile")}

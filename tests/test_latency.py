@@ -227,6 +227,9 @@ def test_the_inference_benchmark_writes_records(tmp_path):
     assert f"{int8.read_floor_ms:9.3f}" in done.stdout and "floor ms" in done.stdout
     for name, entry in report["amortised_generate"].items():
         assert LatencyRecord.from_dict(entry).frames_per_call == report["transition_frames"]
+    cleanup = LatencyRecord.from_dict(report["cleanup_latency"])
+    assert (cleanup.backend, cleanup.frames, cleanup.batch) == ("clean-up", 20, 1) and cleanup.ms_per_frame_median > 0
+    assert "the run-time clean-up" in done.stdout
 
 
 def test_the_real_time_loop_and_whole_calls_are_timed_by_the_one_benchmark(data):
