@@ -16,8 +16,9 @@
 #   1e-3 by `sqrt(batch / 32)` (the square-root rule for Adam, Malladi et al. 2022), `linear`
 #   by `batch / 32`, `none` keeps it; the runs compare the rules in `learning_rate_rules` at
 #   each batch size in `batch_sizes`, all with the fast settings (threads, fused step);
-# * each run divides its loss terms by their untrained values on its own batch; to compare runs,
-#   the totals here re-weight the raw logged terms with the *reference* run's scales;
+# * to compare runs, the totals here weigh each run's raw logged terms with the *reference*
+#   run's effective weights (the same for every run in SI units, the recipe's; under
+#   `loss_units="untrained"` each run's own would differ a little with its batch);
 # * bfloat16 is compared with float32 over two seeds where the CPU has it natively (AMX or
 #   AVX512-BF16); elsewhere it is emulated, hundreds of times slower, and skipped.
 
