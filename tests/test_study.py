@@ -556,5 +556,6 @@ def test_the_realtime_profile_is_the_released_recipe_at_lstm_512_in_its_own_repo
     assert changed == {*scaled_sizes(512), "run_dir", "release_checkpoint", "committed_dir", "profile"}
     assert report_folder(realtime, "realtime") == "bandai-namco-2-realtime"
     assert report_folder(full, "full") == "bandai-namco-2"
+    assert report_folder(full, "sweep-full") == "bandai-namco-2"   # the sweeps' label, no profile of the table
     scoring = notebook_parameters("realtime", "03_evaluation")
     assert scoring["sampler_checkpoint"] == realtime["release_checkpoint"] != full["release_checkpoint"]

@@ -52,7 +52,7 @@ from motion_transition.study.notebooks import (ERROR_MARKER_TAG, INJECTED_TAG, K
                                                NOTEBOOK_GLOB, check_kernel, convert_notebook, declared_parameters,
                                                discover_notebooks, select_notebooks, split_parameters, sync_notebooks)
 from motion_transition.study.interrupts import INTERRUPTIONS, Interrupted, StudyKernelManager
-from motion_transition.study.profiles import DEFAULT_PROFILE, get_profile, notebook_parameters, profile_names
+from motion_transition.study.profiles import DEFAULT_PROFILE, PROFILES, notebook_parameters, profile_names
 from motion_transition.study.overrides import ParameterError, override_problems, parse_override
 from motion_transition.study.reports import now_utc, publish, update_index
 from motion_transition.util import atomic, repository
@@ -427,7 +427,8 @@ def report_folder(parameters, profile=None) -> str:
     one (``bandai-namco-2-realtime``: another model on the same data)."""
     split = parameters.get("split", "standard")
     folder = parameters["dataset"] if split == "standard" else f"{parameters['dataset']}-{split}"
-    suffix = get_profile(profile).get("report_suffix", "") if profile else ""
+    # A profile of the runner's table may name one; a label the sweeps pass (``sweep-full``) names none.
+    suffix = PROFILES.get(profile, {}).get("report_suffix", "") if profile else ""
     return f"{folder}-{suffix}" if suffix else folder
 
 
