@@ -239,7 +239,8 @@ else:
 durations = evaluation.changed_duration(bench, {"interp": methods["interp"], "model": methods["model"]},
                                         durations=(8, 15, 60), slow_factor=slow_factor, slow_windows=slow_windows)
 durations.to_csv(out / "changed_duration.csv", index=False)
-tidy(durations, 3, index=("frames", "speed", "method"))
+# The seconds each row took to generate stay in the CSV: on a shared host they time nothing.
+tidy(durations.drop(columns=["seconds"], errors="ignore"), 3, index=("frames", "speed", "method"))
 
 # %% [markdown]
 # ## Far targets

@@ -256,3 +256,10 @@ def test_the_real_time_loop_and_whole_calls_are_timed_by_the_one_benchmark(data)
     calls = transition_call_latency(TransitionGenerator(sampler), bench, n_frames=5, repeats=2, read_rate_gbs=2.0)
     assert (calls.frames, calls.warmup_frames, calls.frames_per_call) == (10, 5, 5)
     assert calls.backend == "eager-generate_transition" and calls.weight_bytes == weight_bytes(sampler)["total"]
+
+
+def test_an_older_record_is_described_by_what_it_has_with_no_unknowns_shown():
+    older = LatencyRecord("eager-generate_transition", "AMD EPYC", None, 1, 2, 8.517)
+    assert older.describe() == "eager-generate_transition: median 8.517 ms/frame (batch 1, 2 thread(s)) on AMD EPYC"
+    full = LatencyRecord("x", "Test CPU", 100, 1, 1, 1.0, ms_per_frame_p90=1.5, ms_per_frame_p99=2.0)
+    assert full.describe().startswith("x: median 1.000 ms/frame, p90 1.500, p99 2.000 (batch 1, 1 thread(s), 100 frames)")

@@ -129,6 +129,8 @@ def test_readable_tables_name_their_units_and_speeds():
     out = readable(table.set_index(["frames", "speed", "method"]))
     assert list(out.columns) == ["foot skate (cm/frame)"]
     assert out.index[0] == (45, "0.67×", "the sampler")
+    by_group = readable(pd.DataFrame({"group": ["walk"], "n_windows": [71], "L2P": [0.8]}).set_index(["group", "n_windows"]))
+    assert list(by_group.index.names) == ["group", "windows"]   # the levels' names in words too
 
 
 def test_notebook_02_s_card_sets_the_paper_s_ratios_beside_the_run_s():

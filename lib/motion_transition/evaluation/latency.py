@@ -123,13 +123,15 @@ class LatencyRecord:
         return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data and f.name != "frame_ms"})
 
     def describe(self) -> str:
-        """One line: the figures, the host and, where known, the weights' read floor."""
-        def ms(value):
-            return "?" if value is None else f"{value:.3f}"
-
-        line = (f"{self.backend}: median {ms(self.ms_per_frame_median)} ms/frame, p90 {ms(self.ms_per_frame_p90)}, "
-                f"p99 {ms(self.ms_per_frame_p99)} (batch {self.batch}, {self.threads} thread(s), "
-                f"{self.frames if self.frames is not None else '?'} frames) on {self.cpu_model}")
+        """One line: the figures, the host and, where known, the weights' read floor (a figure an
+        older record lacks is left out, not shown as unknown)."""
+        figures = ", ".join(f"{name} {value:.3f}" + (" ms/frame" if name == "median" else "")
+                            for name, value in (("median", self.ms_per_frame_median), ("p90", self.ms_per_frame_p90),
+                                                ("p99", self.ms_per_frame_p99)) if value is not None)
+        run = [f"batch {self.batch}", f"{self.threads} thread(s)"]
+        if self.frames is not None:
+            run.append(f"{self.frames} frames")
+        line = f"{self.backend}: {figures or 'no figure recorded'} ({', '.join(run)}) on {self.cpu_model}"
         if self.read_floor_ms is not None:
             line += (f"; weights {self.weight_bytes / 1e6:.1f} MB a frame at {self.read_rate_gbs:.1f} GB/s: "
                      f"{self.read_floor_ms:.3f} ms floor")

@@ -116,6 +116,7 @@ def readable(table: pd.DataFrame, names=None) -> pd.DataFrame:
         out = out.rename(index=_speed, level="speed")
     if "speed" in out.columns:
         out["speed"] = out["speed"].map(_speed)
+    out.index = out.index.set_names([words.get(name, name) for name in out.index.names])
     return out
 
 
