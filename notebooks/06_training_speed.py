@@ -59,7 +59,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
-from motion_transition.util import atomic, hardware
+from motion_transition.util import hardware
 from motion_transition.data.datasets import load_motion_data
 from motion_transition.training import speed
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS, TrainConfig
@@ -124,10 +124,6 @@ else:
     display(Markdown(f"**Drawn again from the runs this report committed** ({committed['date'][:10]}): no training "
                      f"here; the figures, budget and host below are those runs'."
                      + (f" The host was {committed['note']}." if committed["note"] else "")))
-# What the index and the provenance document read of a report's training: here every run's budget.
-atomic.write_text(out / "summary.json", json.dumps({"schedule": {
-    "training_seconds": 60.0 * minutes_per_run * len(summary), "iterations_done": int(summary["iterations"].sum()),
-    "hardware": machine, "runs": len(summary)}}, indent=1) + "\n")
 display(Markdown(f"Each run trained from scratch for {minutes_per_run:g} min of wall clock on {machine['processor']} "
                  f"({machine['cpu_count']} cores, torch {machine['torch']}; native bfloat16: "
                  f"{'yes' if machine['bf16_native'] else 'no'})."))

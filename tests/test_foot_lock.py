@@ -197,8 +197,7 @@ def test_the_frame_by_frame_clean_up_gives_the_whole_clip_s_frames(hip_speed_lim
 
 
 def test_the_last_frames_are_eased_onto_the_target_by_the_ramp_and_a_motion_on_course_is_left_alone():
-    from motion_transition.inference.arrival import ease_frame_by_frame
-    from motion_transition.inference.foot_lock import arrival_ramp
+    from motion_transition.inference.arrival import arrival_ramp, ease_frame_by_frame
 
     sk = synthetic_skeleton()
     T, start, end, blend = 20, 8, 18, 4

@@ -38,6 +38,8 @@ def test_runs_round_trip_through_the_committed_files(tmp_path):
     back = speed.read_runs(tmp_path)
     pd.testing.assert_frame_equal(back["summary"], summary)
     assert back["minutes_per_run"] == 2.0 and back["hardware"]["processor"] == "CPU X" and back["note"] == ""
+    schedule = json.loads((tmp_path / "summary.json").read_text())["schedule"]   # what the index reads
+    assert schedule["training_seconds"] == 2 * 2.0 * 60 and schedule["iterations_done"] == 80
 
 
 def test_a_folder_without_runs_is_none_and_a_damaged_record_names_its_file(tmp_path):

@@ -130,14 +130,19 @@ def eased_frame(quats, previous_quats, root, previous_root, target_quats, target
     return eased, root + weight[..., None] * (np.asarray(target_root, np.float64) - reached_root)
 
 
+def arrival_ramp(T: int, end: int, blend_frames: int) -> np.ndarray:
+    """``(T,)``: 0 until ``blend_frames`` before ``end``, rising (smoothstep) to 1 at ``end``."""
+    return 1.0 - smoothstep((end - np.arange(T)) / max(int(blend_frames), 1))
+
+
 def ease_frame_by_frame(local_quats, root_positions, start: int, end: int, frames: int):
     """The clip ``(local_quats (..., T, J, 4), root_positions (..., T, 3))`` with its generated
     frames ``start .. end - 1`` eased onto the target frame ``end``, each by :func:`eased_frame`
-    from its own step, at the weight ``1 - smoothstep((end - t) / frames)`` (0 until ``frames``
-    before the target, 1 at it). Returns new float64 arrays; frames outside are unchanged."""
+    from its own step, at :func:`arrival_ramp`'s weight (0 until ``frames`` before the target,
+    1 at it). Returns new float64 arrays; frames outside are unchanged."""
     q, p = np.array(local_quats, np.float64, copy=True), np.array(root_positions, np.float64, copy=True)
     times = np.arange(max(start, 1), end)
-    weights = 1.0 - smoothstep((end - times) / max(int(frames), 1))
+    weights = arrival_ramp(end, end, frames)[times]
     times, weights = times[weights > 0.0], weights[weights > 0.0]
     if not len(times):
         return q, p

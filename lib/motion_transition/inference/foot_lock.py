@@ -33,7 +33,7 @@ import numpy as np
 from motion_transition import conventions
 from motion_transition.data import rotations as rot
 from motion_transition.data.skeleton import Skeleton, forward_kinematics_quat
-from motion_transition.inference.arrival import ease_frame_by_frame, eased_frame, smoothstep
+from motion_transition.inference.arrival import arrival_ramp, ease_frame_by_frame, eased_frame, smoothstep
 
 UP = conventions.UP_AXIS
 # [open] Hold feet only while the hip moves slower than this over the ground (cm/frame, 30 cm/s):
@@ -112,11 +112,6 @@ def foot_contacts(toe_positions, toe_height: float, height=conventions.FOOT_SKAT
     step = np.concatenate((step[..., :1], step), axis=-1)
     low = toe_positions[..., UP] - toe_height < height
     return low & (step < speed)
-
-
-def arrival_ramp(T: int, end: int, blend_frames: int) -> np.ndarray:
-    """``(T,)``: 0 until ``blend_frames`` before ``end``, rising (smoothstep) to 1 at ``end``."""
-    return 1.0 - smoothstep((end - np.arange(T)) / max(int(blend_frames), 1))
 
 
 def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=True) -> tuple[np.ndarray, np.ndarray]:

@@ -68,13 +68,6 @@ def comparable_total(log: pd.DataFrame, effective_weights: dict) -> pd.Series:
     return sum(weight * log[k] for k, weight in effective_weights.items() if k in log)
 
 
-def binned(x: pd.Series, y: pd.Series, bins: int = 12) -> pd.DataFrame:
-    """Mean of ``y`` in equal-width bins of ``x`` (a per-batch loss is noisy; its trend is not)."""
-    frame = pd.DataFrame({"x": x, "y": y})
-    frame["bin"] = pd.cut(frame["x"], bins=bins, labels=False)
-    return frame.groupby("bin").agg(x=("x", "mean"), y=("y", "mean")).reset_index(drop=True)
-
-
 def summarise(results: dict, paper_iterations: int, reference: str = "reference") -> tuple[pd.DataFrame, pd.DataFrame]:
     """``(summary, curves)`` of :func:`train_for_minutes` results ``{run name: result}``: one row
     per run (batch, learning rate, precision, iterations, iterations a second, the share of the
@@ -105,7 +98,8 @@ def last_quarter(log: pd.DataFrame, value: str = "total") -> tuple[float, float]
 def write_runs(out, summary: pd.DataFrame, curves: pd.DataFrame, minutes_per_run: float, hardware: dict,
                date: str, note: str = "") -> None:
     """Commit the runs' tables and their record (the budget per run, the host, the date, and a
-    ``note`` on how the record was made, where it needs one) to ``out``."""
+    ``note`` on how the record was made, where it needs one) to ``out``, with the
+    ``summary.json`` of their training that the index reads."""
     out = Path(out)
     atomic.write_text(out / CURVES_FILE, curves.to_csv(index=False))
     atomic.write_text(out / SUMMARY_FILE, summary.to_csv(index=False))
@@ -113,6 +107,11 @@ def write_runs(out, summary: pd.DataFrame, curves: pd.DataFrame, minutes_per_run
     if note:
         record["note"] = note
     atomic.write_text(out / RECORD_FILE, json.dumps(record, indent=1) + "\n")
+    # What the index and the provenance document read of a report's training: every run's budget.
+    atomic.write_text(out / "summary.json", json.dumps({"schedule": {
+        "training_seconds": 60.0 * float(minutes_per_run) * len(summary),
+        "iterations_done": int(summary["iterations"].sum()), "hardware": hardware, "runs": len(summary)}},
+        indent=1) + "\n")
 
 
 def read_runs(folder) -> dict | None:
