@@ -343,7 +343,10 @@ summary = {"dataset": dataset, "profile": profile, "seed": seed, "config": datac
 if evaluate:
     model = benchmark_method(ckpt_for_eval, device=str(trainer.device), threads=evaluation_threads)
     methods = {"interp": benchmark.BASELINES["interp"], "model": model}
-    results = benchmark.evaluate(bench, methods, (5, 15, 30, 45))
+    results = benchmark.evaluate(bench, methods, (5, 15, 30, 45), by_content=True)
+    # Kept apart from the benchmark over all windows, which every reader of a summary reads as
+    # {method: {metric: ...}}: the sweeps judge a fix for standing feet on the standing windows.
+    summary["benchmark_by_content"] = results.pop("by_content")
     summary["benchmark"] = results
     display(readable(benchmark.results_table(results)).round(4).fillna("–"))
     if robustness:

@@ -101,3 +101,27 @@ def test_noise_loudness_follows_the_schedule(data, tmp_path):
     sampler.cfg = dataclasses.replace(cfg, noise_on=("target",))
     quiet_offset = noise_loudness(sampler, bench, dts=(30,)).iloc[0]
     assert quiet_offset["noise_norm_offset"] == 0 and quiet_offset["noise_norm_target"] > 0
+
+
+def test_the_figures_by_content_are_each_groups_own_and_weigh_up_to_the_whole(bench):
+    """Each group's figures equal an evaluation of that group's windows alone, and L2P (a mean
+    over windows and frames) over all windows is the window-weighted mean of the groups'."""
+    import numpy as np
+
+    from motion_transition.evaluation.benchmark import content_group
+
+    shifted_root = shifted(metrics.interpolation, [1.0, 0.0, 2.0])
+    methods = {"interp": metrics.interpolation, "model": shifted_root}
+    results = evaluate(bench, methods, lengths=(5, 15), by_content=True)
+    groups = np.asarray([content_group(c) for c in bench.contents])
+    assert sorted(results["by_content"]) == sorted(set(groups)) and len(set(groups)) >= 2
+    for group, part in results["by_content"].items():
+        alone = evaluate(bench.subset(groups == group), methods, lengths=(5, 15))
+        assert part["n_windows"] == int((groups == group).sum())
+        for method in ("interp", "model", "ground_truth"):
+            for metric, values in alone[method].items():
+                np.testing.assert_allclose([part[method][metric][n] for n in values], list(values.values()),
+                                           rtol=1e-9, err_msg=f"{group} {method} {metric}")
+    for n in ("5", "15"):
+        weighted = sum(part["n_windows"] * part["model"]["L2P"][n] for part in results["by_content"].values())
+        np.testing.assert_allclose(weighted / results["n_windows"], results["model"]["L2P"][n], rtol=1e-9)

@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # The reports that open with a result card: every one.
 CARDED = ("00_data", "01_manifold", "02_sampler", "03_evaluation", "04_ablation_z_target", "05_ablation_z_dt",
-          "06_training_speed", "07_size_sweep", "08_paper_tables")
+          "06_training_speed", "07_size_sweep", "08_paper_tables", "09_planted_feet")
 
 
 def _snapshot(folder: Path) -> dict:

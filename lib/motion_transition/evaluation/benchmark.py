@@ -218,11 +218,17 @@ def ground_truth_foot_skate(bench: BenchmarkSet, n: int) -> float:
 
 
 def evaluate(bench: BenchmarkSet, methods: dict[str, TransitionMethod], lengths=conventions.BENCHMARK_LENGTHS,
-             progress=None) -> dict:
+             progress=None, by_content: bool = False) -> dict:
     """``{method: {metric: {str(n): value}}, "ground_truth": {"foot_skate": ...}, "n_windows": B}``.
 
+    ``by_content``: also ``"by_content": {group: the same dict on that group's windows}``, the
+    groups of :func:`content_group` (the paper's Table 6 split), scored on the frames generated
+    for all windows at once: a standing character's feet and a runner's are not averaged away.
     ``progress(done, total, note)``, when given, is called before each (method, length) run."""
+    groups = np.asarray([content_group(c) for c in bench.contents]) if by_content else np.asarray([])
+    parts = {str(g): bench.subset(groups == g) for g in sorted(set(groups))}
     results: dict = {}
+    split: dict = {g: {} for g in parts}
     total, done = len(methods) * len(lengths), 0
     for name, method in methods.items():
         per_metric: dict[str, dict[str, float]] = {}
@@ -235,11 +241,20 @@ def evaluate(bench: BenchmarkSet, methods: dict[str, TransitionMethod], lengths=
             pq, pp = method(bench.local_quats, bench.root_positions, bench.context, n)
             for metric, value in score(bench, pq, pp, n).items():
                 per_metric.setdefault(metric, {})[str(n)] = value
+            for group, part in parts.items():
+                mask = groups == group
+                for metric, value in score(part, np.asarray(pq)[mask], np.asarray(pp)[mask], n).items():
+                    split[group].setdefault(name, {}).setdefault(metric, {})[str(n)] = value
         results[name] = per_metric
     if progress:
         progress(total, total, "scored")
     results["ground_truth"] = {"foot_skate": {str(n): ground_truth_foot_skate(bench, n) for n in lengths}}
     results["n_windows"] = bench.num_windows
+    for group, part in parts.items():
+        split[group]["ground_truth"] = {"foot_skate": {str(n): ground_truth_foot_skate(part, n) for n in lengths}}
+        split[group]["n_windows"] = part.num_windows
+    if by_content:
+        results["by_content"] = split
     return results
 
 
@@ -348,11 +363,8 @@ def main(argv=None) -> int:
                                                                STANDING_HIP_SPEED_CM_PER_FRAME)
         from motion_transition.util.progress import Progress
 
-        results = evaluate(bench, methods, lengths, progress=Progress(f"benchmark of {bench.num_windows} windows", 1))
-        if args.by_content:
-            groups = np.asarray([content_group(c) for c in bench.contents])
-            results["by_content"] = {str(g): evaluate(bench.subset(groups == g), methods, lengths)
-                                     for g in sorted(set(groups))}
+        results = evaluate(bench, methods, lengths, progress=Progress(f"benchmark of {bench.num_windows} windows", 1),
+                           by_content=args.by_content)
     except (DataError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

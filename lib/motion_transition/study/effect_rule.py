@@ -381,7 +381,8 @@ def judge(table: pd.DataFrame, group: str, reference: str, null: NullModel, figu
     """
     figures = list(null.figures if figures is None else [_key(f) for f in figures if _key(f) in null.figures])
     columns = [null.figures.index(f) for f in figures]
-    wide = _wide(table, figures)
+    # a run without every figure (one scored before a figure existed) is left out, as the null leaves it
+    wide = _wide(table, figures).dropna(axis=0, how="any")
     a, b = _group_values(wide, group), _group_values(wide, reference)
     n_a, n_b = len(a), len(b)
     if n_a == 0 or n_b == 0:

@@ -42,6 +42,7 @@ NOTEBOOKS = (
     "06_training_speed",
     "07_size_sweep",
     "08_paper_tables",
+    "09_planted_feet",
 )
 
 # Run folders and released checkpoints are per data set; "{dataset}" in a string value is
@@ -88,6 +89,7 @@ PROFILES = {
             "05_ablation_z_dt": {"profile_budget": "tiny"},
             "07_size_sweep": {"profile_budget": "tiny"},
             "08_paper_tables": {"profile_budget": "tiny"},
+            "09_planted_feet": {"profile_budget": "tiny"},
             "06_training_speed": {"manifold_checkpoint": f"{_RUNS}/manifold/checkpoint.pt",
                                   "run_root": f"{_RUNS}/speed", "minutes_per_run": 0.05,
                                   "reference": {"batch_size": 4, "threads": 1, "precision": "float32",
@@ -131,6 +133,7 @@ PROFILES = {
             "05_ablation_z_dt": {"profile_budget": "full"},
             "07_size_sweep": {"profile_budget": "full"},
             "08_paper_tables": {"profile_budget": "full"},
+            "09_planted_feet": {"profile_budget": "full"},
             # 9 min per run: the reference, and the fast settings at batch 32, 128 and 256 with the
             # square-root rule (at 3 min per run the linear rule was the worst of the three).
             "06_training_speed": {"manifold_checkpoint": f"{_RELEASE}/manifold.pt", "run_root": f"{_RUNS}/speed",

@@ -30,6 +30,12 @@ COMPARED = {
     # end-to-target when the duration changes.
     "paper_tables": (("benchmark", ["L2P", "NPSS", "foot_skate"]),
                      ("changed_duration", ["foot_skate", "last_frame_to_target_cm"])),
+    # Issue 35's fixes for standing feet: accuracy, skate and arrival over all windows, and skate
+    # and arrival on each content group's (a standing character's drift is 58 % of the windows
+    # and a twentieth of a walker's skate: over all windows it is averaged away). Only runs
+    # scored by content enter this family's comparisons and its null.
+    "planted_feet": (("benchmark", ["L2P", "foot_skate", "arrival_cm"]),
+                     ("by_content", ["foot_skate", "arrival_cm"])),
 }
 RATES_FILE = "effect_rule.json"
 MAIN_DOMAIN = "standard@512"  # the sweeps' size and split

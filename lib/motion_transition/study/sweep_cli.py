@@ -43,6 +43,9 @@ def build_parser():
         "superseded: delete them and their index rows (their run folders stay), then stop")
     add("--render-pages", action="store_true", help="write every finished variant's page again from its "
         "committed data folder (no run folder, no training), then stop")
+    add("--score-by-content", action="store_true", help="score every finished variant (or the --only ones) "
+        "whose summary has no figures by content group, again from its run folder's weights, into its data "
+        "folder's by_content.json; then stop")
     return parser
 
 
@@ -81,6 +84,15 @@ def main(argv=None):
         pages = render_variant_pages(args.sweep, dataset, args.reports_dir)
         print(f"wrote {len(pages)} variant page(s) of {args.sweep} on {dataset}")
         return 0
+    if args.score_by_content:
+        from motion_transition.study.sweep_rescore import rescore_sweep
+
+        dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
+        names = [n.strip() for n in (args.only or "").split(",") if n.strip()] or None
+        outcome = rescore_sweep(args.sweep, dataset, args.reports_dir, names, data_path=args.data)
+        scored = sum(v == "scored" for v in outcome.values())
+        print(f"scored {scored} of {len(outcome)} variant(s) of {args.sweep} on {dataset} by content")
+        return 0 if all(v in ("scored", "already scored") or "are gone" in v for v in outcome.values()) else 1
     if args.retire:
         dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
         names = [n.strip() for n in args.retire.split(",") if n.strip()]

@@ -15,7 +15,7 @@ from motion_transition.evaluation.experiments import realtime_frame_latency, rea
 from motion_transition.evaluation.latency import measure_read_rate, pool_records, read_latency
 from motion_transition.models.model import SamplerConfig, target_noise_scale, time_to_arrival_embedding
 from motion_transition.training.config import PAPER_SAMPLER_ITERATIONS
-from motion_transition.study.sweeps import (DONE_MARKER, SWEEP_PROFILES, SWEEPS, Variant, base_parameters, failures, group_of,
+from motion_transition.study.sweeps import (BY_CONTENT_FILE, DONE_MARKER, SWEEP_PROFILES, SWEEPS, Variant, base_parameters, failures, group_of,
                                             profile_jobs, read_json, run_sweep, sampler_defaults, select_variants,
                                             sweep_dir, under_root)
 
@@ -36,6 +36,12 @@ def _summaries(sweep_name, dataset, reports_dir, variants):
             continue
         summary = read_json(path)
         if summary is not None:
+            if "benchmark_by_content" not in summary:
+                # A variant trained before 02 scored by content, scored again from its weights
+                # (study.sweep_rescore): kept beside its summary, which stays as 02 wrote it.
+                scored = read_json(path.parent / BY_CONTENT_FILE)
+                if scored is not None:
+                    summary = {**summary, "benchmark_by_content": scored["benchmark_by_content"]}
             yield name, path.parent, summary
 
 
@@ -55,6 +61,13 @@ def summary_rows(variant, summary, losses=None):
             for metric, values in per_metric.items():
                 for n, value in values.items():
                     add("benchmark", method, metric, value, length=int(n))
+    for group, part in summary.get("benchmark_by_content", {}).items():
+        # the benchmark on one content group's windows: the group is the row's condition
+        for method, per_metric in part.items():
+            if isinstance(per_metric, dict):
+                for metric, values in per_metric.items():
+                    for n, value in values.items():
+                        add("by_content", method, metric, value, length=int(n), condition=group)
     for record in summary.get("far_targets", []):
         for metric, value in record.items():
             if metric not in ("method", "target"):

@@ -166,11 +166,13 @@ PAPER_TABLE_VARIANTS = (
 )
 
 # Issue 35's model fixes for a standing character's drifting feet, each against the method's
-# three seeds (the z_target sweep's paper-s0..s2, copied): the sampler's foot term on the feet
-# that forward kinematics of its rotations draws, where the paper's term holds the predicted
-# positions still (on the released pair's standing windows the drawn toes travel 2.6x as far).
+# five seeds (copied: the z_target sweep's paper-s0..s2 and the paper_tables sweep's paper-s3,
+# -s4; the last two, whose weights are kept, scored by content too): the sampler's foot term on
+# the feet that forward kinematics of its rotations draws, where the paper's term holds the
+# predicted positions still (on the released pair's standing windows the drawn toes travel 2.6x
+# as far).
 PLANTED_FEET_VARIANTS = (
-    *_seeded("paper", METHOD, "the paper's method: L_foot on the predicted positions, |v_L + v_h|"),
+    *_seeded("paper", METHOD, "the paper's method: L_foot on the predicted positions, |v_L + v_h|", seeds=range(5)),
     *_seeded("foot=rotations", {**METHOD, "sampler_foot_term": "rotations"},
              "L_foot on the feet forward kinematics of the predicted rotations draws"),
 )

@@ -75,6 +75,8 @@ from motion_transition.study.sweep_variants import (LSTM_SIZE_VARIANTS, SEED_SUF
 SAMPLER_NOTEBOOK = "02_sampler"
 DONE_MARKER = "sweep_done.json"
 RUN_MARKER = "sweep_run.json"
+# A variant scored by content group after it trained (study.sweep_rescore), beside its summary.
+BY_CONTENT_FILE = "by_content.json"
 
 # 02_sampler parameters that do not change the trained weights. A change of any other one
 # means that a checkpoint in the run folder belongs to another configuration.
