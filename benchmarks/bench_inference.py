@@ -68,6 +68,7 @@ from motion_transition.evaluation.latency import LatencyRecord, measure_read_rat
 from motion_transition.inference.cost import count_flops, gemm_shapes, graph_weight_bytes, weight_bytes
 from motion_transition.inference.export import compile_stepper, export_onnx, script_stepper, trace_stepper
 from motion_transition.inference.fast import FastGenerator
+from motion_transition.inference.released import REPRODUCTION, default_sampler
 from motion_transition.inference.stepper import FastStepper
 from motion_transition.models.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
 from motion_transition.inference.realtime import MIN_QUANTIZED_WEIGHTS, BoundLoop, CompactStepper, export_compact_onnx
@@ -75,7 +76,15 @@ from motion_transition.data.skeleton import Skeleton, forward_kinematics
 from motion_transition.util.hardware import cpu_name
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CHECKPOINT = REPO_ROOT / "checkpoints" / "bandai-namco-2" / "sampler.pt"
+def _default_checkpoint() -> str:
+    """The released real-time sampler, else the paper-size one (``inference.released``)."""
+    try:
+        return str(default_sampler(root=REPO_ROOT))
+    except FileNotFoundError:
+        return str(REPO_ROOT / REPRODUCTION.format(dataset="bandai-namco-2"))  # load_model says it is missing
+
+
+DEFAULT_CHECKPOINT = _default_checkpoint()
 TRANSITION = 60   # frames per generated transition in the timing loops
 
 
@@ -390,7 +399,9 @@ def parse_ints(text: str, all_cores: int) -> list:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="sampler checkpoint, or 'random'")
+    parser.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
+                        help="sampler checkpoint, or 'random' (default: the released real-time sampler where "
+                             "released, else the paper-size one: %(default)s)")
     parser.add_argument("--frames", type=int, default=2000, help="timed frames for the latency (>= 1000 for the report)")
     parser.add_argument("--batches", default="1,16,256,1024")
     parser.add_argument("--threads", default="1,ALL", help="thread counts for the throughput; ALL = os.cpu_count()")

@@ -39,6 +39,7 @@ from motion_transition.data import bvh as bvh_io
 from motion_transition.data import rotations as rot
 from motion_transition.data.datasets import DataError, clip_from_bvh
 from motion_transition.data.skeleton import Skeleton, hierarchy_difference
+from motion_transition.inference.released import default_sampler
 from motion_transition.inference.transition import TransitionError, TransitionGenerator
 from motion_transition.models.checkpoints import CheckpointError
 from motion_transition.util import atomic, paths
@@ -258,7 +259,10 @@ def arrival_warning(steps, eased=None, ease_frames: int = 0) -> str | None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m motion_transition.transition", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--checkpoint", default=None,
+                        help="sampler checkpoint (default: the released real-time sampler, "
+                             "checkpoints/bandai-namco-2/realtime/sampler.pt, or where it is not released the "
+                             "paper-size checkpoints/bandai-namco-2/sampler.pt)")
     parser.add_argument("--context", required=True, help="BVH whose last frames are the context")
     parser.add_argument("--target", required=True, help="BVH whose first frame is the target")
     parser.add_argument("--frames", type=int, required=True,
@@ -286,6 +290,11 @@ def main(argv=None) -> int:
                         help="write a JSON summary here (the step onto the target, per joint)")
     args = parser.parse_args(argv)
     try:
+        if args.checkpoint is None:
+            try:
+                args.checkpoint = str(default_sampler())
+            except FileNotFoundError as err:
+                raise TransitionError(f"--checkpoint not given and {err}") from None
         if not 1 <= args.frames <= MAX_FRAMES:
             raise TransitionError(f"--frames must be from 1 to {MAX_FRAMES} ({MAX_FRAMES // conventions.FPS} s), "
                                   f"got {args.frames}")
