@@ -143,3 +143,10 @@ def test_the_readme_prose_states_no_figure_outside_its_generated_blocks():
 
 def test_the_readme_is_a_front_door():
     assert len(README.encode()) < 14_000  # a fifth of the lab notebook it was
+
+
+def test_every_number_of_the_cited_passages_is_in_the_files_they_cite():
+    from motion_transition.study.number_check import blocks, unmatched
+
+    assert len(blocks(RESULTS)) >= 3
+    assert unmatched(RESULTS, ROOT) == []
