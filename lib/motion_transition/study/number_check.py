@@ -5,11 +5,13 @@ states figures taken from those files (paths from the repository root: CSV, JSON
 :func:`unmatched` lists each number of the passage's prose (code spans, links and dates left
 out) that no value of the files gives at the precision printed: ``3.85`` is matched by any
 value that rounds to it at two decimals, ``2,000`` by 2000, ``0.67 %`` by 0.67 or by 0.0067
-(a fraction), a number with no sign by a negative value as well (prose says "less" where a file
+(a fraction), ``39.6 min`` by 39.6 or by 2,376 (seconds, as the runs record time), a number
+with no sign by a negative value as well (prose says "less" where a file
 holds a negative difference). Numbers inside the files' strings count too (a card's budget
 sentence, a condition such as ``0.667x``). It is a check that each figure is in the data, not
 that it is the right one of them: a small integer is in almost any file, a four-digit figure
-seldom by chance."""
+seldom by chance, and a file of more than :data:`MAX_DISTINCT` distinct numbers (a loss log)
+cannot be cited, since it would hold nearly any figure."""
 
 from __future__ import annotations
 
@@ -23,10 +25,13 @@ BLOCK = re.compile(r"<!-- numbers: (?P<paths>[^>]*?) -->(?P<body>.*?)<!-- /numbe
 # A number as prose writes it: an optional sign, digits with thousands commas, decimals, and an
 # optional per cent sign; not a part of a word, a version or a date.
 NUMBER = re.compile(r"(?<![\w.\-/])(?P<sign>[+\-−]?)(?P<digits>\d{1,3}(?:,\d{3})+|\d+)(?P<decimals>\.\d+)?"
-                    r"(?P<percent>\s?%)?(?![\w\-/]|\.\d)")
+                    r"(?P<percent>\s?%)?(?P<minutes>\s?min\b)?(?![\w\-/]|\.\d)")
 _CODE = re.compile(r"`[^`]*`")
 _LINK_TARGET = re.compile(r"\]\([^)]*\)")
 _DATE = re.compile(r"\b\d{4}-\d{2}-\d{2}\b")
+# A file of more distinct numbers than this (a loss log, a per-frame table) would match almost any
+# figure at two decimals: it cannot be cited.
+MAX_DISTINCT = 1500
 _NUMBER_IN_TEXT = re.compile(r"[+\-]?\d+(?:,\d{3})*(?:\.\d+)?(?:[eE][+\-]?\d+)?")
 
 
@@ -103,6 +108,8 @@ def matches(printed: str, values) -> bool:
         candidates.append(v)
         if match["percent"]:
             candidates.append(100 * v)
+        if match["minutes"]:
+            candidates.append(v / 60)
     for v in candidates:
         if abs(v - signed) <= half or (not match["sign"] and abs(abs(v) - number) <= half):
             return True
@@ -120,7 +127,12 @@ def unmatched(text: str, root: Path) -> list[str]:
             if not source.is_file():
                 problems.append(f"{path}: cited, but not a committed file")
                 continue
-            values.extend(file_values(source))
+            held = file_values(source)
+            if len(set(held)) > MAX_DISTINCT:
+                problems.append(f"{path}: holds {len(set(held)):,} distinct numbers, too many to check a figure "
+                                f"against (at most {MAX_DISTINCT:,}): cite the smaller file it was summarised in")
+                continue
+            values.extend(held)
         for printed in prose_numbers(passage):
             if not matches(printed, values):
                 problems.append(f"{printed} (cited: {', '.join(paths)})")
