@@ -212,3 +212,12 @@ def test_a_configuration_whose_seeds_vary_more_is_not_judged_by_the_others_sprea
     assert moderated.max() < np.abs(pooled.t(values[:2], values[2:])).max()
     family, _ = null.thresholds(2, 2)
     assert family > pooled.thresholds(2, 2)[0]  # heavier tails, a higher bar
+
+
+def test_each_figure_is_named_as_a_sentence_reads_it():
+    from motion_transition.study.effect_rule import figure_name
+
+    assert figure_name(("benchmark", "L2P", 30, "")) == "L2P@30"
+    assert figure_name(("far_targets", "foot_skate", "", "2x")) == "foot skate, target 2×"
+    assert figure_name(("changed_duration", "frames_late", 5, "6x")) == "frames late, 5 frames (6×)"
+    assert figure_name(("by_content", "foot_skate", 45, "hand motions")) == "foot skate@45, hand motions"

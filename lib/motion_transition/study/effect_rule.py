@@ -82,7 +82,8 @@ def _condition(condition) -> str:
 
 def figure_name(key) -> str:
     """One figure in a sentence: ``L2P@30`` (the benchmark), ``foot skate, target 2×`` (the far
-    targets), ``frames late, 5 frames (6×)`` (a changed duration: 30 frames of motion in 5)."""
+    targets), ``frames late, 5 frames (6×)`` (a changed duration: 30 frames of motion in 5),
+    ``foot skate@30, hand motions`` (the benchmark on one content group's windows)."""
     section, metric, length, condition = key
     def given(value):
         return value is not None and bool(pd.notna(value)) and value != ""
@@ -91,6 +92,8 @@ def figure_name(key) -> str:
         return f"{name}@{int(length)}" if given(length) else name
     if section == "far_targets":
         return f"{name}, target {_condition(condition)}"
+    if section == "by_content" and given(length):
+        return f"{name}@{int(length)}, {condition}"
     if section == "changed_duration" and given(length):
         return f"{name}, {int(length)} frames" + (f" ({_condition(condition)})" if given(condition) else "")
     return f"{name}, {section} {condition or length}"

@@ -123,7 +123,9 @@ def ablation_sentence(root: Path) -> str:
                 found.append(f"`{sweep}` {group}")
             elif strength == LEAD:
                 leads += 1
-    rates = _read_json(root / "ablations" / "effect_rule.json").get("overall", {})
+    # the rates of the families this sentence counts findings of (09's, a few runs so far, apart)
+    rates = {sweep: entry for sweep, entry in _read_json(root / "ablations" / "effect_rule.json").get("overall", {}).items()
+             if sweep in ABLATION_SWEEPS}
     rate = ""
     if rates:
         # The family with the most flags (then the fewest comparisons) states the rule's rate.

@@ -224,9 +224,20 @@ def write_study_rates(dataset: str, reports_dir="reports", draws: int = 20000) -
     from motion_transition.util import atomic
 
     path = Path(reports_dir) / dataset / "ablations" / RATES_FILE
-    rates = study_rates(study_table(dataset, reports_dir), draws=draws)
-    atomic.write_text(path, json.dumps(rates, indent=1, default=_plain) + "\n")
+    rates = _no_nan(study_rates(study_table(dataset, reports_dir), draws=draws))
+    atomic.write_text(path, json.dumps(rates, indent=1, default=_plain, allow_nan=False) + "\n")
     return path
+
+
+def _no_nan(value):
+    """``value`` with every NaN (a rate of no comparisons, its interval) as None: JSON has no NaN."""
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_no_nan(v) for v in value]
+    if isinstance(value, (float, np.floating)) and not math.isfinite(float(value)):
+        return None
+    return value
 
 
 def _plain(value):
