@@ -204,7 +204,8 @@ PROFILES["realtime"]["notebooks"]["02_sampler"].update(
     run_dir=f"{_RUNS}/realtime/sampler", release_checkpoint=f"{_RELEASE}/realtime/sampler.pt",
     committed_dir="reports/{dataset}-realtime/02_sampler_data")
 PROFILES["realtime"]["notebooks"]["03_evaluation"].update(
-    sampler_checkpoint=f"{_RELEASE}/realtime/sampler.pt", inference_benchmark="",
+    sampler_checkpoint=f"{_RELEASE}/realtime/sampler.pt",
+    inference_benchmark="reports/{dataset}-realtime/bench_inference.json",
     committed_dir="reports/{dataset}-realtime/03_evaluation_data")
 
 # Fine-tuning from the released Bandai-Namco-2 weights (issue 38; TrainConfig.init_checkpoint,
