@@ -139,17 +139,29 @@ def ablation_sentence(root: Path) -> str:
             f"({', '.join(found)}), {leads} leads{rate}.")
 
 
-def latency_sentence(root: Path) -> str:
-    """The real-time step's latency as the committed inference benchmark recorded it, read
-    through :func:`~motion_transition.evaluation.latency.bench_records` (a file of any age)."""
-    bench = _read_json(root / "bench_inference.json")
+def _step_latency(bench: dict) -> str:
+    """One benchmark file's compact int8 step, as a phrase: median and p99, batch, threads,
+    frames, host and the load when it started."""
     step = bench_records(bench)["compact-int8"]
     load = step.load_average_before
     load_text = f", load average {load:.1f} when it started" if load is not None else ""
-    return (f"Real time: the compact int8 step of the paper-size sampler takes {step.ms_per_frame_median:.2f} ms a "
-            f"frame (median, p99 {step.ms_per_frame_p99:.2f} ms; batch {step.batch}, "
-            f"{'one thread' if step.threads == 1 else f'{step.threads} threads'}, {step.frames:,} frames) on a "
-            f"{bench['machine']['cpu_count']}-core {step.cpu_model}{load_text} (`benchmarks/bench_inference.py`).")
+    return (f"{step.ms_per_frame_median:.2f} ms a frame (median, p99 {step.ms_per_frame_p99:.2f} ms; batch "
+            f"{step.batch}, {'one thread' if step.threads == 1 else f'{step.threads} threads'}, {step.frames:,} "
+            f"frames) on a {bench['machine']['cpu_count']}-core {step.cpu_model}{load_text}")
+
+
+def latency_sentence(root: Path) -> str:
+    """The real-time step's latency as the committed inference benchmarks recorded it, read
+    through :func:`~motion_transition.evaluation.latency.bench_records` (a file of any age): the
+    real-time default's (``<root>-realtime/bench_inference.json``) where it is released, and the
+    paper-size sampler's."""
+    paper = _step_latency(_read_json(root / "bench_inference.json"))
+    default = root.parent / f"{root.name}-realtime" / "bench_inference.json"
+    if not default.is_file():
+        return f"Real time: the compact int8 step of the paper-size sampler takes {paper} (`benchmarks/bench_inference.py`)."
+    return (f"Real time: the compact int8 step of the real-time default (LSTM 512, the generator's default) takes "
+            f"{_step_latency(_read_json(default))}; that of the paper-size sampler {paper} "
+            f"(`benchmarks/bench_inference.py`).")
 
 
 def setup_sentence(reports_dir="reports") -> str:
