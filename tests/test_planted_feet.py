@@ -64,13 +64,13 @@ def test_figures_by_content_are_read_from_the_summary_or_the_file_scored_again(s
     # 0.05 / 0.01 = 5 and 0.04 / 0.01 = 4 against the standing target 3: missed, worst 5 / 3.
     paper = ratios.loc[("paper", "hand motions")]
     assert paper["× ground truth at 5"] == pytest.approx(5.0) and paper["× ground truth at 15"] == pytest.approx(4.0)
-    assert paper["target (×)"] == 3.0 and not paper["meets it"] and paper["worst over target"] == pytest.approx(5 / 3)
+    assert paper["target (×)"] == 3.0 and paper["meets it"] == "no" and paper["worst over target"] == pytest.approx(5 / 3)
     # 0.6 / 0.5 = 1.2, 0.9 / 0.5 = 1.8 against locomotion's 1.5: missed by 1.8 / 1.5.
     walk = ratios.loc[("paper", "walk")]
-    assert walk["target (×)"] == 1.5 and not walk["meets it"] and walk["worst over target"] == pytest.approx(1.2)
+    assert walk["target (×)"] == 1.5 and walk["meets it"] == "no" and walk["worst over target"] == pytest.approx(1.2)
     # 2x and 4x the ground truth: within 3x at 5 frames, not at 15.
     fix = ratios.loc[("foot=rotations", "hand motions")]
-    assert fix["× ground truth at 5"] == pytest.approx(2.0) and not fix["meets it"] and fix["runs"] == 1
+    assert fix["× ground truth at 5"] == pytest.approx(2.0) and fix["meets it"] == "no" and fix["runs"] == 1
     skate = planted_feet.by_content(table, "foot_skate")
     assert skate.loc[("ground truth", "walk"), 15] == 0.5 and skate.loc[("paper", "walk"), "runs"] == 1
 

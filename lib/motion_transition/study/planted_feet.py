@@ -59,6 +59,6 @@ def skate_against_targets(table: pd.DataFrame) -> pd.DataFrame:
         target = TARGET_RATIO[kind_of(content)]
         rows.append({"configuration": configuration, "content": content, "runs": int(row["runs"]),
                      **{f"× ground truth at {n}": float(r) for n, r in ratios.items()},
-                     "target (×)": target, "meets it": bool((ratios <= target).all()),
+                     "target (×)": target, "meets it": "yes" if (ratios <= target).all() else "no",
                      "worst over target": float(ratios.max() / target)})
     return pd.DataFrame(rows).set_index(["configuration", "content"])

@@ -271,7 +271,8 @@ def rates_table(path, sweep: str) -> pd.DataFrame:
         rows.append({"domain": "all domains", "comparisons flagged": rate(overall["per_comparison"]),
                      "two seeds or more a side": rate(overall["per_comparison_two_seeds"]),
                      "figures flagged": rate(overall["per_figure"])})
-    return pd.DataFrame(rows).set_index("domain") if rows else pd.DataFrame()
+    # the summary row over all domains holds only what sums over them: no empty cells
+    return pd.DataFrame(rows).set_index("domain").astype(object).fillna("–") if rows else pd.DataFrame()
 
 
 def describe_checks(pooled: pd.DataFrame, sweep: str, check: pd.DataFrame, tag: str, under: str,
