@@ -103,7 +103,7 @@ table_one
 # %%
 ratio_table = paper_tables.ratios(table)
 ratio_table.to_csv(out / "ratios.csv")
-ratio_table.round(2)
+ratio_table.round(2).astype(object).where(ratio_table.notna(), "–")  # a row not trained yet: its paper figures only
 
 # %% [markdown]
 # ## Table 2: a manifold of the whole body
