@@ -47,7 +47,8 @@ def _write(root, name, summary, sidecar=None):
 def test_figures_by_content_are_read_from_the_summary_or_the_file_scored_again(sandbox):
     standing = _part((0.05, 0.04), (0.01, 0.01), (1.0, 2.0), 6)
     walking = _part((0.6, 0.9), (0.5, 0.5), (3.0, 4.0), 3)
-    _write(sandbox, "paper-s3", _summary(3, {"hand motions": standing, "walk": walking}))
+    turning = _part((0.6, 0.7), (0.5, 0.5), (2.0, 3.0), 2)
+    _write(sandbox, "paper-s3", _summary(3, {"hand motions": standing, "walk": walking, "turns": turning}))
     _write(sandbox, "foot=rotations-s0", _summary(0), sidecar={"hand motions": _part((0.02, 0.04), (0.01, 0.01),
                                                                                     (0.5, 1.0), 6)})
     _write(sandbox, "paper-s0", _summary(0))  # trained before 02 scored by content, its weights gone
@@ -68,6 +69,9 @@ def test_figures_by_content_are_read_from_the_summary_or_the_file_scored_again(s
     # 0.6 / 0.5 = 1.2, 0.9 / 0.5 = 1.8 against locomotion's 1.5: missed by 1.8 / 1.5.
     walk = ratios.loc[("paper", "walk")]
     assert walk["target (×)"] == 1.5 and walk["meets it"] == "no" and walk["worst over target"] == pytest.approx(1.2)
+    # 1.2x and 1.4x: within locomotion's 1.5x at every length.
+    turns = ratios.loc[("paper", "turns")]
+    assert turns["meets it"] == "yes" and turns["worst over target"] == pytest.approx(1.4 / 1.5)
     # 2x and 4x the ground truth: within 3x at 5 frames, not at 15.
     fix = ratios.loc[("foot=rotations", "hand motions")]
     assert fix["× ground truth at 5"] == pytest.approx(2.0) and fix["meets it"] == "no" and fix["runs"] == 1
