@@ -98,6 +98,47 @@ def test_a_manifold_row_trains_its_manifold_once_with_the_recipe_it_stands_in_fo
     assert len({v.parameters["manifold_checkpoint"] for v in rows if v.group == "ae"}) == 1
 
 
+
+def test_a_kept_manifold_restores_where_the_build_folder_is_gone(data, tmp_path):
+    """A finished manifold row kept in the repository (weights and configs, no optimiser) comes
+    back in place of its lost run folder, and the samplers trained on either name one manifold."""
+    from motion_transition.models.checkpoints import CheckpointError, origin_sha256, safe_load
+    from motion_transition.study.sweep_manifolds import ensure_manifold, keep_manifold, restore_manifold
+    from motion_transition.util.atomic import file_sha256
+
+    base = Trainer(manifold_config(tmp_path / "released"), data)
+    base.run()
+    trained = tmp_path / "build" / "manifolds" / "ae" / "checkpoint.pt"
+    ensure_manifold(base.checkpoint_path, {"variational": False}, trained, data=data)
+    kept = tmp_path / "checkpoints" / "ae" / "manifold.pt"
+    digest = keep_manifold(trained, kept)
+    assert digest == file_sha256(kept) and (kept.parent / "SHA256SUMS").read_text() == f"{digest}  manifold.pt\n"
+    slim, full = safe_load(kept), safe_load(trained)
+    assert "optimizer" in full and "optimizer" not in slim and "rng" not in slim
+    assert all(torch.equal(slim["model"][k], full["model"][k]) for k in full["model"])
+    assert origin_sha256(kept) == file_sha256(trained)
+
+    lost = tmp_path / "new-machine" / "manifolds" / "ae" / "checkpoint.pt"
+    assert restore_manifold(kept, lost) and not restore_manifold(kept, lost)  # only where it is missing
+    stamp = lost.stat().st_mtime_ns
+    # Finished with the row's fields: nothing trains again, and it names the trained manifold.
+    ensure_manifold(base.checkpoint_path, {"variational": False}, lost, data=data)
+    assert lost.stat().st_mtime_ns == stamp and origin_sha256(lost) == file_sha256(trained)
+
+    # Another manifold is not kept over it; an altered kept file is refused; so is an unfinished run.
+    other = tmp_path / "build" / "manifolds" / "no_hip" / "checkpoint.pt"
+    ensure_manifold(base.checkpoint_path, {"hip_condition": False}, other, data=data)
+    with pytest.raises(ValueError, match="keeps another manifold"):
+        keep_manifold(other, kept)
+    kept.write_bytes(kept.read_bytes() + b"\0")
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        restore_manifold(kept, tmp_path / "elsewhere" / "checkpoint.pt")
+    unfinished = safe_load(trained)
+    unfinished["step"] = 1
+    torch.save(unfinished, tmp_path / "unfinished.pt")
+    with pytest.raises(ValueError, match="stopped at step 1"):
+        keep_manifold(tmp_path / "unfinished.pt", tmp_path / "kept2" / "manifold.pt")
+
 # --- the full-body manifold (Table 2) and the rotation-based lower body (Table 1) ----------------
 
 SAMPLER = SamplerConfig(encoder_hidden=16, encoding_size=8, lstm_size=16, decoder_hidden=(16, 8), time_embedding_size=8)

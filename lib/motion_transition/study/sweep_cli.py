@@ -12,9 +12,9 @@ from pathlib import Path
 
 from motion_transition.study import runner as study
 from motion_transition.study.sweep_results import collect_sweep
-from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, land_variants,
-                                            profile_jobs, profile_variants, render_variant_pages, retire_variants,
-                                            run_sweep, select_variants, sweep_dir)
+from motion_transition.study.sweeps import (SWEEP_PROFILES, SWEEPS, base_parameters, failures, keep_manifolds,
+                                            land_variants, profile_jobs, profile_variants, render_variant_pages,
+                                            retire_variants, run_sweep, select_variants, sweep_dir)
 from motion_transition.util import paths, repository
 
 # --------------------------------------------------------------------------- command line
@@ -46,6 +46,9 @@ def build_parser():
     add("--score-by-content", action="store_true", help="score every finished variant (or the --only ones) "
         "whose summary has no figures by content group, again from its run folder's weights, into its data "
         "folder's by_content.json; then stop")
+    add("--keep-manifolds", action="store_true", help="keep each finished manifold of the sweep's Table 1 rows "
+        "(trained in --build-dir) in checkpoints/training/<dataset>/manifolds/<row>/, without its optimiser, so "
+        "that the row's later seeds train on the same manifold on another machine; then stop")
     return parser
 
 
@@ -79,6 +82,12 @@ def main(argv=None):
             print(f"sweeps: {err}", file=sys.stderr)
             return 2
         return 0
+    if args.keep_manifolds:
+        dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
+        outcome = keep_manifolds(args.sweep, dataset)
+        for row, what in outcome.items():
+            print(f"{args.sweep}/{row}: {what}")
+        return 1 if any(what.startswith("not kept") for what in outcome.values()) else 0
     if args.render_pages:
         dataset = args.dataset or SWEEP_PROFILES[args.profile]["dataset"]
         pages = render_variant_pages(args.sweep, dataset, args.reports_dir)

@@ -58,3 +58,60 @@ def ensure_manifold(base_checkpoint, manifold: dict, checkpoint, threads: int | 
     if not result.get("finished"):
         raise RuntimeError(f"{checkpoint}: the manifold variant stopped before its budget ({result})")
     return checkpoint
+
+
+# A finished manifold variant is kept in the repository, without its optimiser state, so that
+# its row's later seeds train on the same manifold when ``build/`` is gone (a new machine):
+# ``checkpoints/training/<dataset>/manifolds/<row>/manifold.pt``, listed in the SHA256SUMS beside it.
+KEPT_MANIFOLD = "checkpoints/training/{dataset}/manifolds/{row}/manifold.pt"
+# What a training checkpoint holds beyond the weights and configs a sampler reads.
+TRAINING_ONLY_KEYS = ("optimizer", "rng")
+
+
+def kept_manifold_path(dataset: str, row: str, root=".") -> Path:
+    """Where the finished manifold of Table 1 row ``row`` on ``dataset`` is kept (under ``root``)."""
+    return Path(root) / KEPT_MANIFOLD.format(dataset=dataset, row=row)
+
+
+def keep_manifold(checkpoint, kept) -> str:
+    """Write the finished training checkpoint ``checkpoint`` at ``kept`` without its optimiser and
+    RNG state, the training file's SHA-256 recorded as ``converted_from_sha256`` (what the samplers
+    trained on it record as their manifold), and enter it in the ``SHA256SUMS`` beside it; return
+    the kept file's SHA-256. An unfinished run is refused; an existing kept file is replaced only
+    by the same manifold."""
+    from motion_transition.models import checkpoints
+    from motion_transition.util import atomic
+
+    checkpoint, kept = Path(checkpoint), Path(kept)
+    state = safe_load(checkpoint)
+    recorded = state.get("train_config") or {}
+    if state.get("kind") != "manifold" or not isinstance(recorded, dict):
+        raise ValueError(f"{checkpoint}: not a manifold training checkpoint")
+    total = int(recorded.get("stage1_iterations", 0)) + int(recorded.get("stage2_iterations", 0))
+    if int(state.get("step", 0)) < total:
+        raise ValueError(f"{checkpoint}: stopped at step {state.get('step')} of {total}; keep a finished manifold only")
+    origin = state.get("converted_from_sha256") or atomic.file_sha256(checkpoint)
+    if kept.is_file():
+        existing = checkpoints.origin_sha256(kept)
+        if existing != origin:
+            raise ValueError(f"{kept} keeps another manifold (trained as {existing[:12]}..., not {origin[:12]}...); "
+                             f"move it away first")
+    slim = {key: value for key, value in state.items() if key not in TRAINING_ONLY_KEYS}
+    slim["converted_from_sha256"] = origin
+    atomic.torch_save(slim, kept)
+    return checkpoints.record_release(kept)
+
+
+def restore_manifold(kept, checkpoint) -> bool:
+    """Put the kept manifold ``kept`` (checked against its SHA256SUMS) in place as the run
+    folder's ``checkpoint`` when that is missing; True when it was restored. A sampler trained on
+    either file records the same manifold (``converted_from_sha256``)."""
+    from motion_transition.models import checkpoints
+    from motion_transition.util import atomic
+
+    kept, checkpoint = Path(kept), Path(checkpoint)
+    if checkpoint.exists() or not kept.is_file():
+        return False
+    checkpoints.verify_release(kept)
+    atomic.write_bytes(checkpoint, kept.read_bytes())
+    return True

@@ -507,13 +507,38 @@ def run_sweep(sweep_name, variants, base_parameters, dataset, reports_dir="repor
 def _manifold_first(variant, base_parameters, parameters, dataset, root, label):
     """Train (or find) the manifold of a Table 1 row that changes the manifold, with the recipe of
     the sweep's own manifold, before its samplers (:mod:`sweep_manifolds`)."""
-    from motion_transition.study.sweep_manifolds import ensure_manifold
+    from motion_transition.study.sweep_manifolds import ensure_manifold, kept_manifold_path, restore_manifold
 
     base = expand_paths(dict(base_parameters), dataset).get("manifold_checkpoint")
     target = under_root(parameters["manifold_checkpoint"], root)
-    if not target.is_file():
+    kept = kept_manifold_path(dataset, variant.group, root or study.REPO_ROOT)
+    if restore_manifold(kept, target):
+        print(f"{label}: its manifold restored from {kept} (the row's committed manifold)", flush=True)
+    elif not target.is_file():
         print(f"{label}: training its manifold ({variant.manifold}) in {target.parent} first ...", flush=True)
     ensure_manifold(under_root(base, root), variant.manifold, target, threads=parameters.get("threads") or None)
+
+
+def keep_manifolds(sweep_name, dataset, root=None) -> dict:
+    """Keep each finished manifold of the sweep's Table 1 rows (in the build folder) in the
+    repository (:func:`sweep_manifolds.keep_manifold`), so that the row's later seeds train on the
+    same manifold on a machine without it; ``{row: what happened}``."""
+    from motion_transition.study.sweep_manifolds import keep_manifold, kept_manifold_path
+
+    outcome = {}
+    for variant in get_sweep(sweep_name):
+        if not variant.manifold or variant.group in outcome:
+            continue
+        trained = under_root(expand_paths({"path": variant.parameters["manifold_checkpoint"]}, dataset)["path"], root)
+        kept = kept_manifold_path(dataset, variant.group, root or study.REPO_ROOT)
+        if not trained.is_file():
+            outcome[variant.group] = f"not trained in {trained.parent}"
+            continue
+        try:
+            outcome[variant.group] = f"kept in {kept} (sha256 {keep_manifold(trained, kept)[:12]}...)"
+        except ValueError as err:
+            outcome[variant.group] = f"not kept: {err}"
+    return outcome
 
 
 def failures(records):
