@@ -90,10 +90,13 @@ def test_the_training_speed_table_is_the_committed_benchmark(model):
 
 
 def test_the_inference_table_is_the_committed_benchmark():
-    from motion_transition.evaluation.latency import bench_records
+    """Each path's median (p99) in the results document is the committed benchmark's, read from
+    the JSON itself, one column per released pair; and the block is what the front door writes."""
+    from motion_transition.study.inference_table import inference_block
 
-    # read as latency records: the committed file of any age
-    latency = bench_records(json.loads((ROOT / "reports" / "bandai-namco-2" / "bench_inference.json").read_text()))
+    files = {"real-time default, LSTM 512": ROOT / "reports" / "bandai-namco-2-realtime" / "bench_inference.json",
+             "paper-size, LSTM 1024": ROOT / "reports" / "bandai-namco-2" / "bench_inference.json"}
+    benches = {label: json.loads(path.read_text()) for label, path in files.items()}
     names = {"eager PyTorch": "eager", "`eager`": "fast", "`trace`": "trace", "`onnx`": "onnx",
              "`compact-onnx`": "compact-onnx", "`compact-int8`": "compact-int8", "`compact-int8-all`": "compact-int8-all"}
     rows = markdown_table("| path (`FastGenerator")
@@ -101,8 +104,12 @@ def test_the_inference_table_is_the_committed_benchmark():
     for row in rows:
         path = row["path (`FastGenerator(backend=...)`)"]
         key = next(key for prefix, key in names.items() if path.startswith(prefix + " ") or path == prefix)
-        median, p99 = re.fullmatch(r"([\d.]+) \(([\d.]+)\)", row["ms per frame"]).groups()
-        assert (median, p99) == (f"{latency[key].ms_per_frame_median:.2f}", f"{latency[key].ms_per_frame_p99:.2f}"), path
+        for label, bench in benches.items():
+            entry = bench["latency_batch1_1thread"][key]
+            median, p99 = re.fullmatch(r"([\d.]+) \(([\d.]+)\)", row[f"{label}: ms a frame"]).groups()
+            assert (median, p99) == (f"{entry['ms_per_frame_median']:.2f}", f"{entry['ms_per_frame_p99']:.2f}"), path
+    block = RESULTS.split("<!-- inference -->", 1)[1].split("<!-- /inference -->", 1)[0]
+    assert block == "\n" + inference_block(reports_dir=ROOT / "reports")
 
 
 def test_the_claims_are_the_committed_effects():

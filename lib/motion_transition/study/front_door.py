@@ -212,13 +212,12 @@ def headline(dataset: str = "bandai-namco-2", reports_dir="reports", strict: boo
     return "\n\n".join(parts).strip() + "\n" if parts else ""
 
 
-def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
-    """Regenerate the README's ``headline`` and ``setup`` blocks in place (after a re-render)."""
+def _rewrite_blocks(path: Path, blocks: dict[str, str]) -> Path:
+    """Replace each ``<!-- name -->...<!-- /name -->`` block of the file ``path`` with its text."""
     from motion_transition.util import atomic
 
-    path = Path(readme)
     text = path.read_text(encoding="utf-8")
-    for name, body in (("headline", "\n" + headline(dataset, reports_dir)), ("setup", setup_sentence(reports_dir).strip())):
+    for name, body in blocks.items():
         start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
         if start not in text or end not in text:
             raise ValueError(f"{path}: no {start} ... {end} block to regenerate")
@@ -228,5 +227,19 @@ def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_
     return path
 
 
+def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
+    """Regenerate the README's ``headline`` and ``setup`` blocks in place (after a re-render)."""
+    return _rewrite_blocks(Path(readme), {"headline": "\n" + headline(dataset, reports_dir),
+                                          "setup": setup_sentence(reports_dir).strip()})
+
+
+def rewrite_results(results="docs/results.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
+    """Regenerate the results document's ``inference`` block from the committed benchmarks."""
+    from motion_transition.study.inference_table import inference_block
+
+    return _rewrite_blocks(Path(results), {"inference": "\n" + inference_block(dataset, reports_dir)})
+
+
 if __name__ == "__main__":
     print(f"rewrote {rewrite_readme()}")
+    print(f"rewrote {rewrite_results()}")
