@@ -97,3 +97,23 @@ def test_finished_points_gather_into_rows_and_a_page(tmp_path):
     assert card["answer"] == ("L2P at 30 frames: 5.00 with no clip of the unseen classes, 4.50 after 5 clips, "
                               "3.50 after 30 clips; the pair trained on all of them from the start: 3.00.")
     assert "data:image/png;base64," in page and "http" not in page.split("<body", 1)[1]
+
+
+def test_points_finished_on_another_machine_come_from_the_committed_table(tmp_path):
+    """A point whose folder is gone (a new machine's empty build/) keeps the row its report
+    committed; a point finished here again replaces that row; unwanted rows are dropped."""
+    first = tmp_path / "first-machine"
+    _finished(first / "released-held-out-pair-0-clips", 5.0, 0.9)
+    _finished(first / "clips=5-s0", 4.4, 0.7)
+    fd.write_report(fd.gather(first, ["clips=5-s0"]), tmp_path / "report")
+    committed = tmp_path / "report" / "points.csv"
+
+    second = tmp_path / "second-machine"
+    _finished(second / "clips=5-s1", 4.6, 0.8)
+    _finished(second / "released-held-out-pair-0-clips", 5.2, 0.9)  # scored again here: this one counts
+    table = fd.gather(second, ["clips=5-s0", "clips=5-s1"], committed).set_index("point")
+    assert list(table.index) == ["released held-out pair (0 clips)", "clips=5-s0", "clips=5-s1"]
+    assert table.loc["clips=5-s0", "L2P@30"] == 4.4 and table.loc["clips=5-s0", "manifold minutes"] == 10.0
+    assert table.loc["released held-out pair (0 clips)", "L2P@30"] == 5.2
+    assert list(fd.gather(second, ["clips=5-s1"], committed)["point"]) == ["released held-out pair (0 clips)",
+                                                                           "clips=5-s1"]

@@ -205,8 +205,22 @@ def point_row(folder: Path, label: str, clips, seed) -> dict:
     return row
 
 
-def gather(root: Path = ROOT, points=DEFAULT_POINTS) -> pd.DataFrame:
-    """The rows of every finished point and reference under ``root`` (unfinished ones left out)."""
+def gather(root: Path = ROOT, points=DEFAULT_POINTS, committed: Path | None = None) -> pd.DataFrame:
+    """The rows of every finished point and reference under ``root`` (unfinished ones left out),
+    and, from ``committed`` (an earlier report's ``points.csv``), those of the wanted points whose
+    folders are gone: the campaign spans machines whose ``build/`` does not survive, and each
+    point's row is committed as it finishes."""
+    rows = _finished_rows(root, points)
+    if committed is not None and Path(committed).is_file():
+        have = {row["point"] for row in rows}
+        wanted = [*REFERENCES, *points]
+        earlier = [row for row in pd.read_csv(committed).to_dict("records")
+                   if row["point"] in wanted and row["point"] not in have]
+        rows = sorted(rows + earlier, key=lambda row: wanted.index(row["point"]))
+    return pd.DataFrame(rows)
+
+
+def _finished_rows(root: Path, points) -> list[dict]:
     rows = []
     for label in REFERENCES:
         folder = reference_folder(root, label)
@@ -220,7 +234,7 @@ def gather(root: Path = ROOT, points=DEFAULT_POINTS) -> pd.DataFrame:
             if clips is None:
                 clips = len(json.loads((folder / "motion" / "clips.json").read_text())["train"])
             rows.append(point_row(folder, point.name, clips, point.seed))
-    return pd.DataFrame(rows)
+    return rows
 
 
 FIGURES = (("L2P@30", "L2P at 30 frames"), ("foot_skate@15", "foot skate at 15 frames (cm/frame)"),
@@ -352,8 +366,10 @@ def main(argv=None) -> int:
             write_folder(args.data, args.root / point.name / "motion",
                          choose_clips(clips, classes, point.clips, point.seed), test)
             run_point(point, scoring, args.root, threads=args.threads, training=args.training)
+            # The page follows each finished point, so that its row can be committed at once.
+            write_report(gather(args.root, [p.name for p in points], args.report / "points.csv"), args.report)
             print(f"{point.name}: done")
-    table = gather(args.root, [p.name for p in points])
+    table = gather(args.root, [p.name for p in points], args.report / "points.csv")
     print(write_report(table, args.report))
     return 0
 
