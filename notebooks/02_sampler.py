@@ -80,6 +80,8 @@ sampler_foot_loss = True
 # [open] What L_foot measures: "positions" (the paper's |v_L + v_h|) or "rotations" (the feet that
 # forward kinematics of the predicted rotations draws; TrainConfig.sampler_foot_term).
 sampler_foot_term = "positions"
+# L_foot's weight: 0.5 as the paper's (issue 35's second fix raises it; TrainConfig.sampler_foot_weight).
+sampler_foot_weight = 0.5
 min_transition = 5
 max_transition = 30
 # What to do after training.
@@ -186,6 +188,7 @@ config = TrainConfig(kind="sampler", dataset=dataset, data_path=data_path, run_d
                      threads=threads, progress=False, device=device, precision=precision, lr_batch_rule=lr_batch_rule,
                      lr_reference_batch=lr_reference_batch, fused_step=fused_step, compile_step=compile_step,
                      loss_units=loss_units, sampler_foot_loss=sampler_foot_loss, sampler_foot_term=sampler_foot_term,
+                     sampler_foot_weight=sampler_foot_weight,
                      mirror=mirror, model=sampler_fields)
 trainer = Trainer(config, data)
 print(f"learning rate {trainer.learning_rate(0):.2e} ({lr:g} x {trainer.lr_factor:.3f}, rule {lr_batch_rule!r}); "

@@ -17,6 +17,7 @@
 # |---|---|
 # | `paper` | the method (`L_foot` on the predicted positions, the paper's norm of `v_L + v_h`): five seeds, copied from the `z_target` sweep (seeds 0-2) and the `paper_tables` sweep (3, 4) |
 # | `foot=rotations` | **[open]** `sampler_foot_term="rotations"`: `L_foot` on the feet that forward kinematics of the predicted rotations draws, the feet a renderer shows |
+# | `foot=rotations_x10` | **[open]** the same term at ten times the paper's weight (`sampler_foot_weight=5.0` for 0.5): in SI units `L_foot` is about 1.5 % of the sampler's loss, and raising every position term at once (`loss_units="cm"`) raised the skate, so only `L_foot` is raised |
 #
 # **Targets** (issue 35, for the fix in the model alone): foot skate at most 3× the ground
 # truth's on the standing windows and 1.5× on locomotion, at every length; L2P within 2 % of the

@@ -106,6 +106,14 @@ def test_sampler_weights_in_si_units_are_the_papers_over_centimetres_per_metre(d
     untrained = sampler_trainer(data, tmp_path, manifold_file, loss_units="untrained")
     untrained.loss_scales = {"rot": 0.5, "leg": 2.0, "pos": 4.0, "bone": 1.0, "foot": 8.0}
     assert untrained.effective_weights() == {"rot": 2.0, "leg": 0.5, "pos": 0.125, "bone": 0.5, "foot": 0.0625}
+    # Issue 35's second fix: only L_foot's weight changes (5.0 for the paper's 0.5), 4 cm of skate
+    # then adding 5.0 x 0.04 m to the total where the paper's weight adds 0.02.
+    heavier = sampler_trainer(data, tmp_path, manifold_file, sampler_foot_weight=5.0)
+    assert heavier.effective_weights() == {**w, "foot": 5.0 / CENTIMETRES_PER_METRE}
+    assert float(heavier.total_loss(terms)) == pytest.approx(0.2 + 0.1 + 0.5 * 0.22 + 5.0 * 0.04)
+    # RTN (no foot loss) stays at zero whatever the weight.
+    rtn = sampler_trainer(data, tmp_path, manifold_file, sampler_foot_loss=False, sampler_foot_weight=5.0)
+    assert rtn.effective_weights()["foot"] == 0.0
 
 
 def test_manifold_kl_weight_per_dimension_is_not_divided_by_its_untrained_value(data, tmp_path):

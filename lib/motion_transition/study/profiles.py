@@ -275,6 +275,7 @@ NON_NEGATIVE_PARAMETERS = frozenset({
     "seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "lr_final", "stage2_lr", "max_minutes", "threads",
     "kl_weight", "kl_free_bits", "kl_warmup_epochs", "target_noise_std", "t_zero", "time_embedding_clamp",
     "n_examples", "slow_factor", "evaluation_threads", "latency_rounds", "timing_repeats", "foot_lock_frames",
+    "sampler_foot_weight",
 })
 
 # Set by the runner or by notebook_parameters, never taken from a profile.

@@ -175,6 +175,11 @@ PLANTED_FEET_VARIANTS = (
     *_seeded("paper", METHOD, "the paper's method: L_foot on the predicted positions, |v_L + v_h|", seeds=range(5)),
     *_seeded("foot=rotations", {**METHOD, "sampler_foot_term": "rotations"},
              "L_foot on the feet forward kinematics of the predicted rotations draws"),
+    # The second fix: the same term at ten times the paper's weight ([open]; in SI units the foot
+    # term is about 1.5 % of the loss, and raising every position term at once, loss_units "cm",
+    # raised the skate, so only L_foot is raised here).
+    *_seeded("foot=rotations_x10", {**METHOD, "sampler_foot_term": "rotations", "sampler_foot_weight": 5.0},
+             "L_foot on the drawn feet at 10x the paper's weight (5.0 for 0.5)"),
 )
 
 SWEEPS = {"z_target": Z_TARGET_VARIANTS, "z_dt": Z_DT_VARIANTS, "lstm_size": LSTM_SIZE_VARIANTS,

@@ -118,6 +118,10 @@ class TrainConfig:
     # drawn toes travel 4.75 cm in 30 frames where the positions travel 1.81 and the truth 0.28
     # (benchmarks/bench_foot_lock.py): the paper's term holds still what is not drawn.
     sampler_foot_term: str = "positions"
+    # The sampler's L_foot weight: 0.5 [paper] (its Eq. for the sampler's loss). Issue 35's second
+    # fix raises it, with the drawn-feet term: an [open] choice, since the paper's weight is for
+    # its own term, and SI units leave the foot term about 1.5 % of the loss.
+    sampler_foot_weight: float = 0.5
     # optimiser
     lr: float = 1e-4                  # [paper] 1e-4 for the manifold, 1e-3 for the sampler
     lr_final: float = 1e-5            # [paper] manifold; the sampler keeps lr constant when equal
@@ -166,7 +170,7 @@ POSITIVE_FIELDS = frozenset({"batch_size", "window", "window_offset", "sequence_
                              "iterations", "min_transition", "max_transition", "lr", "checkpoint_every",
                              "log_every", "lr_reference_batch"})
 # Fields whose 0 means "none" or "off" (stage2_iterations 0: stage 1 only; threads 0: as is).
-NON_NEGATIVE_FIELDS = frozenset({"seed", "stage2_iterations", "ss_epochs", "warmup_epochs", "kl_weight",
+NON_NEGATIVE_FIELDS = frozenset({"seed", "sampler_foot_weight", "stage2_iterations", "ss_epochs", "warmup_epochs", "kl_weight",
                                  "kl_free_bits", "kl_warmup_epochs", "lr_final", "stage2_lr", "max_minutes",
                                  "stop_at_step", "threads"})
 SEED_LIMIT = 2**32   # numpy's seeds are below it

@@ -399,8 +399,9 @@ class Trainer(CheckpointMixin):
         """What each raw term is multiplied by in the total: its weight over its scale."""
         weights = dict(self.WEIGHTS[self.config.kind])
         scales = dict(self.loss_scales)
-        if self.config.kind == "sampler" and not self.config.sampler_foot_loss:
-            weights["foot"] = 0.0  # still computed and logged: how much RTN skates as it trains
+        if self.config.kind == "sampler":
+            # Off: still computed and logged, how much RTN skates as it trains.
+            weights["foot"] = self.config.sampler_foot_weight if self.config.sampler_foot_loss else 0.0
         if self.config.kind == "manifold":
             weights["kl"] = self.config.kl_weight * self.kl_ramp(self.step)
             if self.config.kl_normalisation == "per_dimension":
