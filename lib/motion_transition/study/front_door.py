@@ -139,15 +139,30 @@ def ablation_sentence(root: Path) -> str:
             f"({', '.join(found)}), {leads} leads{rate}.")
 
 
-def _step_latency(bench: dict) -> str:
-    """One benchmark file's compact int8 step, as a phrase: median and p99, batch, threads,
-    frames, host and the load when it started."""
+def _step_figures(bench: dict) -> str:
+    """One benchmark file's compact int8 step: its median, and its p99 with the load when it started."""
     step = bench_records(bench)["compact-int8"]
     load = step.load_average_before
     load_text = f", load average {load:.1f} when it started" if load is not None else ""
-    return (f"{step.ms_per_frame_median:.2f} ms a frame (median, p99 {step.ms_per_frame_p99:.2f} ms; batch "
-            f"{step.batch}, {'one thread' if step.threads == 1 else f'{step.threads} threads'}, {step.frames:,} "
-            f"frames) on a {bench['machine']['cpu_count']}-core {step.cpu_model}{load_text}")
+    return f"{step.ms_per_frame_median:.2f} ms a frame (median; p99 {step.ms_per_frame_p99:.2f} ms{load_text})"
+
+
+def _step_conditions(bench: dict) -> str:
+    step = bench_records(bench)["compact-int8"]
+    return (f"batch {step.batch}, {'one thread' if step.threads == 1 else f'{step.threads} threads'}, "
+            f"{step.frames:,} frames, on a {bench['machine']['cpu_count']}-core {step.cpu_model}")
+
+
+def _goal(bench: dict) -> str:
+    """Whether the step meets the 1 ms goal, and what bounds it where it does not."""
+    from motion_transition.study.inference_table import GOAL_MEDIAN_MS
+
+    step = bench_records(bench)["compact-int8"]
+    if step.ms_per_frame_median <= GOAL_MEDIAN_MS:
+        return f"within the {GOAL_MEDIAN_MS:g} ms goal"
+    floor = (f": the {step.weight_bytes / 1e6:.1f} MB of weights it reads a frame take {step.read_floor_ms:.2f} ms "
+             f"at this core's read rate" if step.read_floor_ms is not None else "")
+    return f"above the {GOAL_MEDIAN_MS:g} ms goal{floor}"
 
 
 def latency_sentence(root: Path) -> str:
@@ -155,13 +170,16 @@ def latency_sentence(root: Path) -> str:
     through :func:`~motion_transition.evaluation.latency.bench_records` (a file of any age): the
     real-time default's (``<root>-realtime/bench_inference.json``) where it is released, and the
     paper-size sampler's."""
-    paper = _step_latency(_read_json(root / "bench_inference.json"))
+    paper = _read_json(root / "bench_inference.json")
     default = root.parent / f"{root.name}-realtime" / "bench_inference.json"
     if not default.is_file():
-        return f"Real time: the compact int8 step of the paper-size sampler takes {paper} (`benchmarks/bench_inference.py`)."
-    return (f"Real time: the compact int8 step of the real-time default (LSTM 512, the generator's default) takes "
-            f"{_step_latency(_read_json(default))}; that of the paper-size sampler {paper} "
-            f"(`benchmarks/bench_inference.py`).")
+        return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(paper)}): the compact int8 step of "
+                f"the paper-size sampler takes {_step_figures(paper)}, {_goal(paper)}.")
+    default = _read_json(default)
+    return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(default)}): the compact int8 step of "
+            f"the real-time default (LSTM 512, the generator's default) takes {_step_figures(default)}, "
+            f"{_goal(default)}; the paper-size sampler's {_step_figures(paper)}, {_goal(paper)}. Every path and "
+            f"goal: [`docs/results.md`](docs/results.md#inference-speed).")
 
 
 def setup_sentence(reports_dir="reports") -> str:
