@@ -157,3 +157,29 @@ def test_every_number_of_the_cited_passages_is_in_the_files_they_cite():
 
     assert len(blocks(RESULTS)) >= 3
     assert unmatched(RESULTS, ROOT) == []
+
+
+def test_the_pairs_table_is_what_03_scored_for_each_pair():
+    """The side-by-side table's cells, recomputed here from 03's files: the benchmark's L2P, and
+    the standing windows' foot skate over their own ground truth (one group, so no weighting)."""
+    import pandas as pd
+
+    from motion_transition.study.pairs_table import pairs_block
+
+    rows = markdown_table("| figure (at 5 / 15 / 30 / 45 frames")
+    folders = {"paper-size (LSTM 1024)": ROOT / "reports" / "bandai-namco-2"}
+    if (ROOT / "reports" / "bandai-namco-2-realtime" / "03_evaluation_data").is_dir():
+        folders["real-time default (LSTM 512)"] = ROOT / "reports" / "bandai-namco-2-realtime"
+    by_name = {row[next(iter(row))]: row for row in rows}
+    for label, folder in folders.items():
+        bench = json.loads((folder / "03_evaluation_data" / "benchmark.json").read_text())
+        assert by_name["L2P"][label] == " / ".join(f"{bench['model']['L2P'][n]:.3f}" for n in ("5", "15", "30", "45"))
+        content = pd.read_csv(folder / "03_evaluation_data" / "per_content.csv")
+        standing = content[(content["group"] == "hand motions") & (content["metric"] == "foot_skate")]
+        at = standing.set_index(["method", "length"])["value"]
+        expected = " / ".join(f"{at[('model', n)] / at[('ground_truth', n)]:.1f}" for n in (5, 15, 30))
+        name = next(name for name in by_name if name.startswith("foot skate ÷ ground truth's, standing")
+                    and not name.endswith("clean-up"))
+        assert by_name[name][label] == expected
+    block = RESULTS.split("<!-- pairs -->", 1)[1].split("<!-- /pairs -->", 1)[0]
+    assert block == "\n" + pairs_block(reports_dir=ROOT / "reports")

@@ -55,21 +55,24 @@ def _per_content(root: Path) -> pd.DataFrame:
     return table[table["metric"] == "foot_skate"]
 
 
+def content_ratios(table: pd.DataFrame, groups, method: str) -> tuple[list[float], int]:
+    """Foot skate of ``method`` over each content group's own ground truth at each length, the
+    groups weighted by their windows (``table``: 03's ``per_content.csv``, foot skate rows); and
+    the windows counted."""
+    rows = table[table["group"].isin(groups)]
+    windows = rows.drop_duplicates("group").set_index("group")["n_windows"]
+    out = []
+    for length in sorted(rows["length"].unique()):
+        at = rows[rows["length"] == length].set_index(["group", "method"])["value"]
+        out.append(sum(at[(g, method)] / at[(g, "ground_truth")] * windows[g] for g in groups) / windows[groups].sum())
+    return out, int(windows[groups].sum())
+
+
 def content_sentence(root: Path) -> str:
     """Foot skate over each group's own ground truth, standing against locomotion."""
     table = _per_content(root)
-    def ratios(groups, method):
-        rows = table[table["group"].isin(groups)]
-        windows = rows.drop_duplicates("group").set_index("group")["n_windows"]
-        out = []
-        for length in sorted(rows["length"].unique()):
-            at = rows[rows["length"] == length].set_index(["group", "method"])["value"]
-            # Each group over its own ground truth, weighted by its windows.
-            ratio = sum(at[(g, method)] / at[(g, "ground_truth")] * windows[g] for g in groups) / windows[groups].sum()
-            out.append(ratio)
-        return out, int(windows[groups].sum())
-    standing, n_standing = ratios([STANDING], "model")
-    moving, n_moving = ratios([g for g in LOCOMOTION if g in set(table["group"])], "model")
+    standing, n_standing = content_ratios(table, [STANDING], "model")
+    moving, n_moving = content_ratios(table, [g for g in LOCOMOTION if g in set(table["group"])], "model")
     lengths = " / ".join(str(int(n)) for n in sorted(table["length"].unique()))
     return (f"By content (each group over its own ground truth, at {lengths} frames): in locomotion "
             f"({n_moving} windows) the sampler's feet skate {_join(moving, '.1f')}× the ground truth's; while the "
@@ -252,10 +255,12 @@ def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_
 
 
 def rewrite_results(results="docs/results.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
-    """Regenerate the results document's ``inference`` block from the committed benchmarks."""
+    """Regenerate the results document's ``inference`` and ``pairs`` blocks from the committed reports."""
     from motion_transition.study.inference_table import inference_block
+    from motion_transition.study.pairs_table import pairs_block
 
-    return _rewrite_blocks(Path(results), {"inference": "\n" + inference_block(dataset, reports_dir)})
+    return _rewrite_blocks(Path(results), {"inference": "\n" + inference_block(dataset, reports_dir),
+                                           "pairs": "\n" + pairs_block(dataset, reports_dir)})
 
 
 if __name__ == "__main__":
