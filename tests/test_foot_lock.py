@@ -223,3 +223,117 @@ def test_the_last_frames_are_eased_onto_the_target_by_the_ramp_and_a_motion_on_c
     np.testing.assert_allclose(turned - angles[start:end], 0.2 * ramp[start:end], atol=1e-9)
     np.testing.assert_array_equal(eased_q[end:], target_q[end:])
     np.testing.assert_array_equal(eased_q[:end - blend], target_q[:end - blend])
+
+
+# --- the real-time clean-up's own arithmetic, against the broadcasting functions it mirrors ---
+
+
+def _unit_quats(rng, n):
+    q = rng.standard_normal((n, 4))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def test_the_one_frame_ik_gives_the_broadcasting_ik_s_rotations_bent_straight_or_on_target():
+    from motion_transition.inference.foot_lock import _two_bone_ik_frame
+
+    rng = np.random.default_rng(7)
+    cases = [(Rotation.from_rotvec(0.5 * rng.standard_normal(3)), Rotation.from_euler("x", -rng.uniform(0.1, 1.5)),
+              rng.uniform(-30, 30, 3) + [0.0, -60.0, 0.0]) for _ in range(20)]
+    cases.append((Rotation.from_rotvec([0.3, 0.6, -0.2]), Rotation.identity(), np.array([3.0, -70.0, 5.0])))  # straight
+    for root_rotation, knee_rotation, target in cases:
+        local, g, p = _chain(root_rotation, knee_rotation)
+        for goal in (target, p[2].copy(), p[0] + 2.0 * (p[2] - p[0])):   # anywhere, where it is, on its line
+            expected = two_bone_ik(g[0], g[1], local[0], local[1], p[0], p[1], p[2], goal)
+            got = _two_bone_ik_frame(*(tuple(x) for x in (g[0], g[1], local[0], local[1], p[0], p[1], p[2], goal)))
+            np.testing.assert_allclose(np.array(got), np.array(expected), atol=1e-12)
+
+
+def test_the_one_frame_ease_gives_eased_frame_s_pose():
+    from motion_transition.inference.arrival import eased_frame
+    from motion_transition.inference.foot_lock import _eased_pose
+
+    rng = np.random.default_rng(11)
+    J = 22
+    for frames_left, weight in ((1, 0.84375), (2, 0.5), (3, 0.15625), (7, 0.01)):
+        quats, target = _unit_quats(rng, J), _unit_quats(rng, J)
+        previous = quats + 0.05 * rng.standard_normal((J, 4))
+        previous /= np.linalg.norm(previous, axis=-1, keepdims=True)
+        previous[:3] = quats[:3]             # joints that did not turn: an identity step
+        previous[3:6] = -previous[3:6]       # the same rotations of the other sign
+        root, previous_root, target_root = rng.standard_normal((3, 3)) * 50
+        expected = eased_frame(quats, previous, root, previous_root, target, target_root, frames_left, weight)
+        got = _eased_pose(quats, previous, root, previous_root, target, target_root, frames_left, weight)
+        np.testing.assert_allclose(got[0], expected[0], atol=1e-12)
+        np.testing.assert_allclose(got[1], expected[1], atol=1e-9)
+
+
+def test_the_stream_s_kinematics_visit_the_legs_and_what_they_hang_from_and_agree_with_the_skeleton_s():
+    from motion_transition.inference.foot_lock import _chain_kinematics, _leg_chain
+
+    sk = synthetic_skeleton()
+    chain = _leg_chain(sk, (sk.lower[:4], sk.lower[4:]))
+    assert [joint for joint, _, _ in chain] == [0] + list(sk.lower)
+    rng = np.random.default_rng(5)
+    local, root = _unit_quats(rng, sk.num_joints), rng.standard_normal(3) * 20
+    gq, gp = (np.asarray(x) for x in forward_kinematics_quat(local, root, sk.offsets, sk.parents))
+    rotations, positions = _chain_kinematics(chain, local.tolist(), tuple(root))
+    for joint, _, _ in chain:
+        np.testing.assert_allclose(rotations[joint], gq[joint], atol=1e-13)
+        np.testing.assert_allclose(positions[joint], gp[joint], atol=1e-11)
+
+
+def _walk(sk, rng, T):
+    """Each leg in turn planted (a little jitter) and lifted (hip and knee bent), the hip going
+    and nearly stopping, the body turning and bobbing."""
+    t = np.arange(T)
+    q = np.zeros((T, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    for phase, side in zip((0.0, np.pi), (sk.lower[:4], sk.lower[4:])):
+        lift = np.maximum(np.sin(0.3 * t + phase), 0.0) ** 2
+        q[:, side[0]] = _wxyz(Rotation.from_euler("x", (-0.2 - 0.5 * lift + 0.003 * rng.standard_normal(T))[:, None]))
+        q[:, side[1]] = _wxyz(Rotation.from_euler("x", (0.4 + 1.0 * lift + 0.003 * rng.standard_normal(T))[:, None]))
+        q[:, side[2]] = _wxyz(Rotation.from_euler("xz", np.stack((-0.2 + 0.003 * rng.standard_normal(T),
+                                                                   0.003 * rng.standard_normal(T)), axis=-1)))
+    arms = [j for j in range(1, sk.num_joints) if j not in sk.lower]
+    q[:, arms] = _wxyz(Rotation.from_rotvec(0.1 * rng.standard_normal((T * len(arms), 3)))).reshape(T, len(arms), 4)
+    q[:, 0] = _wxyz(Rotation.from_euler("y", (0.005 * t)[:, None]))
+    root = np.zeros((T, 3))
+    _, p0 = forward_kinematics_quat(q[:1], root[:1], sk.offsets, sk.parents)
+    root[:, 1] = -np.asarray(p0)[0, sk.toes, 1].min() + np.abs(0.3 * rng.standard_normal(T))
+    root[:, 0] = np.cumsum(np.where(np.sin(0.1 * t) > 0, 0.6, 0.1) * rng.random(T))
+    return q, root
+
+
+@pytest.mark.parametrize("ease", [True, False])
+@pytest.mark.parametrize("blend_frames", [3, 5])
+def test_the_frame_by_frame_clean_up_follows_the_whole_clip_through_a_walk_of_changing_contacts(ease, blend_frames):
+    from motion_transition.inference.foot_lock import FootLockStream
+
+    sk = synthetic_skeleton()
+    rng = np.random.default_rng(blend_frames)
+    T, start, end = 70, 10, 66
+    q, root = _walk(sk, rng, T)
+    for hip_speed_limit in (None, 0.3):
+        whole, whole_root, contacts = lock_feet(q, root, sk, start, end, blend_frames=blend_frames,
+                                                hip_speed_limit=hip_speed_limit, ease=ease)
+        assert (np.diff(contacts[start:end].astype(int), axis=0) != 0).sum() >= 4   # feet touch down and lift off
+        stream = FootLockStream(sk, q[:start], root[:start], q[end], root[end], end - start, blend_frames=blend_frames,
+                                hip_speed_limit=hip_speed_limit, ease=ease)
+        frames = [stream.step(q[i], root[i]) for i in range(start, end)]
+        np.testing.assert_allclose(np.stack([f[0] for f in frames]), whole[start:end], atol=1e-9)
+        np.testing.assert_allclose(np.stack([f[1] for f in frames]), whole_root[start:end], atol=1e-9)
+        assert np.abs(whole[start:end] - q[start:end]).max() > 1e-3
+
+
+def test_the_stream_refuses_legs_that_are_not_chains():
+    from motion_transition.data.skeleton import Skeleton
+    from motion_transition.inference.foot_lock import FootLockStream
+
+    sk = synthetic_skeleton()
+    lower = list(sk.lower)
+    lower[1], lower[2] = lower[2], lower[1]     # knee and foot swapped
+    bad = Skeleton(names=sk.names, parents=sk.parents, offsets=sk.offsets, lower=lower)
+    q = np.zeros((3, sk.num_joints, 4))
+    q[..., 0] = 1.0
+    with pytest.raises(ValueError, match="chains"):
+        FootLockStream(bad, q[:2], np.zeros((2, 3)), q[2], np.zeros(3), 5)

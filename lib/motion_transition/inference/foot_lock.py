@@ -28,12 +28,14 @@ transition wrote; conventions: :mod:`motion_transition.conventions` (w-first qua
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from motion_transition import conventions
 from motion_transition.data import rotations as rot
 from motion_transition.data.skeleton import Skeleton, forward_kinematics_quat
-from motion_transition.inference.arrival import arrival_ramp, ease_frame_by_frame, eased_frame, smoothstep
+from motion_transition.inference.arrival import arrival_ramp, ease_frame_by_frame, smoothstep
 
 UP = conventions.UP_AXIS
 # [open] Hold feet only while the hip moves slower than this over the ground (cm/frame, 30 cm/s):
@@ -42,6 +44,7 @@ UP = conventions.UP_AXIS
 # 8 % of L2P on walks, while under this limit the walks, turns and runs are left as generated and
 # the standing windows' feet still stop.
 STANDING_HIP_SPEED_CM_PER_FRAME = 1.0
+_GROUND_AXES = tuple(axis for axis in range(3) if axis != UP)
 
 
 def _normalise(v, eps=1e-9):
@@ -153,6 +156,16 @@ def hold_weights(contacts, start: int, end: int, blend_frames: int, fade_at_end=
     return weight.reshape(shape + (T,)), anchor.reshape(shape + (T,))
 
 
+def _check_leg_chains(skeleton: Skeleton, legs) -> None:
+    """Raise ValueError unless each leg ``(upper, knee, foot, toe)`` (joint indices) is a chain,
+    each joint the parent of the next: the IK turns the upper leg and knee, and the foot's local
+    rotation is set under the knee."""
+    for upper, knee, foot, toe in legs:
+        if not (skeleton.parents[knee] == upper and skeleton.parents[foot] == knee and skeleton.parents[toe] == foot):
+            raise ValueError(f"lock_feet needs legs as chains upper leg -> knee -> foot -> toe; "
+                             f"{[skeleton.names[j] for j in (upper, knee, foot, toe)]} is not one")
+
+
 def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: int, toe_height=None,
               blend_frames: int = 4, hip_speed_limit=None, ease: bool = True):
     """The clip with its last frames eased onto the target (``ease``: :func:`~motion_transition.inference.arrival.ease_frame_by_frame`)
@@ -170,10 +183,7 @@ def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: 
         q, p = ease_frame_by_frame(q, p, start, end, blend_frames)
     gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, skeleton.offsets, skeleton.parents))
     legs = (skeleton.lower[:4], skeleton.lower[4:])
-    for upper, knee, foot, toe in legs:
-        if not (skeleton.parents[knee] == upper and skeleton.parents[foot] == knee and skeleton.parents[toe] == foot):
-            raise ValueError(f"lock_feet needs legs as chains upper leg -> knee -> foot -> toe; "
-                             f"{[skeleton.names[j] for j in (upper, knee, foot, toe)]} is not one")
+    _check_leg_chains(skeleton, legs)
     if toe_height is None:
         outside = np.r_[0:start, end:q.shape[-3]]
         toes = gp[..., outside, :, :][..., [leg[3] for leg in legs], UP]
@@ -218,12 +228,222 @@ def lock_feet(local_quats, root_positions, skeleton: Skeleton, start: int, end: 
     return q, p, contacts
 
 
+# --- one frame in plain floats ------------------------------------------------------------------
+# FootLockStream works on one character a frame, where a NumPy or torch call on a 3- or 4-vector
+# costs far more in overhead than its arithmetic. These helpers do the same sums on tuples of
+# Python floats (vectors (x, y, z), quaternions (w, x, y, z), as in :mod:`motion_transition.conventions`),
+# in the order the broadcasting functions above and in ``data.rotations`` do them, so that both
+# agree to round-off. (Where a leg is nearly straight, the IK's arccos of a dot product near 1
+# magnifies a last-bit difference in the joint positions about 1/angle times, in both alike.)
+
+
+def _q_mul(a, b):
+    """Hamilton product ``a * b`` of two quaternions (``b`` applied first)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _q_conj(q):
+    """The inverse of a unit quaternion."""
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def _q_rotate(q, v):
+    """The vector ``v`` rotated by the unit quaternion ``q = (w, u)``: ``v + w t + u x t`` with
+    ``t = 2 u x v`` (``data.rotations.quat_rotate``)."""
+    w, ux, uy, uz = q
+    vx, vy, vz = v
+    tx, ty, tz = 2.0 * (uy * vz - uz * vy), 2.0 * (uz * vx - ux * vz), 2.0 * (ux * vy - uy * vx)
+    return (vx + w * tx + (uy * tz - uz * ty), vy + w * ty + (uz * tx - ux * tz), vz + w * tz + (ux * ty - uy * tx))
+
+
+def _q_normalise(q, eps=1e-12):
+    """``q`` scaled to unit length (``data.rotations.quat_normalize``)."""
+    w, x, y, z = q
+    n = max(math.sqrt(w * w + x * x + y * y + z * z), eps)
+    return (w / n, x / n, y / n, z / n)
+
+
+def _q_slerp(q0, q1, t):
+    """``data.rotations.quat_slerp`` of two quaternions at the float ``t``: the shorter arc, ``t = 0`` gives ``q0``."""
+    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    if dot < 0:
+        q1 = (-q1[0], -q1[1], -q1[2], -q1[3])
+    theta = math.acos(min(abs(dot), 1.0))
+    sin_theta = math.sin(theta)
+    if sin_theta < 1e-6:
+        w0, w1 = 1.0 - t, t
+    else:
+        w0, w1 = math.sin((1.0 - t) * theta) / sin_theta, math.sin(t * theta) / sin_theta
+    return _q_normalise((w0 * q0[0] + w1 * q1[0], w0 * q0[1] + w1 * q1[1], w0 * q0[2] + w1 * q1[2],
+                         w0 * q0[3] + w1 * q1[3]))
+
+
+def _ground_distance(a, b) -> float:
+    """The distance over the ground (the plane normal to ``UP``) between the points ``a`` and
+    ``b`` (3 floats each, cm)."""
+    g, h = _GROUND_AXES
+    dg, dh = a[g] - b[g], a[h] - b[h]
+    return math.sqrt(dg * dg + dh * dh)
+
+
+def _v_sub(a, b):
+    """``a - b`` of two 3-vectors."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _v_cross(a, b):
+    """``a x b`` of two 3-vectors."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _v_norm(v):
+    """The length of a 3-vector."""
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _v_normalise(v, eps=1e-9):
+    """``v`` over its length, the length floored at ``eps`` (:func:`_normalise`)."""
+    n = max(_v_norm(v), eps)
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+def _v_angle(u, v):
+    """The angle (radians) between the vectors ``u`` and ``v`` (:func:`_angle_between`)."""
+    u, v = _v_normalise(u), _v_normalise(v)
+    return math.acos(min(max(u[0] * v[0] + u[1] * v[1] + u[2] * v[2], -1.0), 1.0))
+
+
+def _two_bone_ik_frame(root_global, knee_global, root_local, knee_local, root_pos, knee_pos, ankle_pos, target):
+    """:func:`two_bone_ik` of one chain in plain floats: quaternions and positions as tuples,
+    ``(root_local, knee_local)`` back as tuples; the same steps, in the same order."""
+    ab, bc, ac = _v_sub(knee_pos, root_pos), _v_sub(ankle_pos, knee_pos), _v_sub(ankle_pos, root_pos)
+    upper, lower = _v_norm(ab), _v_norm(bc)
+    at = _v_sub(target, root_pos)
+    reach = min(max(_v_norm(at), abs(upper - lower) + 1e-4), upper + lower - 1e-4)
+    root_now, knee_now = _v_angle(ac, ab), _v_angle((-ab[0], -ab[1], -ab[2]), bc)
+    root_wanted = math.acos(min(max((upper * upper + reach * reach - lower * lower) / (2 * upper * reach), -1.0), 1.0))
+    knee_wanted = math.acos(min(max((upper * upper + lower * lower - reach * reach) / (2 * upper * lower), -1.0), 1.0))
+    normal = _v_cross(ac, ab)
+    if _v_norm(normal) < 1e-6:  # a straight leg: the plane that holds the knee's forward axis
+        normal = _v_cross(ac, _q_rotate(knee_global, (0.0, 0.0, 1.0)))
+    normal = _v_normalise(normal)
+    swing_axis = _v_cross(ac, at)
+    if _v_norm(swing_axis) < 1e-9:
+        swing_axis = normal
+    swing_axis = _v_normalise(swing_axis)
+
+    def about(global_rotation, axis, angle):
+        """A local rotation about the global ``axis``, in the joint's own frame."""
+        x, y, z = _q_rotate(_q_conj(global_rotation), axis)
+        half = 0.5 * angle
+        s = math.sin(half)
+        return (math.cos(half), s * x, s * y, s * z)
+
+    bend_root = about(root_global, normal, root_wanted - root_now)
+    bend_knee = about(knee_global, normal, knee_wanted - knee_now)
+    swing = about(root_global, swing_axis, _v_angle(ac, at))
+    return (_q_normalise(_q_mul(root_local, _q_mul(swing, bend_root))),
+            _q_normalise(_q_mul(knee_local, bend_knee)))
+
+
+def _leg_chain(skeleton: Skeleton, legs):
+    """The joints a step's forward kinematics visits, parents first: every leg joint and all
+    the joints above them, as ``(joint, parent, offset)`` with ``parent`` -1 at the root and
+    ``offset`` a tuple of 3 floats (cm)."""
+    parents = [int(j) for j in skeleton.parents]
+    needed = set()
+    for joint in (j for leg in legs for j in leg):
+        while joint >= 0 and joint not in needed:
+            needed.add(joint)
+            joint = parents[joint]
+    return [(j, parents[j], tuple(float(x) for x in skeleton.offsets[j])) for j in sorted(needed)]
+
+
+def _chain_kinematics(chain, local_quats, root_position):
+    """Forward kinematics of the joints in ``chain`` (:func:`_leg_chain`) alone: the global
+    rotations and positions, dicts of joint -> tuple, from ``local_quats`` (a (J, 4) nested
+    list or array rows) and the root's position (3 floats), as
+    :func:`~motion_transition.data.skeleton.forward_kinematics_quat` computes them."""
+    gq, gp = {}, {}
+    for joint, parent, offset in chain:
+        if parent < 0:
+            gq[joint], gp[joint] = tuple(local_quats[joint]), tuple(root_position)
+            continue
+        rotation, position = gq[parent], gp[parent]
+        gq[joint] = _q_mul(rotation, local_quats[joint])
+        x, y, z = _q_rotate(rotation, offset)
+        gp[joint] = (x + position[0], y + position[1], z + position[2])
+    return gq, gp
+
+
+# --- one frame of every joint, in arrays (the ease) ---------------------------------------------
+# The ease turns all J joints, so it stays vectorised, but each quaternion product is one matrix
+# product of an outer product instead of arrival._qmul's unstack, sixteen products and restack.
+
+
+def _hamilton_matrix(conjugate_right: bool) -> np.ndarray:
+    """``(16, 4)``: the quaternion product as a linear map of the outer product, ``a * b`` (or
+    ``a * conj(b)``) ``= (a[:, :, None] * b[:, None, :]).reshape(-1, 16) @ M``."""
+    m = np.zeros((4, 4, 4))
+    for k, terms in enumerate((((0, 0, 1), (1, 1, -1), (2, 2, -1), (3, 3, -1)),
+                               ((0, 1, 1), (1, 0, 1), (2, 3, 1), (3, 2, -1)),
+                               ((0, 2, 1), (1, 3, -1), (2, 0, 1), (3, 1, 1)),
+                               ((0, 3, 1), (1, 2, 1), (2, 1, -1), (3, 0, 1)))):
+        for i, j, sign in terms:
+            m[i, j, k] = sign * (-1 if conjugate_right and j > 0 else 1)
+    return m.reshape(16, 4)
+
+
+_HAMILTON = _hamilton_matrix(False)
+_HAMILTON_CONJ = _hamilton_matrix(True)
+
+
+def _joints_mul(a, b, conjugate_right=False):
+    """``a * b`` (or ``a * conj(b)``) joint by joint, ``(J, 4)`` each: one matrix product, not a
+    dozen small array operations."""
+    return (a[:, :, None] * b[:, None, :]).reshape(-1, 16) @ (_HAMILTON_CONJ if conjugate_right else _HAMILTON)
+
+
+def _joints_pow(q, t: float):
+    """``(J, 4)`` unit quaternions raised to the float ``t`` (``arrival._qpow``: the shorter arc)."""
+    q = np.where(q[:, :1] < 0, -q, q)
+    half = np.arccos(np.minimum(q[:, 0], 1.0))  # w >= 0 now: only the clip at 1 can bite
+    s = np.sin(half)
+    turned = t * half
+    # sin(t h) / sin(h), which tends to t as h -> 0
+    scale = np.divide(np.sin(turned), s, out=np.full_like(s, t), where=s > 1e-9)
+    out = np.empty_like(q)
+    out[:, 0] = np.cos(turned)
+    np.multiply(q[:, 1:], scale[:, None], out=out[:, 1:])
+    return out / np.sqrt((out * out).sum(-1))[:, None]
+
+
+def _eased_pose(quats, previous_quats, root, previous_root, target_quats, target_root, frames_left: int, weight: float):
+    """:func:`~motion_transition.inference.arrival.eased_frame` of one frame, ``(J, 4)`` and
+    ``(3,)`` arrays, ``frames_left`` and ``weight`` plain numbers: the same figures, to round-off."""
+    k = float(frames_left)
+    reached = _joints_mul(_joints_pow(_joints_mul(quats, previous_quats, True), k), quats)
+    mismatch = _joints_mul(target_quats, reached, True)
+    eased = _joints_mul(_joints_pow(mismatch, weight), quats)
+    reached_root = root + k * (root - previous_root)
+    return eased, root + weight * (target_root - reached_root)
+
+
 class FootLockStream:
     """:func:`lock_feet` frame by frame, for a real-time loop: give it the context and the
     target when a transition starts, then each generated frame as it is made; it returns the
     frame with the feet held, the same frames :func:`lock_feet` gives for the whole clip (every
     decision it takes looks back only, or at the target, which a transition knows from its
-    start)."""
+    start).
+
+    A step costs tens of microseconds, not milliseconds: what does not change from frame to frame
+    (the ramp, the release weights, the legs' chains and bone offsets, the target's feet) is
+    worked out here once, a step runs forward kinematics only down the joints the legs hang from
+    (hip -> upper legs -> knees -> feet -> toes) and the IK in plain floats, and only the ease,
+    which touches every joint, uses arrays."""
 
     def __init__(self, skeleton: Skeleton, context_quats, context_roots, target_quat, target_root, n_frames: int,
                  toe_height=None, blend_frames: int = 4, hip_speed_limit=STANDING_HIP_SPEED_CM_PER_FRAME,
@@ -231,11 +451,17 @@ class FootLockStream:
         self.skeleton = skeleton
         self.ease = ease
         self.legs = (skeleton.lower[:4], skeleton.lower[4:])
+        _check_leg_chains(skeleton, self.legs)
         self.fade = max(int(blend_frames), 1)
         self.hip_speed_limit = hip_speed_limit
         context_quats, context_roots = np.asarray(context_quats, np.float64), np.asarray(context_roots, np.float64)
         self.start = len(context_quats)
         self.end = self.start + int(n_frames)
+        # Per frame index, the arrival ramp; per frame since a release, the hold left.
+        self._ramp = [float(r) for r in arrival_ramp(self.end + 1, self.end, self.fade)]
+        self._release = [1.0] + [1.0 - float(smoothstep(k / self.fade)) for k in range(1, self.fade)]
+        self._chain = _leg_chain(skeleton, self.legs)
+        self._above_legs = [int(skeleton.parents[leg[0]]) for leg in self.legs]
         q = np.concatenate((context_quats, np.asarray(target_quat, np.float64)[None]))
         p = np.concatenate((context_roots, np.asarray(target_root, np.float64)[None]))
         gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, skeleton.offsets, skeleton.parents))
@@ -252,11 +478,11 @@ class FootLockStream:
                 held_at, since_release, _ = self._advance(bool(contacts[i]), i, held_at, since_release)
             self.legs_state.append({
                 "held_at": held_at, "since_release": since_release,
-                "anchor_at": {C - 1: (gp[C - 1, foot].copy(), gq[C - 1, foot].copy())},
-                "planted_at_target": gp[-1, toe, UP] - self.toe_height < conventions.FOOT_SKATE_HEIGHT_CM,
-                "target": (gp[-1, foot].copy(), gq[-1, foot].copy())})
-        self.previous_toes = gp[C - 1, toes].copy()
-        self.previous_root = p[C - 1].copy()
+                "anchor_at": {C - 1: (tuple(gp[C - 1, foot].tolist()), tuple(gq[C - 1, foot].tolist()))},
+                "planted_at_target": bool(gp[-1, toe, UP] - self.toe_height < conventions.FOOT_SKATE_HEIGHT_CM),
+                "target": (tuple(gp[-1, foot].tolist()), tuple(gq[-1, foot].tolist()))})
+        self.previous_toes = [tuple(t) for t in gp[C - 1, toes].tolist()]
+        self.previous_root = tuple(p[C - 1].tolist())
         # The last frame as generated (not eased) and the target: what easing compares.
         self.previous_raw = (q[C - 1].copy(), p[C - 1].copy())
         self.target_frame = (q[-1].copy(), p[-1].copy())
@@ -276,7 +502,7 @@ class FootLockStream:
         if held_at >= 0:
             since_release = 1 if since_release is None else since_release + 1
             if since_release < self.fade:
-                return held_at, since_release, 1.0 - float(smoothstep(since_release / self.fade))
+                return held_at, since_release, self._release[since_release]
         return -1, None, 0.0
 
     def step(self, local_quats, root_position):
@@ -287,26 +513,28 @@ class FootLockStream:
             raise ValueError(f"the transition has {self.end - self.start} frames; frame {i - self.start + 1} is one too many")
         q = np.array(local_quats, dtype=np.float64, copy=True)
         p = np.array(root_position, dtype=np.float64, copy=True)
-        ramp = float(arrival_ramp(self.end + 1, self.end, self.fade)[i])
+        ramp = self._ramp[i]
         if self.ease and ramp > 0.0:
-            raw = (q.copy(), p.copy())
-            q, p = eased_frame(q, self.previous_raw[0], p, self.previous_raw[1], *self.target_frame, self.end - i, ramp)
+            raw = (q, p)
+            q, p = _eased_pose(q, self.previous_raw[0], p, self.previous_raw[1], *self.target_frame, self.end - i, ramp)
             self.previous_raw = raw
-        else:
+        elif self.ease:
             self.previous_raw = (q.copy(), p.copy())
-        gq, gp = (np.asarray(x) for x in forward_kinematics_quat(q, p, self.skeleton.offsets, self.skeleton.parents))
-        hip_step = float(np.linalg.norm(np.delete(p - self.previous_root, UP)))
-        toes_now = gp[[leg[3] for leg in self.legs]]
+        local = q.tolist()
+        root = tuple(p.tolist())
+        gq, gp = _chain_kinematics(self._chain, local, root)
+        hip_step = _ground_distance(root, self.previous_root)
+        toes_now = [gp[leg[3]] for leg in self.legs]
         for side, (upper, knee, foot, toe) in enumerate(self.legs):
             state = self.legs_state[side]
-            step = float(np.linalg.norm(np.delete(toes_now[side] - self.previous_toes[side], UP)))
-            contact = (toes_now[side, UP] - self.toe_height < conventions.FOOT_SKATE_HEIGHT_CM
-                       and step < conventions.CONTACT_SPEED_CM_PER_FRAME)
+            toe_now = toes_now[side]
+            contact = (toe_now[UP] - self.toe_height < conventions.FOOT_SKATE_HEIGHT_CM
+                       and _ground_distance(toe_now, self.previous_toes[side]) < conventions.CONTACT_SPEED_CM_PER_FRAME)
             if self.hip_speed_limit is not None:
                 contact = contact and hip_step < self.hip_speed_limit
             held_at, since_release, weight = self._advance(contact, i, state["held_at"], state["since_release"])
             if held_at == i and held_at not in state["anchor_at"]:
-                state["anchor_at"][i] = (gp[foot].copy(), gq[foot].copy())
+                state["anchor_at"][i] = (gp[foot], gq[foot])
             state["held_at"], state["since_release"] = held_at, since_release
             if not state["planted_at_target"]:
                 weight *= 1.0 - ramp
@@ -315,15 +543,15 @@ class FootLockStream:
             ankle_anchor, foot_anchor = state["anchor_at"][max(held_at, self.start - 1)]
             if state["planted_at_target"]:
                 target_ankle, target_foot = state["target"]
-                ankle_anchor = ankle_anchor + ramp * (target_ankle - ankle_anchor)
-                foot_anchor = rot.quat_slerp(foot_anchor, target_foot, ramp)
-            target = (1 - weight) * gp[foot] + weight * ankle_anchor
-            foot_global = rot.quat_slerp(gq[foot], foot_anchor, weight)
-            q[upper], q[knee] = two_bone_ik(gq[upper], gq[knee], q[upper], q[knee], gp[upper], gp[knee], gp[foot],
-                                            target)
-            above = gq[self.skeleton.parents[upper]]
-            knee_global = rot.quat_mul(rot.quat_mul(above, q[upper]), q[knee])
-            q[foot] = rot.quat_normalize(rot.quat_mul(rot.quat_conjugate(knee_global), foot_global))
-        self.previous_toes, self.previous_root = toes_now.copy(), p.copy()
+                ankle_anchor = tuple(a + ramp * (t - a) for a, t in zip(ankle_anchor, target_ankle))
+                foot_anchor = _q_slerp(foot_anchor, target_foot, ramp)
+            target = tuple((1 - weight) * now + weight * held for now, held in zip(gp[foot], ankle_anchor))
+            foot_global = _q_slerp(gq[foot], foot_anchor, weight)
+            upper_local, knee_local = _two_bone_ik_frame(gq[upper], gq[knee], tuple(local[upper]), tuple(local[knee]),
+                                                         gp[upper], gp[knee], gp[foot], target)
+            knee_global = _q_mul(_q_mul(gq[self._above_legs[side]], upper_local), knee_local)
+            q[upper], q[knee] = upper_local, knee_local
+            q[foot] = _q_normalise(_q_mul(_q_conj(knee_global), foot_global))
+        self.previous_toes, self.previous_root = toes_now, root
         self.index += 1
         return q, p
