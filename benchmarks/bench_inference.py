@@ -73,7 +73,7 @@ from motion_transition.inference.stepper import FastStepper
 from motion_transition.models.model import CharacterState, ManifoldConfig, MotionManifold, SamplerConfig, TransitionSampler, state_positions
 from motion_transition.inference.realtime import MIN_QUANTIZED_WEIGHTS, BoundLoop, CompactStepper, export_compact_onnx
 from motion_transition.data.skeleton import Skeleton, forward_kinematics
-from motion_transition.util.hardware import cpu_name
+from motion_transition.util.hardware import cpu_name, last_level_cache
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 def _default_checkpoint() -> str:
@@ -432,7 +432,8 @@ def main(argv=None) -> int:
     sampler = load_model(args.checkpoint)
     sk = sampler.skeleton
     result = {
-        "machine": {"cpu": cpu_name(), "cpu_count": all_cores, "platform": platform.platform(),
+        "machine": {"cpu": cpu_name(), "cpu_count": all_cores, "cache": last_level_cache(),
+                    "platform": platform.platform(),
                     "python": platform.python_version(), "torch": torch.__version__,
                     "loadavg_start": load_start},
         "checkpoint": args.checkpoint, "joints": sk.num_joints, "blend": sampler.manifold.cfg.blend,

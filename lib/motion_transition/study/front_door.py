@@ -153,7 +153,8 @@ def _step_figures(bench: dict) -> str:
 def _step_conditions(bench: dict) -> str:
     step = bench_records(bench)["compact-int8"]
     return (f"batch {step.batch}, {'one thread' if step.threads == 1 else f'{step.threads} threads'}, "
-            f"{step.frames:,} frames, on a {bench['machine']['cpu_count']}-core {step.cpu_model}")
+            f"{step.frames:,} frames, on a {bench['machine']['cpu_count']}-core {step.cpu_model}"
+            + (f" with {bench['machine']['cache']}" if bench["machine"].get("cache") else "") + ")")
 
 
 def _goal(bench: dict) -> str:
@@ -176,10 +177,10 @@ def latency_sentence(root: Path) -> str:
     paper = _read_json(root / "bench_inference.json")
     default = root.parent / f"{root.name}-realtime" / "bench_inference.json"
     if not default.is_file():
-        return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(paper)}): the compact int8 step of "
+        return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(paper)}: the compact int8 step of "
                 f"the paper-size sampler takes {_step_figures(paper)}, {_goal(paper)}.")
     default = _read_json(default)
-    return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(default)}): the compact int8 step of "
+    return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(default)}: the compact int8 step of "
             f"the real-time default (LSTM 512, the generator's default) takes {_step_figures(default)}, "
             f"{_goal(default)}; the paper-size sampler's {_step_figures(paper)}, {_goal(paper)}. Every path and "
             f"goal: [`docs/results.md`](docs/results.md#inference-speed).")

@@ -73,7 +73,8 @@ def _host(bench: dict, record) -> str:
     loads = machine.get("loadavg_start"), machine.get("loadavg_end")
     load = (f"load average {loads[0][0]:.2f} at the start, {loads[1][0]:.2f} at the end" if all(loads)
             else "load not recorded")
-    return f"a {machine['cpu_count']}-core {record.cpu_model}, torch {machine.get('torch')}, {load}"
+    cache = f" ({machine['cache']})" if machine.get("cache") else ""
+    return f"a {machine['cpu_count']}-core {record.cpu_model}{cache}, torch {machine.get('torch')}, {load}"
 
 
 def _goals(label: str, bench: dict) -> str:

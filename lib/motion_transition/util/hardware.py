@@ -40,6 +40,23 @@ def cpu_name() -> str:
     return _cpuinfo_field("model name") or platform.processor() or platform.machine()
 
 
+def last_level_cache() -> str | None:
+    """The processor's largest cache as the kernel lists it, e.g. ``"32 MiB L3"`` (None where
+    ``/sys`` does not say): two hosts of one model name (a cloud's "AMD EPYC") can differ in it,
+    and with it in how fast a frame's weights are read."""
+    caches = []
+    for index in sorted(Path("/sys/devices/system/cpu/cpu0/cache").glob("index*")):
+        try:
+            level = int((index / "level").read_text())
+            size = (index / "size").read_text().strip()
+        except (OSError, ValueError):
+            continue
+        if size.endswith("K") and size[:-1].isdigit():
+            kib = int(size[:-1])
+            caches.append((level, f"{kib // 1024} MiB" if kib % 1024 == 0 else f"{kib} KiB"))
+    return f"{max(caches)[1]} L{max(caches)[0]}" if caches else None
+
+
 def cpu_bf16_native() -> bool:
     """True when the CPU multiplies bfloat16 matrices in hardware (AMX or AVX512-BF16)."""
     return bool(cpu_flags() & set(BF16_CPU_FLAGS))
@@ -82,6 +99,7 @@ def hardware_record(device=None) -> dict:
         "processor": cpu_name(),
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
+        "cache": last_level_cache(),
         "torch_threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "bf16_native": cpu_bf16_native(),
