@@ -104,6 +104,10 @@ def _bound(bench: dict) -> str:
     calls = bound.get("compact_graph_16_wide_ms")
     text = (f"{step.weight_bytes / 1e6:.1f} MB of weights a frame, {step.read_floor_ms:.2f} ms at the "
             f"{step.read_rate_gbs:.1f} GB/s one thread read from memory")
+    if step.ms_per_frame_median < step.read_floor_ms:
+        cache = bench["machine"].get("cache")
+        text += (f" (the step beats that: its weights stay in the {cache} between frames)" if cache else
+                 " (the step beats that: its weights stay in a cache between frames)")
     if calls is not None:
         text += f"; its operator calls (the graph with 16-wide layers) {calls:.2f} ms"
     return text
