@@ -74,10 +74,15 @@ def content_sentence(root: Path) -> str:
     standing, n_standing = content_ratios(table, [STANDING], "model")
     moving, n_moving = content_ratios(table, [g for g in LOCOMOTION if g in set(table["group"])], "model")
     lengths = " / ".join(str(int(n)) for n in sorted(table["length"].unique()))
-    return (f"By content (each group over its own ground truth, at {lengths} frames): in locomotion "
-            f"({n_moving} windows) the sampler's feet skate {_join(moving, '.1f')}× the ground truth's; while the "
-            f"character stands and gestures ({n_standing} windows, where planted feet should not move) "
-            f"{_join(standing, '.0f')}×, the first artifact a game engineer would see.")
+    sentence = (f"By content (each group over its own ground truth, at {lengths} frames): in locomotion "
+                f"({n_moving} windows) the sampler's feet skate {_join(moving, '.1f')}× the ground truth's; while the "
+                f"character stands and gestures ({n_standing} windows, where planted feet should not move) "
+                f"{_join(standing, '.0f')}×, the first artifact a game engineer would see.")
+    if "model + clean-up" in set(table["method"]):
+        cleaned, _ = content_ratios(table, [STANDING], "model + clean-up")
+        sentence += (f" The run-time clean-up (`--foot-lock`: planted feet held by two-bone IK, the last frames "
+                     f"eased onto the target) brings the standing feet to {_join(cleaned, '.1f')}× (notebook 03).")
+    return sentence
 
 
 def budget_sentence(root: Path) -> str:
@@ -256,12 +261,14 @@ def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_
 
 
 def rewrite_results(results="docs/results.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
-    """Regenerate the results document's ``inference`` and ``pairs`` blocks from the committed reports."""
+    """Regenerate the results document's ``inference``, ``pairs`` and ``claims`` blocks from the committed reports."""
     from motion_transition.study.inference_table import inference_block
     from motion_transition.study.pairs_table import pairs_block
+    from motion_transition.study.sweep_claims import readme_claims
 
     return _rewrite_blocks(Path(results), {"inference": "\n" + inference_block(dataset, reports_dir),
-                                           "pairs": "\n" + pairs_block(dataset, reports_dir)})
+                                           "pairs": "\n" + pairs_block(dataset, reports_dir),
+                                           "claims": "\n" + readme_claims(dataset, reports_dir)})
 
 
 if __name__ == "__main__":
