@@ -183,3 +183,11 @@ def test_the_pairs_table_is_what_03_scored_for_each_pair():
         assert by_name[name][label] == expected
     block = RESULTS.split("<!-- pairs -->", 1)[1].split("<!-- /pairs -->", 1)[0]
     assert block == "\n" + pairs_block(reports_dir=ROOT / "reports")
+
+
+def test_the_real_time_pairs_index_states_the_latency_as_the_readme_does():
+    """The real-time pair's own report index names its step as the default's, not the paper-size one."""
+    from motion_transition.study.front_door import latency_sentence
+
+    here = latency_sentence(ROOT / "reports" / "bandai-namco-2-realtime")
+    assert here == latency_sentence(ROOT / "reports" / "bandai-namco-2") and "real-time default" in here

@@ -19,6 +19,8 @@ from motion_transition.study.cards import slash_join as _join
 LENGTHS = ("5", "15", "30", "45")
 STANDING = "hand motions"
 LOCOMOTION = ("walk", "turns", "run")
+# The real-time default's reports sit beside the reproduction's: reports/<dataset>-realtime/.
+REALTIME_SUFFIX = "-realtime"
 
 
 def _read_json(path: Path) -> dict:
@@ -179,8 +181,10 @@ def latency_sentence(root: Path) -> str:
     through :func:`~motion_transition.evaluation.latency.bench_records` (a file of any age): the
     real-time default's (``<root>-realtime/bench_inference.json``) where it is released, and the
     paper-size sampler's."""
+    if root.name.endswith(REALTIME_SUFFIX):  # the real-time pair's own index: its folder is the default's
+        root = root.parent / root.name[: -len(REALTIME_SUFFIX)]
     paper = _read_json(root / "bench_inference.json")
-    default = root.parent / f"{root.name}-realtime" / "bench_inference.json"
+    default = root.parent / f"{root.name}{REALTIME_SUFFIX}" / "bench_inference.json"
     if not default.is_file():
         return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(paper)}: the compact int8 step of "
                 f"the paper-size sampler takes {_step_figures(paper)}, {_goal(paper)}.")
@@ -271,6 +275,19 @@ def rewrite_results(results="docs/results.md", dataset: str = "bandai-namco-2", 
                                            "claims": "\n" + readme_claims(dataset, reports_dir)})
 
 
+def rewrite_indexes(reports_dir="reports") -> list[Path]:
+    """Write each data set's report index again (its headline follows the committed reports)."""
+    from motion_transition.study.reports import add_to_index
+
+    written = []
+    for index in sorted(Path(reports_dir).glob("*/index.json")):
+        add_to_index(index.parent, {})
+        written.append(index.with_suffix(".html"))
+    return written
+
+
 if __name__ == "__main__":
     print(f"rewrote {rewrite_readme()}")
     print(f"rewrote {rewrite_results()}")
+    for page in rewrite_indexes():
+        print(f"rewrote {page}")
