@@ -192,7 +192,7 @@ def latency_sentence(root: Path) -> str:
     return (f"Real time (`benchmarks/bench_inference.py`, {_step_conditions(default)}: the compact int8 step of "
             f"the real-time default (LSTM 512, the generator's default) takes {_step_figures(default)}, "
             f"{_goal(default)}; the paper-size sampler's {_step_figures(paper)}, {_goal(paper)}. Every path and "
-            f"goal: [`docs/results.md`](docs/results.md#inference-speed).")
+            f"goal: `docs/results.md`, \"Inference speed\".")
 
 
 def setup_sentence(reports_dir="reports") -> str:
