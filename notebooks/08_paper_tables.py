@@ -16,8 +16,8 @@
 # | the method | the released recipe (`next_frame="manifold"`): the sampler predicts `z` and the hip, the manifold's decoder the pose; its first three seeds are the `z_target` sweep's `paper-s0..s2` |
 # | RTN | `next_frame="direct"`: the same encoders, `z_dt`, `z_target` and LSTM, with a decoder that predicts the next frame itself, the legs placed by forward kinematics of its rotations; trained with the sampler's losses that apply (rotation, FK position, bone) |
 # | RTN + skating loss | the same with the manifold's contact foot loss (`sampler_foot_loss`, weighted as the sampler's `L_foot`) |
-# | auto-encoder, no hip condition | manifold variants (`ManifoldConfig.variational=False`: `z = μ`, no `L_kl`; `hip_condition=False`: `v_h^{i+1}` not fed to the experts), each trained once with the released manifold's recipe and budget (`study.sweep_manifolds`), three samplers on it |
-# | full body, rotation-based legs | not built yet: they change what the manifold models (every joint; the legs as rotations only) and with it the sampler's outputs; their claims say "not trained yet" |
+# | auto-encoder, no hip condition | manifold variants (`ManifoldConfig.variational=False`: `z = μ`, no `L_kl`; `hip_condition=False`: `v_h^{i+1}` not fed to the experts), each trained once with the released manifold's recipe and budget (`study.sweep_manifolds`), three samplers on it; each finished manifold is kept in `checkpoints/training/<dataset>/manifolds/<row>/` (`sweeps --keep-manifolds`), so that its later seeds train on the same one |
+# | full body, rotation-based legs | manifold variants that change what the manifold models (`body="full"`: every joint, the sampler choosing only `z` and the hip; `lower_body="rotations"`: no `p_L`, `v_L`, the legs by forward kinematics), trained and driven like the two above |
 #
 # **[open] choices, stated here and parameters of notebook 02.** Harvey's adversarial terms are
 # left out of RTN, as the paper's retrained RTN most likely did (the paper lists RTN's losses
