@@ -34,8 +34,7 @@ reports: setup
 	$(PY) -m motion_transition.study --profile heldout --notebooks 01_manifold,02_sampler,03_evaluation -p restore_release=true -p realtime_latency=false -p timing_repeats=0
 	$(PY) -m motion_transition.study --profile full --notebooks 06_training_speed -p redraw_committed=true
 	$(PY) -m motion_transition.study --profile full --notebooks 04_ablation_z_target,05_ablation_z_dt,07_size_sweep,08_paper_tables,09_planted_feet -p run_sweeps=false -p latency_rounds=0
-	$(PY) -m motion_transition.study.front_door
-	$(PY) -m motion_transition.study.provenance
+	$(PY) -m motion_transition.study.refresh
 
 # The real-time default (LSTM 512, the released recipe) trained, released and scored beside the
 # reproduction: reports/bandai-namco-2-realtime/.

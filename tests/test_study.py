@@ -535,13 +535,13 @@ def test_the_revision_is_dirty_for_changed_code_not_for_the_reports_runs_write(t
     (tmp_path / "code.py").write_text("x = 1\n")
     git("add", ".")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "first")
-    clean = study._git_revision(tmp_path)
+    clean = study.git_revision(tmp_path)
     assert clean and not clean.endswith("-dirty")
     (tmp_path / "reports" / "index.html").write_text("a run published here")
     (tmp_path / "reports" / "new.html").write_text("and here")
-    assert study._git_revision(tmp_path) == clean
+    assert study.git_revision(tmp_path) == clean
     (tmp_path / "code.py").write_text("x = 2\n")
-    assert study._git_revision(tmp_path) == clean + "-dirty"
+    assert study.git_revision(tmp_path) == clean + "-dirty"
 
 
 def test_the_realtime_profile_is_the_released_recipe_at_lstm_512_in_its_own_reports_folder():

@@ -15,10 +15,8 @@ import pandas as pd
 
 from motion_transition.evaluation.latency import bench_records
 from motion_transition.study.cards import slash_join as _join
+from motion_transition.study.pairs_table import LENGTHS, LOCOMOTION, STANDING, content_ratios
 
-LENGTHS = ("5", "15", "30", "45")
-STANDING = "hand motions"
-LOCOMOTION = ("walk", "turns", "run")
 # The real-time default's reports sit beside the reproduction's: reports/<dataset>-realtime/.
 REALTIME_SUFFIX = "-realtime"
 
@@ -55,19 +53,6 @@ def benchmark_table(root: Path) -> str:
 def _per_content(root: Path) -> pd.DataFrame:
     table = pd.read_csv(root / "03_evaluation_data" / "per_content.csv")
     return table[table["metric"] == "foot_skate"]
-
-
-def content_ratios(table: pd.DataFrame, groups, method: str) -> tuple[list[float], int]:
-    """Foot skate of ``method`` over each content group's own ground truth at each length, the
-    groups weighted by their windows (``table``: 03's ``per_content.csv``, foot skate rows); and
-    the windows counted."""
-    rows = table[table["group"].isin(groups)]
-    windows = rows.drop_duplicates("group").set_index("group")["n_windows"]
-    out = []
-    for length in sorted(rows["length"].unique()):
-        at = rows[rows["length"] == length].set_index(["group", "method"])["value"]
-        out.append(sum(at[(g, method)] / at[(g, "ground_truth")] * windows[g] for g in groups) / windows[groups].sum())
-    return out, int(windows[groups].sum())
 
 
 def content_sentence(root: Path) -> str:
@@ -243,7 +228,7 @@ def headline(dataset: str = "bandai-namco-2", reports_dir="reports", strict: boo
     return "\n\n".join(parts).strip() + "\n" if parts else ""
 
 
-def _rewrite_blocks(path: Path, blocks: dict[str, str]) -> Path:
+def rewrite_blocks(path: Path, blocks: dict[str, str]) -> Path:
     """Replace each ``<!-- name -->...<!-- /name -->`` block of the file ``path`` with its text."""
     from motion_transition.util import atomic
 
@@ -260,34 +245,20 @@ def _rewrite_blocks(path: Path, blocks: dict[str, str]) -> Path:
 
 def rewrite_readme(readme="README.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
     """Regenerate the README's ``headline`` and ``setup`` blocks in place (after a re-render)."""
-    return _rewrite_blocks(Path(readme), {"headline": "\n" + headline(dataset, reports_dir),
+    return rewrite_blocks(Path(readme), {"headline": "\n" + headline(dataset, reports_dir),
                                           "setup": setup_sentence(reports_dir).strip()})
 
 
 def rewrite_results(results="docs/results.md", dataset: str = "bandai-namco-2", reports_dir="reports") -> Path:
-    """Regenerate the results document's ``inference``, ``pairs`` and ``claims`` blocks from the committed reports."""
+    """Regenerate the results document's ``inference`` and ``pairs`` blocks from the committed reports
+    (its ``claims`` block: :mod:`~motion_transition.study.refresh`)."""
     from motion_transition.study.inference_table import inference_block
     from motion_transition.study.pairs_table import pairs_block
-    from motion_transition.study.sweep_claims import readme_claims
 
-    return _rewrite_blocks(Path(results), {"inference": "\n" + inference_block(dataset, reports_dir),
-                                           "pairs": "\n" + pairs_block(dataset, reports_dir),
-                                           "claims": "\n" + readme_claims(dataset, reports_dir)})
-
-
-def rewrite_indexes(reports_dir="reports") -> list[Path]:
-    """Write each data set's report index again (its headline follows the committed reports)."""
-    from motion_transition.study.reports import add_to_index
-
-    written = []
-    for index in sorted(Path(reports_dir).glob("*/index.json")):
-        add_to_index(index.parent, {})
-        written.append(index.with_suffix(".html"))
-    return written
+    return rewrite_blocks(Path(results), {"inference": "\n" + inference_block(dataset, reports_dir),
+                                          "pairs": "\n" + pairs_block(dataset, reports_dir)})
 
 
 if __name__ == "__main__":
     print(f"rewrote {rewrite_readme()}")
     print(f"rewrote {rewrite_results()}")
-    for page in rewrite_indexes():
-        print(f"rewrote {page}")

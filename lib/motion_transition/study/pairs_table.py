@@ -13,9 +13,25 @@ from pathlib import Path
 import pandas as pd
 
 from motion_transition.study.cards import slash_join
-from motion_transition.study.front_door import LENGTHS, LOCOMOTION, STANDING, content_ratios
 
+LENGTHS = ("5", "15", "30", "45")
+# 03's content groups: the standing hand motions, where planted feet should not move, and locomotion.
+STANDING = "hand motions"
+LOCOMOTION = ("walk", "turns", "run")
 PAIRS = (("realtime", "real-time default (LSTM 512)"), ("paper", "paper-size (LSTM 1024)"))
+
+
+def content_ratios(table: pd.DataFrame, groups, method: str) -> tuple[list[float], int]:
+    """Foot skate of ``method`` over each content group's own ground truth at each length, the
+    groups weighted by their windows (``table``: 03's ``per_content.csv``, foot skate rows); and
+    the windows counted."""
+    rows = table[table["group"].isin(groups)]
+    windows = rows.drop_duplicates("group").set_index("group")["n_windows"]
+    out = []
+    for length in sorted(rows["length"].unique()):
+        at = rows[rows["length"] == length].set_index(["group", "method"])["value"]
+        out.append(sum(at[(g, method)] / at[(g, "ground_truth")] * windows[g] for g in groups) / windows[groups].sum())
+    return out, int(windows[groups].sum())
 
 
 def _folder(dataset: str, reports_dir, key: str) -> Path:

@@ -141,7 +141,7 @@ class NotebookResult:
     data_dir: Path | None = None
     failure: CellFailure | None = None
     failed_notebook: Path | None = None
-    revision: str | None = None  # the code's git revision it ran at (_git_revision)
+    revision: str | None = None  # the code's git revision it ran at (git_revision)
 
     @property
     def ok(self):
@@ -188,7 +188,7 @@ def _first_line(source):
     return ""
 
 
-def _git_revision(root):
+def git_revision(root):
     """``git describe`` of the checkout's code, ``-dirty`` when a tracked file outside
     ``reports/`` differs from it (the reports are what runs write, so the study's own outputs
     never mark a report's code as changed); None outside git or before the first commit."""
@@ -390,7 +390,7 @@ def _publish_success(result, nb, staging, dataset_dir, paths):
     if "output_dir" in result.parameters:
         atomic.swap_in_folder(staging, paths.root / result.parameters["output_dir"])
     executed_dir = paths.build_dir / "executed" / dataset_dir.name
-    result.revision = _git_revision(paths.root)
+    result.revision = git_revision(paths.root)
     result.ipynb, result.html = publish(nb, result, dataset_dir, result.revision, executed_dir)
     (dataset_dir / f"{result.name}.ipynb").unlink(missing_ok=True)  # an executed copy of an older layout
     (paths.build_dir / "failed" / f"{result.name}.ipynb").unlink(missing_ok=True)  # an old failure would mislead

@@ -56,7 +56,7 @@ def rescore_variant(sweep: str, name: str, dataset: str, reports_dir="reports", 
     from motion_transition.data.datasets import load_motion_data, select_split
     from motion_transition.data.generic_bvh import options_for
     from motion_transition.evaluation import benchmark
-    from motion_transition.study.runner import REPO_ROOT, _git_revision
+    from motion_transition.study.runner import REPO_ROOT, git_revision
 
     data_dir = sweep_dir(sweep, dataset, reports_dir) / f"{name}_data"
     marker, summary = read_json(data_dir / DONE_MARKER), read_json(data_dir / "summary.json")
@@ -88,7 +88,7 @@ def rescore_variant(sweep: str, name: str, dataset: str, reports_dir="reports", 
                              f"from the committed one ({len(wrong)} figures; first: {wrong[0]}): not written")
     record = {"benchmark_by_content": results["by_content"],
               "scored_from": {"weights": str(marker.get("trained_in")) + "/inference.pt",
-                              "sha256": atomic.file_sha256(weights), "revision": _git_revision(REPO_ROOT),
+                              "sha256": atomic.file_sha256(weights), "revision": git_revision(REPO_ROOT),
                               "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                               "agrees_with_summary_within": AGREEMENT}}
     atomic.write_text(data_dir / BY_CONTENT_FILE, json.dumps(record, indent=1) + "\n")
